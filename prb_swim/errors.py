@@ -1,0 +1,37 @@
+"""Exceptions raised by prb_swim.
+
+The library raises; only the CLI maps these to exit codes (2 for bad input).
+"""
+
+
+class PrbSwimError(Exception):
+    """Base class of every error prb_swim raises on purpose."""
+
+
+class SpecError(PrbSwimError, ValueError):
+    """A model spec is malformed. The message names the offending key or file."""
+
+    def __init__(self, key: str, message: str):
+        self.key = key
+        super().__init__(f"{key}: {message}" if key else message)
+
+
+class InputError(PrbSwimError, ValueError):
+    """A data file (trace, run, marker file) is missing or malformed."""
+
+
+class SimulationDiverged(PrbSwimError, RuntimeError):
+    """A simulation became numerically unstable.
+
+    Attributes:
+        time: simulated time [s] at which the divergence was detected.
+        warning: name of the MuJoCo warning or the check that tripped.
+    """
+
+    def __init__(self, time: float, warning: str, hint: str = ""):
+        self.time = float(time)
+        self.warning = warning
+        msg = f"simulation diverged at t = {self.time:.6g} s ({warning})"
+        if hint:
+            msg += f"; {hint}"
+        super().__init__(msg)
