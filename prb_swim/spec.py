@@ -315,7 +315,7 @@ class Fluid:
     cl: float = 0.0
     ct: float = 0.0
     added_mass: bool = False
-    added_mass_coefficient: float = 0.6
+    added_mass_coefficient: float | None = None
     shape: str = "inertia"
     preset: str = "rft"
     cn_linear: float = 0.0
@@ -592,7 +592,7 @@ def _parse_fluid(t: _Table) -> Fluid:
         cl=t.number("cl", 0.0),
         ct=t.number("ct", 0.0, nonnegative=True),
         added_mass=t.boolean("added_mass", model != "mujoco"),
-        added_mass_coefficient=t.number("added_mass_coefficient", 0.6, nonnegative=True),
+        added_mass_coefficient=t.number("added_mass_coefficient", None, nonnegative=True),
         shape=t.choice("shape", ("inertia", "ellipsoid"), "inertia"),
         preset=t.choice("preset", ("rft", "sphere", "custom"), "rft"),
         cn_linear=t.number("cn", 0.0, nonnegative=True),

@@ -1,0 +1,376 @@
+"""Spec -> MJCF: the rod becomes a named chain of rigid links with torsional springs and dampers.
+
+Tree (names are part of the contract, see README "Generated model"):
+
+    world
+      arm            (arm mount only: hinge ``arm`` about the mount's vertical axis)
+        head | carriage   (a rigid head, or a point carriage for slider/gantry/free mounts;
+                           joints ``slide``, ``slide_x``/``slide_y`` or free joint ``root``)
+          rod_base   (the stub from s = 0 to the first joint; hinge ``motor`` + actuator ``motor``
+                      when there is a [motor]; site ``site_base``; sensors ``base_force``/``base_torque``)
+            link_00  (joint(s) ``hinge_00`` or ``hinge_y_00``/``hinge_z_00``, ``twist_00``)
+              link_01 ...
+                link_NN  (site ``site_tip`` at the rod's end)
+
+All joints are at qpos = 0 in the stress-free (rest-curved) shape: rest curvature is built into the
+body orientations, so the springs' reference angle is zero. Inertias are explicit (integrated along
+the rod, :func:`prb_swim.geometry.body_inertia`); geoms are visual only (no mass, no contacts), except
+that MuJoCo's native ellipsoid fluid model reads their sizes.
+
+Buoyancy and added mass: a body that carries added mass m_a (folded into its MuJoCo mass, so the
+added-mass force is implicit) and displaces volume V has ``gravcomp = (m_a + rho_w V) / (m_s + m_a)``,
+so the net weight is exactly (m_s - rho_w V) g while the inertia is m_s + m_a.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from .errors import SpecError
+from .geometry import BodyInertia, RodGeometry, body_inertia, discretise, prolate_added_mass
+from .spec import INTEGRATORS, Spec, load_spec
+
+_Y90 = (math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)  # turns a geom's z axis onto x
+_TINY_MASS = 1e-6
+_TINY_INERTIA = 1e-12
+
+
+@dataclass
+class RodModel:
+    """A compiled model and everything needed to interpret it.
+
+    Attributes:
+        spec: the validated spec.  geometry: joint positions and springs.
+        model: the compiled ``mujoco.MjModel``.  mjspec: the ``mujoco.MjSpec`` it came from.
+        body_names: rod bodies, ``["rod_base", "link_00", ...]`` (N + 1).
+        joint_names: the rod's joints in qpos order (bending, then twist, per joint).
+        inertias: per rod body, :class:`BodyInertia` as built (N + 1).
+        head_added_mass: (k_axial, k_lateral, k_rot) of the head, or None.
+        buoyancy: list of (body name, rho_w V [kg], local vector com -> centre of buoyancy [m]).
+    """
+
+    spec: Spec
+    geometry: RodGeometry
+    model: mujoco.MjModel
+    mjspec: mujoco.MjSpec
+    body_names: list
+    joint_names: list
+    inertias: list
+    head_added_mass: tuple | None = None
+    buoyancy: list = field(default_factory=list)
+
+    def body_id(self, name: str) -> int:
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
+
+    def joint_qpos(self) -> np.ndarray:
+        """qpos addresses of the rod joints, shape (n_joints,)."""
+        return np.array([self.model.joint(n).qposadr[0] for n in self.joint_names], int)
+
+    def joint_dof(self) -> np.ndarray:
+        return np.array([self.model.joint(n).dofadr[0] for n in self.joint_names], int)
+
+    def to_xml(self) -> str:
+        return self.mjspec.to_xml()
+
+
+def _quat_yz(ay: float, az: float) -> np.ndarray:
+    """Quaternion of a rotation about y by ``ay`` followed by one about the new z by ``az`` [rad]."""
+    qy = np.array([math.cos(ay / 2), 0.0, math.sin(ay / 2), 0.0])
+    qz = np.array([math.cos(az / 2), 0.0, 0.0, math.sin(az / 2)])
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, qy, qz)
+    return out
+
+
+def _euler_quat(euler_deg) -> np.ndarray:
+    out = np.zeros(4)
+    mujoco.mju_euler2Quat(out, np.radians(np.asarray(euler_deg, float)), "xyz")
+    return out
+
+
+def physical_inertia(inertia, keep=(True, True, True)) -> np.ndarray:
+    """Make diagonal moments (3,) satisfy the triangle inequality, changing only axes not in ``keep``.
+
+    Added mass is not a rigid body's inertia and can break A + B >= C (a strip's broadside added
+    inertia about y dwarfs I_x + I_z; its own-axis added inertia dwarfs both). MuJoCo refuses such
+    bodies, so the moments about axes that no joint of the body excites are raised (or, for a
+    violating axis that is itself free, lowered) just enough.
+    """
+    i = np.maximum(np.asarray(inertia, float), _TINY_INERTIA).copy()
+    for _ in range(3):
+        for c in range(3):
+            a, b = [k for k in range(3) if k != c]
+            deficit = i[c] - i[a] - i[b]
+            if deficit <= 0:
+                continue
+            if not keep[c] and keep[a] and keep[b]:
+                i[c] = i[a] + i[b]
+            else:
+                free = [k for k in (a, b) if not keep[k]] or [min((a, b), key=lambda k: i[k])]
+                i[free[0]] += deficit * (1 + 1e-9)
+    return i
+
+
+def _set_inertial(body, mass: float, com, inertia, keep=(True, True, True)) -> None:
+    body.explicitinertial = True
+    body.mass = max(float(mass), _TINY_MASS)
+    body.ipos = np.asarray(com, float)
+    body.inertia = physical_inertia(inertia, keep)
+
+
+def _visual(body, kind, size, pos=(0, 0, 0), quat=(1, 0, 0, 0), rgba=(0.2, 0.5, 0.8, 1.0), name=None,
+            ellipsoid=False):
+    g = body.add_geom(type=kind, size=list(size) + [0.0] * (3 - len(size)), pos=list(pos), quat=list(quat),
+                      rgba=list(rgba), contype=0, conaffinity=0, density=0.0, group=1)
+    if name:
+        g.name = name
+    if ellipsoid:
+        g.fluid_ellipsoid = 1.0
+    return g
+
+
+def _head_geom(body, head, ellipsoid):
+    a, b, c = head.semi_axes
+    rgba = (0.7, 0.7, 0.7, 1.0)
+    if head.shape == "sphere":
+        return _visual(body, mujoco.mjtGeom.mjGEOM_SPHERE, [a], rgba=rgba, name="head_geom", ellipsoid=ellipsoid)
+    if head.shape == "ellipsoid":
+        return _visual(body, mujoco.mjtGeom.mjGEOM_ELLIPSOID, [a, b, c], rgba=rgba, name="head_geom",
+                       ellipsoid=ellipsoid)
+    if head.shape == "cylinder":
+        return _visual(body, mujoco.mjtGeom.mjGEOM_CYLINDER, [b, a], quat=_Y90, rgba=rgba, name="head_geom",
+                       ellipsoid=ellipsoid)
+    return _visual(body, mujoco.mjtGeom.mjGEOM_BOX, [a, b, c], rgba=rgba, name="head_geom", ellipsoid=ellipsoid)
+
+
+def head_inertia(head) -> np.ndarray:
+    """Diagonal inertia [kg m^2] of a uniform solid head about its com (or the spec's values)."""
+    if head.inertia is not None:
+        return np.array(head.inertia, float)
+    a, b, c = head.semi_axes
+    m = head.mass
+    if head.shape in ("ellipsoid", "sphere"):
+        return m / 5 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
+    if head.shape == "cylinder":
+        r2, l2 = b * b, (2 * a) ** 2
+        return m * np.array([r2 / 2, r2 / 4 + l2 / 12, r2 / 4 + l2 / 12])
+    return m / 3 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
+
+
+def _check(spec: Spec) -> None:
+    f = spec.fluid
+    if f.model == "mujoco" and f.added_mass:
+        raise SpecError("environment.fluid.added_mass",
+                        "MuJoCo's native fluid model cannot carry our added mass: both paths would act on "
+                        "the same bodies (use model = \"drag\" for added mass)")
+    if spec.mount.type == "hinge" and spec.motor is None:
+        raise SpecError("motor", "a hinge mount needs a [motor] table")
+    ini = spec.simulation.initial_joint_angles
+    if ini is not None:
+        nj = sum(s.links * ((2 if s.bending == "spatial" else 1) + (1 if s.torsion else 0)) for s in spec.segments)
+        if len(ini) != nj:
+            raise SpecError("simulation.initial_joint_angles", f"needs {nj} angles, got {len(ini)}")
+
+
+def build(spec_or_path, overrides=()) -> RodModel:
+    """Build and compile the MuJoCo model of a spec (a :class:`Spec`, a TOML path or a dict)."""
+    spec = load_spec(spec_or_path, overrides)
+    _check(spec)
+    geo = discretise(spec)
+    fluid = spec.fluid
+    rho_w = fluid.density if fluid.model != "none" else 0.0
+    use_added = fluid.model in ("drag", "stokes") and fluid.added_mass and rho_w > 0
+    native = fluid.model == "mujoco"
+    ellipsoid = native and fluid.shape == "ellipsoid"
+
+    ms = mujoco.MjSpec()
+    ms.modelname = spec.name
+    ms.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    ms.compiler.autolimits = True
+    opt = ms.option
+    opt.timestep = spec.simulation.timestep
+    opt.integrator = getattr(mujoco.mjtIntegrator, INTEGRATORS[spec.simulation.integrator])
+    opt.gravity = np.array(spec.gravity, float)
+    if native:
+        opt.density = fluid.density
+        opt.viscosity = fluid.viscosity
+    ms.visual.global_.offwidth = 1280
+    ms.visual.global_.offheight = 720
+    ms.stat.extent = max(spec.length, 0.05)
+
+    world = ms.worldbody
+    world.add_light(name="light", pos=[0, 0, 2 + spec.length], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    mount = spec.mount
+    buoy = []
+    parent = world
+    top_pos = np.array(mount.pos, float)
+    top_quat = _euler_quat(mount.euler_deg)
+    if mount.type == "arm":
+        arm = world.add_body(name="arm", pos=top_pos, quat=top_quat)
+        j = arm.add_joint(name="arm", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
+        j.damping = np.array([mount.damping, 0, 0]) if np.ndim(j.damping) else mount.damping
+        j.frictionloss = mount.frictionloss
+        inertia = max(mount.inertia, _TINY_INERTIA)
+        _set_inertial(arm, _TINY_MASS, [0, 0, 0], [inertia, inertia, inertia])
+        _visual(arm, mujoco.mjtGeom.mjGEOM_CAPSULE, [0.002, mount.radius / 2], pos=[mount.radius / 2, 0, 0],
+                quat=_Y90, rgba=(0.4, 0.4, 0.4, 1), name="arm_geom")
+        parent = arm
+        top_pos = np.array([mount.radius, 0.0, 0.0])
+        top_quat = np.array([1.0, 0, 0, 0])
+
+    head = spec.head
+    head_k = None
+    carrier = None
+    if head is not None or mount.type in ("slider", "gantry", "free"):
+        name = "head" if head is not None else "carriage"
+        carrier = parent.add_body(name=name, pos=top_pos, quat=top_quat)
+        if mount.type == "slider":
+            j = carrier.add_joint(name="slide", type=mujoco.mjtJoint.mjJNT_SLIDE,
+                                  axis=list(np.asarray(mount.axis) / np.linalg.norm(mount.axis)))
+            j.damping = _dampvec(j, mount.damping)
+            j.frictionloss = mount.frictionloss
+        elif mount.type == "gantry":
+            for nm, ax in (("slide_x", [1, 0, 0]), ("slide_y", [0, 1, 0])):
+                j = carrier.add_joint(name=nm, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax)
+                j.damping = _dampvec(j, mount.damping)
+                j.frictionloss = mount.frictionloss
+        elif mount.type == "free":
+            carrier.add_freejoint(name="root")
+        if head is not None:
+            m_s = head.mass
+            inertia = head_inertia(head)
+            vol = head.volume
+            m_add = 0.0
+            if use_added:
+                a, b, c = head.semi_axes
+                head_k = prolate_added_mass(a, 0.5 * (b + c))
+                m_add = head_k[1] * rho_w * vol
+                inertia = inertia + np.array([0.0, 1.0, 1.0]) * head_k[2] * rho_w * vol
+            _set_inertial(carrier, m_s + m_add, head.com, inertia)
+            _head_geom(carrier, head, ellipsoid)
+            if rho_w > 0 and fluid.model != "none":
+                carrier.gravcomp = (m_add + rho_w * vol) / (m_s + m_add)
+                buoy.append((name, rho_w * vol, -np.array(head.com, float)))
+        else:
+            _set_inertial(carrier, mount.mass, [0, 0, 0], [_TINY_INERTIA] * 3)
+            _visual(carrier, mujoco.mjtGeom.mjGEOM_SPHERE, [0.003], rgba=(0.6, 0.6, 0.6, 1), name="carriage_geom")
+        parent = carrier
+        base_pos = np.array([head.semi_axes[0] if head is not None else 0.0, 0.0, 0.0])
+        base_quat = np.array([1.0, 0, 0, 0])
+    else:
+        base_pos, base_quat = top_pos, top_quat
+
+    rod_base = parent.add_body(name="rod_base", pos=base_pos, quat=base_quat)
+    if spec.motor is not None:
+        mot = spec.motor
+        j = rod_base.add_joint(name="motor", type=mujoco.mjtJoint.mjJNT_HINGE,
+                               axis=list(np.asarray(mot.axis) / np.linalg.norm(mot.axis)))
+        j.armature = mot.armature
+        j.damping = _dampvec(j, mot.damping)
+        act = ms.add_actuator(name="motor", target="motor", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        if mot.control == "position":
+            act.set_to_position(kp=mot.kp, kv=mot.kv)
+        else:
+            act.set_to_velocity(kv=mot.kv)
+        if mot.torque_limit > 0:
+            act.forcelimited = True
+            act.forcerange = [-mot.torque_limit, mot.torque_limit]
+    rod_base.add_site(name="site_base", size=[0.002, 0, 0], rgba=[1, 0.2, 0.2, 1])
+
+    bodies = [rod_base]
+    n = len(geo.s_joint)
+    width = max(2, len(str(n - 1)))
+    joint_names = []
+    prev_s = 0.0
+    body = rod_base
+    for i in range(n):
+        rel = geo.s_joint[i] - prev_s
+        body = body.add_body(name=f"link_{i:0{width}d}", pos=[rel, 0, 0],
+                             quat=list(_quat_yz(*geo.rest_angle[i])))
+        seg = spec.segments[geo.segment_of_joint[i]]
+        axes = []
+        if seg.bending == "spatial":
+            axes = [(f"hinge_y_{i:0{width}d}", [0, 1, 0], geo.k_bend[i, 0], geo.damping[i]),
+                    (f"hinge_z_{i:0{width}d}", [0, 0, 1], geo.k_bend[i, 1], geo.damping[i])]
+        elif seg.bending_axis == "y":
+            axes = [(f"hinge_{i:0{width}d}", [0, 1, 0], geo.k_bend[i, 0], geo.damping[i])]
+        else:
+            axes = [(f"hinge_{i:0{width}d}", [0, 0, 1], geo.k_bend[i, 1], geo.damping[i])]
+        if seg.torsion:
+            axes.append((f"twist_{i:0{width}d}", [1, 0, 0], geo.k_twist[i], geo.twist_damping[i]))
+        for nm, ax, k, c in axes:
+            j = body.add_joint(name=nm, type=mujoco.mjtJoint.mjJNT_HINGE, axis=ax)
+            j.stiffness = _dampvec(j, k, "stiffness")
+            j.damping = _dampvec(j, c)
+            joint_names.append(nm)
+        bodies.append(body)
+        prev_s = geo.s_joint[i]
+    body.add_site(name="site_tip", pos=[geo.length - geo.s_joint[-1], 0, 0], size=[0.002, 0, 0],
+                  rgba=[0.2, 1, 0.2, 1])
+
+    inertias = []
+    for b_idx, b in enumerate(bodies):
+        bi = body_inertia(spec, geo, b_idx, fluid_density=rho_w, added_mass=use_added,
+                          added_mass_coefficient=fluid.added_mass_coefficient)
+        inertias.append(bi)
+        seg = spec.segments[geo.segment_of_joint[max(b_idx - 1, 0)]]
+        keep = (seg.torsion, seg.bending == "spatial" or seg.bending_axis == "y",
+                seg.bending == "spatial" or seg.bending_axis == "z")
+        if spec.motor is not None and b_idx == 0:
+            keep = (True, True, True)
+        _set_inertial(b, bi.mass, bi.com, bi.inertia, keep)
+        if rho_w > 0:
+            b.gravcomp = (bi.added_mass + rho_w * bi.volume) / bi.mass
+        x0 = geo.s_body_start[b_idx]
+        for p in geo.body_pieces[b_idx]:
+            seg = spec.segments[p.segment]
+            sec = seg.section
+            half = 0.5 * (p.b - p.a)
+            mid = 0.5 * (p.a + p.b)
+            pos = [mid - x0, 0.0, 0.0]
+            if sec.shape == "circle":
+                u = (mid - geo.segment_start[p.segment]) / seg.length
+                r = float(sec.diameter(u)) / 2
+                _visual(b, mujoco.mjtGeom.mjGEOM_CYLINDER, [r, half], pos=pos, quat=_Y90, ellipsoid=ellipsoid)
+            else:
+                _visual(b, mujoco.mjtGeom.mjGEOM_BOX, [half, sec.width / 2, sec.thickness / 2], pos=pos,
+                        ellipsoid=ellipsoid)
+
+    ms.add_sensor(name="base_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                  objname="site_base")
+    ms.add_sensor(name="base_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                  objname="site_base")
+    ms.add_sensor(name="tip_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                  objname="site_tip")
+    if spec.motor is not None:
+        ms.add_sensor(name="motor_torque", type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
+                      objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname="motor")
+    world.add_camera(name="side", pos=[spec.length / 2, -2.5 * spec.length, 0.0],
+                  quat=list(_euler_quat([90, 0, 0])))
+    model = ms.compile()
+    for b_idx, b in enumerate(bodies):
+        buoy.append((b.name, rho_w * inertias[b_idx].volume, np.zeros(3)))
+    return RodModel(spec=spec, geometry=geo, model=model, mjspec=ms, body_names=[b.name for b in bodies],
+                    joint_names=joint_names, inertias=inertias, head_added_mass=head_k, buoyancy=buoy)
+
+
+def _dampvec(joint, value, attr="damping"):
+    """Joint damping/stiffness: MuJoCo 4 stores them as 3-vectors (polynomial coefficients)."""
+    cur = getattr(joint, attr)
+    if np.ndim(cur):
+        out = np.zeros_like(np.asarray(cur, float))
+        out[0] = value
+        return out
+    return float(value)
+
+
+def write_xml(spec_or_path, out: str, overrides=()) -> RodModel:
+    """Build ``spec_or_path`` and write its MJCF to ``out`` atomically."""
+    from .io import atomic_write_text
+
+    rm = build(spec_or_path, overrides)
+    atomic_write_text(out, rm.to_xml())
+    return rm

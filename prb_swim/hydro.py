@@ -1,0 +1,318 @@
+"""Hydrodynamic force laws and the passive-force callback that applies them.
+
+Every law is evaluated at *fluid elements*: Gauss points along each link (``quadrature_points`` per
+link piece) with the quadrature weight (a length, m) folded into the coefficients, plus one element
+at the centre of a rigid head. At an element with velocity ``v`` and angular velocity ``w`` (both in
+the link frame, x along the rod) the force and torque on the body are
+
+    f = -|v| D v - C v          t = -|w| Dr w - Cr w                         (link frame)
+
+- quadratic drag and lift (fluid model "drag"; 001 eqs. 22-23, 000 eq. 5), per unit length:
+  ``D = rho [[ct P/4, 0, 0], [0, cd h_z', -cl h], [0, cl h, cd h_y']]`` where the normal entries are
+  half the width the section presents to that flow (a circle: its radius R, so ``rho cd R`` is
+  ``0.5 rho cd (2R)``), ``P`` is the perimeter (``ct P/4 = 0.5 pi ct R`` for a circle, 000 eq. 5) and
+  ``h`` the larger presented half-width (``R`` for a circle). The lift couples the two normals: the y
+  row is ``cd v_y - cl v_z``, the z row ``cl v_y + cd v_z`` (001 eq. 23).
+- linear viscous drag (fluid model "stokes"), per unit length, ``C = diag(c_t, c_n, c_n)``. Preset
+  "rft" (resistive-force theory, slender body of length L and radius a): ``c_n = 4 pi mu / (ln(2L/a) +
+  0.5)``, ``c_t = 2 pi mu / (ln(2L/a) - 0.5)``; "custom": the spec's ``cn`` and ``ct_linear``; "sphere"
+  (seed 002 eq. 3): each link is a sphere of the local radius, ``6 pi mu R`` per link, isotropic.
+- heads: quadratic ``D = 0.5 rho diag(cd_x A_x, cd_y A_y, cd_z A_z)`` on the frontal areas and
+  rotational ``Dr = 0.5 rho cr diag(A_su R^3, A_la R^3, A_la R^3)`` (001 eq. 24, the canister block);
+  under "stokes" a sphere of the volume-equivalent radius r: ``6 pi mu r`` and ``8 pi mu r^3``.
+
+Added mass and buoyancy are not forces here: they are folded into the inertia and gravity
+compensation at build time (see :mod:`prb_swim.build`). The one exception is the righting couple of
+a head whose centre of mass is off its centre of buoyancy, applied here.
+
+The kernel is compiled with numba; :func:`forces_numpy` is a vectorised NumPy twin used as the
+fallback and as the cross-check. Both return the generalised force and the per-body wrench.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from .build import RodModel
+from .geometry import gauss
+
+try:  # numba is a declared dependency; the NumPy twin keeps the package importable without it.
+    import numba
+except ImportError:  # pragma: no cover
+    numba = None
+
+
+@dataclass
+class FluidElements:
+    """Fluid elements of a model. ne elements; shapes in brackets.
+
+    body (ne,) body ids; pos (ne, 3) element position in the body frame [m];
+    quad (ne, 3, 3) quadratic drag matrix [kg/m] (force = -|v| quad @ v [N], v in the body frame);
+    lin (ne, 3) linear coefficients [N s/m]; rquad (ne, 3) rotational quadratic [N m s^2];
+    rlin (ne, 3) rotational linear [N m s]; couple_body, couple_arm (nc, 3), couple_mass (nc,):
+    buoyant lift rho V [kg] acting at ``couple_arm`` from the body's com.
+    """
+
+    body: np.ndarray
+    pos: np.ndarray
+    quad: np.ndarray
+    lin: np.ndarray
+    rquad: np.ndarray
+    rlin: np.ndarray
+    couple_body: np.ndarray
+    couple_arm: np.ndarray
+    couple_mass: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.body)
+
+
+def _rft(mu: float, length: float, a: float) -> tuple[float, float]:
+    """Resistive-force coefficients (c_t, c_n) [N s/m^2] of a slender rod (length L, radius a)."""
+    lg = math.log(2.0 * length / a)
+    if lg <= 0.5:
+        lg = 0.5 + 1e-3  # stubby bodies: RFT is outside its range; keep the coefficients finite
+    return 2 * math.pi * mu / (lg - 0.5), 4 * math.pi * mu / (lg + 0.5)
+
+
+def section_drag_matrix(shape: str, width: float, thickness: float, radius: float, rho: float,
+                        cd: float, cl: float, ct: float) -> np.ndarray:
+    """Per-unit-length quadratic drag matrix D (3, 3) [kg/m^2] of one section (see module doc)."""
+    if shape == "circle":
+        hy = hz = h = radius
+        half_perimeter = math.pi * radius
+    else:
+        hy, hz = thickness / 2, width / 2       # presented to flow along y (edge-on) and z (broadside)
+        h = max(hy, hz)
+        half_perimeter = width + thickness
+    return rho * np.array([[0.5 * ct * half_perimeter, 0.0, 0.0],
+                           [0.0, cd * hy, -cl * h],
+                           [0.0, cl * h, cd * hz]])
+
+
+def elements(rm: RodModel) -> FluidElements:
+    """Build the fluid elements of ``rm`` for its spec's fluid model ("drag" or "stokes")."""
+    spec, geo, m = rm.spec, rm.geometry, rm.model
+    fl = spec.fluid
+    rho, mu = fl.density, fl.viscosity
+    body, pos, quad, lin, rquad, rlin = [], [], [], [], [], []
+    nominal = {k: s.length / s.links for k, s in enumerate(spec.segments)}
+    for idx, bname in enumerate(rm.body_names):
+        bid = rm.body_id(bname)
+        x0 = geo.s_body_start[idx]
+        for p in geo.body_pieces[idx]:
+            seg = spec.segments[p.segment]
+            sec = seg.section
+            if fl.model == "stokes" and fl.preset == "sphere":
+                mid = 0.5 * (p.a + p.b)
+                u = (mid - geo.segment_start[p.segment]) / seg.length
+                r = float(sec.diameter(u)) / 2 if sec.shape == "circle" else sec.width / 2
+                c = 6 * math.pi * mu * r * (p.b - p.a) / nominal[p.segment]
+                body.append(bid), pos.append([mid - x0, 0, 0]), quad.append(np.zeros((3, 3)))
+                lin.append([c, c, c]), rquad.append(np.zeros(3)), rlin.append(np.zeros(3))
+                continue
+            xs, ws = gauss(p.a, p.b, fl.quadrature_points)
+            for x, w in zip(xs, ws):
+                u = (x - geo.segment_start[p.segment]) / seg.length
+                r = float(sec.diameter(u)) / 2 if sec.shape == "circle" else 0.0
+                body.append(bid)
+                pos.append([x - x0, 0.0, 0.0])
+                rquad.append(np.zeros(3))
+                rlin.append(np.zeros(3))
+                if fl.model == "drag":
+                    quad.append(w * section_drag_matrix(sec.shape, sec.width, sec.thickness, r, rho,
+                                                        fl.cd, fl.cl, fl.ct))
+                    lin.append(np.zeros(3))
+                else:
+                    if fl.preset == "custom":
+                        ct_l, cn_l = fl.ct_linear, fl.cn_linear
+                    else:
+                        a = r if sec.shape == "circle" else sec.width / 4  # a strip's equivalent radius
+                        ct_l, cn_l = _rft(mu, spec.length, a)
+                    quad.append(np.zeros((3, 3)))
+                    lin.append([w * ct_l, w * cn_l, w * cn_l])
+    head = spec.head
+    if head is not None:
+        bid = rm.body_id("head")
+        a, b, c = head.semi_axes
+        body.append(bid)
+        pos.append([0.0, 0.0, 0.0])
+        if fl.model == "drag":
+            ax, ay, az = head.frontal_areas
+            quad.append(0.5 * rho * np.diag([head.cd[0] * ax, head.cd[1] * ay, head.cd[2] * az]))
+            lin.append(np.zeros(3))
+            r, L = 0.5 * (b + c), 2 * a
+            a_su, a_la = 2 * math.pi * r * r + 2 * math.pi * r * L, 2 * r * L
+            rquad.append(0.5 * rho * head.cr * np.array([a_su, a_la, a_la]) * r ** 3)
+            rlin.append(np.zeros(3))
+        else:
+            req = (a * b * c) ** (1 / 3)
+            quad.append(np.zeros((3, 3)))
+            lin.append([6 * math.pi * mu * req] * 3)
+            rquad.append(np.zeros(3))
+            rlin.append([8 * math.pi * mu * req ** 3] * 3)
+    cb, ca, cm = [], [], []
+    for name, mass, arm in rm.buoyancy:
+        if mass > 0 and np.any(arm != 0):
+            cb.append(rm.body_id(name)), ca.append(arm), cm.append(mass)
+    return FluidElements(body=np.array(body, np.int64), pos=np.array(pos, float).reshape(-1, 3),
+                         quad=np.array(quad, float).reshape(-1, 3, 3), lin=np.array(lin, float).reshape(-1, 3),
+                         rquad=np.array(rquad, float).reshape(-1, 3), rlin=np.array(rlin, float).reshape(-1, 3),
+                         couple_body=np.array(cb, np.int64), couple_arm=np.array(ca, float).reshape(-1, 3),
+                         couple_mass=np.array(cm, float))
+
+
+# --------------------------------------------------------------------------------------------------
+# Kernels. Inputs are MjData/MjModel arrays; outputs: qfrc (nv,) is *added to*, wrench (nbody, 6) is
+# overwritten with each body's own fluid wrench [torque about the tree's com (world), force (world)].
+
+def _kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dofnum, gravity,
+               e_body, e_pos, e_quad, e_lin, e_rquad, e_rlin, c_body, c_arm, c_mass, qfrc, wrench, work):
+    nb = xpos.shape[0]
+    for b in range(nb):
+        for k in range(6):
+            wrench[b, k] = 0.0
+    for e in range(e_body.shape[0]):
+        b = e_body[e]
+        r = rootid[b]
+        R = xmat[b]
+        px, py, pz = e_pos[e, 0], e_pos[e, 1], e_pos[e, 2]
+        dx = xpos[b, 0] + R[0] * px + R[1] * py + R[2] * pz - subtree_com[r, 0]
+        dy = xpos[b, 1] + R[3] * px + R[4] * py + R[5] * pz - subtree_com[r, 1]
+        dz = xpos[b, 2] + R[6] * px + R[7] * py + R[8] * pz - subtree_com[r, 2]
+        wx, wy, wz = cvel[b, 0], cvel[b, 1], cvel[b, 2]
+        vx = cvel[b, 3] + wy * dz - wz * dy
+        vy = cvel[b, 4] + wz * dx - wx * dz
+        vz = cvel[b, 5] + wx * dy - wy * dx
+        # to the body frame: v_l = R^T v
+        lv0 = R[0] * vx + R[3] * vy + R[6] * vz
+        lv1 = R[1] * vx + R[4] * vy + R[7] * vz
+        lv2 = R[2] * vx + R[5] * vy + R[8] * vz
+        lw0 = R[0] * wx + R[3] * wy + R[6] * wz
+        lw1 = R[1] * wx + R[4] * wy + R[7] * wz
+        lw2 = R[2] * wx + R[5] * wy + R[8] * wz
+        sp = math.sqrt(lv0 * lv0 + lv1 * lv1 + lv2 * lv2)
+        sw = math.sqrt(lw0 * lw0 + lw1 * lw1 + lw2 * lw2)
+        Q = e_quad[e]
+        f0 = -sp * (Q[0, 0] * lv0 + Q[0, 1] * lv1 + Q[0, 2] * lv2) - e_lin[e, 0] * lv0
+        f1 = -sp * (Q[1, 0] * lv0 + Q[1, 1] * lv1 + Q[1, 2] * lv2) - e_lin[e, 1] * lv1
+        f2 = -sp * (Q[2, 0] * lv0 + Q[2, 1] * lv1 + Q[2, 2] * lv2) - e_lin[e, 2] * lv2
+        t0 = -sw * e_rquad[e, 0] * lw0 - e_rlin[e, 0] * lw0
+        t1 = -sw * e_rquad[e, 1] * lw1 - e_rlin[e, 1] * lw1
+        t2 = -sw * e_rquad[e, 2] * lw2 - e_rlin[e, 2] * lw2
+        fx = R[0] * f0 + R[1] * f1 + R[2] * f2
+        fy = R[3] * f0 + R[4] * f1 + R[5] * f2
+        fz = R[6] * f0 + R[7] * f1 + R[8] * f2
+        tx = R[0] * t0 + R[1] * t1 + R[2] * t2
+        ty = R[3] * t0 + R[4] * t1 + R[5] * t2
+        tz = R[6] * t0 + R[7] * t1 + R[8] * t2
+        wrench[b, 0] += dy * fz - dz * fy + tx
+        wrench[b, 1] += dz * fx - dx * fz + ty
+        wrench[b, 2] += dx * fy - dy * fx + tz
+        wrench[b, 3] += fx
+        wrench[b, 4] += fy
+        wrench[b, 5] += fz
+    for c in range(c_body.shape[0]):
+        b = c_body[c]
+        R = xmat[b]
+        ax = R[0] * c_arm[c, 0] + R[1] * c_arm[c, 1] + R[2] * c_arm[c, 2]
+        ay = R[3] * c_arm[c, 0] + R[4] * c_arm[c, 1] + R[5] * c_arm[c, 2]
+        az = R[6] * c_arm[c, 0] + R[7] * c_arm[c, 1] + R[8] * c_arm[c, 2]
+        bx, by, bz = -c_mass[c] * gravity[0], -c_mass[c] * gravity[1], -c_mass[c] * gravity[2]
+        wrench[b, 0] += ay * bz - az * by
+        wrench[b, 1] += az * bx - ax * bz
+        wrench[b, 2] += ax * by - ay * bx
+    for b in range(nb):
+        for k in range(6):
+            work[b, k] = wrench[b, k]
+    for b in range(nb - 1, 0, -1):
+        for j in range(dofadr[b], dofadr[b] + dofnum[b]):
+            s = 0.0
+            for k in range(6):
+                s += work[b, k] * cdof[j, k]
+            qfrc[j] += s
+        pb = parentid[b]
+        if pb > 0:
+            for k in range(6):
+                work[pb, k] += work[b, k]
+
+
+if numba is not None:
+    _kernel = numba.njit(cache=True, fastmath=False)(_kernel_py)
+else:  # pragma: no cover
+    _kernel = _kernel_py
+
+
+class FluidForces:
+    """The compiled force path for one model: call :meth:`apply` with an ``MjData``.
+
+    ``apply(d, qfrc)`` adds the fluid generalised force to ``qfrc`` (default ``d.qfrc_passive``) and
+    keeps each body's own fluid wrench in :attr:`wrench` (nbody, 6): torque about its tree's centre
+    of mass, then force, both world frame [N m, N].
+    """
+
+    def __init__(self, rm: RodModel, fe: FluidElements | None = None):
+        self.rm = rm
+        m = rm.model
+        self.model = m
+        self.fe = fe if fe is not None else elements(rm)
+        self.wrench = np.zeros((m.nbody, 6))
+        self._work = np.zeros((m.nbody, 6))
+        self._rootid = np.ascontiguousarray(m.body_rootid, np.int64)
+        self._parentid = np.ascontiguousarray(m.body_parentid, np.int64)
+        self._dofadr = np.ascontiguousarray(np.maximum(m.body_dofadr, 0), np.int64)
+        self._dofnum = np.ascontiguousarray(m.body_dofnum, np.int64)
+
+    def apply(self, d: mujoco.MjData, qfrc: np.ndarray | None = None, kernel=None) -> None:
+        fe, m = self.fe, self.model
+        (kernel or _kernel)(d.xpos, d.xmat, d.cvel, d.subtree_com, d.cdof, self._rootid, self._parentid,
+                            self._dofadr, self._dofnum, m.opt.gravity, fe.body, fe.pos, fe.quad, fe.lin,
+                            fe.rquad, fe.rlin, fe.couple_body, fe.couple_arm, fe.couple_mass,
+                            d.qfrc_passive if qfrc is None else qfrc, self.wrench, self._work)
+
+    def generalized(self, d: mujoco.MjData, kernel=None) -> np.ndarray:
+        """The fluid generalised force (nv,) at ``d``'s current state (``d`` must be forwarded)."""
+        q = np.zeros(self.model.nv)
+        self.apply(d, q, kernel)
+        return q
+
+    def callback(self, previous=None):
+        """An ``mjcb_passive`` function for this model; other models are passed on to ``previous``."""
+        model = self.model
+
+        def cb(m, d):
+            if m is model:
+                self.apply(d)
+            elif previous is not None:
+                previous(m, d)
+
+        return cb
+
+
+@contextlib.contextmanager
+def installed(forces: FluidForces | None):
+    """Install ``forces``' passive callback for the duration of a ``with`` block, then restore.
+
+    The previous callback is restored even when the block raises. ``None`` installs nothing.
+    """
+    if forces is None:
+        yield
+        return
+    previous = mujoco.get_mjcb_passive()
+    mujoco.set_mjcb_passive(forces.callback(previous))
+    try:
+        yield
+    finally:
+        mujoco.set_mjcb_passive(previous)
+
+
+def forces_for(rm: RodModel) -> FluidForces | None:
+    """The callback force path of ``rm`` (None when its fluid model needs no callback)."""
+    if not rm.spec.fluid.has_callback:
+        return None
+    return FluidForces(rm)
