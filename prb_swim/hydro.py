@@ -267,13 +267,29 @@ class FluidForces:
         self._parentid = np.ascontiguousarray(m.body_parentid, np.int64)
         self._dofadr = np.ascontiguousarray(np.maximum(m.body_dofadr, 0), np.int64)
         self._dofnum = np.ascontiguousarray(m.body_dofnum, np.int64)
+        self._gravity = np.array(m.opt.gravity, float)
+        self._bound_data = None
+        self._bound_args = None
+
+    def _bind(self, d: mujoco.MjData, qfrc):
+        """Kernel arguments for ``d``. MjData arrays are fixed buffers, so the views are cached per
+        MjData (binding them costs more than the kernel itself)."""
+        fe, m = self.fe, self.model
+        return (d.xpos, d.xmat, d.cvel, d.subtree_com, d.cdof, self._rootid, self._parentid,
+                self._dofadr, self._dofnum, self._gravity, fe.body, fe.pos, fe.quad, fe.lin,
+                fe.rquad, fe.rlin, fe.couple_body, fe.couple_arm, fe.couple_mass,
+                d.qfrc_passive if qfrc is None else qfrc, self.wrench, self._work)
 
     def apply(self, d: mujoco.MjData, qfrc: np.ndarray | None = None, kernel=None) -> None:
-        fe, m = self.fe, self.model
-        (kernel or _kernel)(d.xpos, d.xmat, d.cvel, d.subtree_com, d.cdof, self._rootid, self._parentid,
-                            self._dofadr, self._dofnum, m.opt.gravity, fe.body, fe.pos, fe.quad, fe.lin,
-                            fe.rquad, fe.rlin, fe.couple_body, fe.couple_arm, fe.couple_mass,
-                            d.qfrc_passive if qfrc is None else qfrc, self.wrench, self._work)
+        if qfrc is None and kernel is None:
+            if d is not self._bound_data:
+                self._gravity = np.array(self.model.opt.gravity, float)
+                self._bound_args = self._bind(d, None)
+                self._bound_data = d
+            _kernel(*self._bound_args)
+            return
+        self._gravity = np.array(self.model.opt.gravity, float)
+        (kernel or _kernel)(*self._bind(d, qfrc))
 
     def generalized(self, d: mujoco.MjData, kernel=None) -> np.ndarray:
         """The fluid generalised force (nv,) at ``d``'s current state (``d`` must be forwarded)."""
