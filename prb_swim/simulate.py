@@ -121,8 +121,18 @@ def read_csv(path: str) -> dict:
     return {h: arr[:, i] for i, h in enumerate(head)}
 
 
-def _hint(dt: float) -> str:
-    return f"try a smaller timestep, e.g. --timestep {dt / 4:.3g} (the stable step shrinks as 1/links^2)"
+def _hint(dt: float, model=None) -> str:
+    msg = f"try a smaller timestep, e.g. --timestep {dt / 4:.3g}"
+    if model is not None:
+        try:
+            from .stability import stable_timestep
+
+            lim = stable_timestep(model, 1.0)
+            if math.isfinite(lim):
+                msg += f" (the stiffest undamped mode needs dt < {lim:.3g} s; it shrinks as 1/links^2)"
+        except Exception:  # the hint must never mask the divergence itself
+            pass
+    return msg
 
 
 class _Probe:
@@ -271,7 +281,7 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         if bad is None and np.max(np.abs(d.qvel), initial=0.0) > _MAX_SPEED:
             bad = f"speed above {_MAX_SPEED:g} (energy blow-up)"
         if bad is not None:
-            raise SimulationDiverged(step * dt, bad, _hint(dt))
+            raise SimulationDiverged(step * dt, bad, _hint(dt, m))
 
     with hydro.installed(forces):
         mujoco.mj_forward(m, d)
@@ -289,7 +299,7 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
             mujoco.mj_step(m, d)
             if d.time < t_before:  # MuJoCo reset the state after a failure
                 check(step)
-                raise SimulationDiverged(t_before, "MuJoCo reset the simulation", _hint(dt))
+                raise SimulationDiverged(t_before, "MuJoCo reset the simulation", _hint(dt, m))
             if (step + 1) % every == 0:
                 # mj_step leaves kinematics, sensors and our wrench at the pre-step state:
                 # record that consistent snapshot with the state's own time.
