@@ -100,17 +100,18 @@ def physical_inertia(inertia, keep=(True, True, True)) -> np.ndarray:
     violating axis that is itself free, lowered) just enough.
     """
     i = np.maximum(np.asarray(inertia, float), _TINY_INERTIA).copy()
+    margin = 1e-4  # relative: survives MJCF's 6-digit numbers (a thin lamina sits exactly on A + B = C)
     for _ in range(3):
         for c in range(3):
             a, b = [k for k in range(3) if k != c]
-            deficit = i[c] - i[a] - i[b]
+            deficit = i[c] - (i[a] + i[b]) * (1 - margin)
             if deficit <= 0:
                 continue
             if not keep[c] and keep[a] and keep[b]:
-                i[c] = i[a] + i[b]
+                i[c] = (i[a] + i[b]) * (1 - margin)
             else:
                 free = [k for k in (a, b) if not keep[k]] or [min((a, b), key=lambda k: i[k])]
-                i[free[0]] += deficit * (1 + 1e-9)
+                i[free[0]] += deficit / (1 - margin) * (1 + margin)
     return i
 
 
