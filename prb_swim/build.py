@@ -212,8 +212,8 @@ def build(spec_or_path, overrides=()) -> RodModel:
     if mount.type == "arm":
         arm = world.add_body(name="arm", pos=top_pos, quat=top_quat)
         j = arm.add_joint(name="arm", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
-        j.damping = np.array([mount.damping, 0, 0]) if np.ndim(j.damping) else mount.damping
-        j.frictionloss = mount.frictionloss
+        j.damping = _dampvec(j, mount.damping)
+        _friction(j, mount.frictionloss, spec.simulation.timestep)
         inertia = max(mount.inertia, _TINY_INERTIA)
         _set_inertial(arm, _TINY_MASS, [0, 0, 0], [inertia, inertia, inertia])
         _visual(arm, mujoco.mjtGeom.mjGEOM_CAPSULE, [0.002, mount.radius / 2], pos=[mount.radius / 2, 0, 0],
@@ -232,12 +232,12 @@ def build(spec_or_path, overrides=()) -> RodModel:
             j = carrier.add_joint(name="slide", type=mujoco.mjtJoint.mjJNT_SLIDE,
                                   axis=list(np.asarray(mount.axis) / np.linalg.norm(mount.axis)))
             j.damping = _dampvec(j, mount.damping)
-            j.frictionloss = mount.frictionloss
+            _friction(j, mount.frictionloss, spec.simulation.timestep)
         elif mount.type == "gantry":
             for nm, ax in (("slide_x", [1, 0, 0]), ("slide_y", [0, 1, 0])):
                 j = carrier.add_joint(name=nm, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax)
                 j.damping = _dampvec(j, mount.damping)
-                j.frictionloss = mount.frictionloss
+                _friction(j, mount.frictionloss, spec.simulation.timestep)
         elif mount.type == "free":
             carrier.add_freejoint(name="root")
         if head is not None:
@@ -356,6 +356,22 @@ def build(spec_or_path, overrides=()) -> RodModel:
         buoy.append((b.name, rho_w * inertias[b_idx].volume, np.zeros(3)))
     return RodModel(spec=spec, geometry=geo, model=model, mjspec=ms, body_names=[b.name for b in bodies],
                     joint_names=joint_names, inertias=inertias, head_added_mass=head_k, buoyancy=buoy)
+
+
+def friction_solref(timestep: float) -> list:
+    """Dry-friction constraint time constant: 2 dt, the stiffest MuJoCo resolves stably.
+
+    MuJoCo's frictionloss is a soft constraint; with its default 0.02 s time constant a gantry pushed
+    at half its friction force creeps (4e-5 m in 0.2 s in tests/test_mounts_metrics.py), at 2 dt
+    about 100x less.
+    """
+    return [2.0 * timestep, 1.0]
+
+
+def _friction(joint, value, timestep):
+    joint.frictionloss = value
+    if value > 0:
+        joint.solref_friction = friction_solref(timestep)
 
 
 def _dampvec(joint, value, attr="damping"):

@@ -213,6 +213,10 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     if timestep is not None and timestep != m.opt.timestep:
         m = copy.deepcopy(m)
         m.opt.timestep = timestep
+        from .build import friction_solref
+
+        for dof in np.flatnonzero(m.dof_frictionloss > 0):
+            m.dof_solref[dof] = friction_solref(timestep)
         rm = RodModel(**{**rm.__dict__, "model": m})
     dt = m.opt.timestep
     duration = spec.simulation.duration if duration is None else duration
