@@ -6,6 +6,7 @@ none), drives the motor from the spec's waveform, checks every step for divergen
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import csv
 import math
@@ -274,11 +275,15 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         out["qpos"][i] = d.qpos
         out["qvel"][i] = d.qvel
 
+    messages = []
+
     def check(step):
         bad = None
         for w, n0 in zip(warn_idx, warn0):
             if d.warning[w].number > n0:
                 bad = mujoco.mjtWarning(w).name
+                if messages:
+                    bad += ": " + messages[-1].split(". The simulation")[0].strip()
                 break
         if bad is None and not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             bad = "NaN in the state"
@@ -287,7 +292,7 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         if bad is not None:
             raise SimulationDiverged(step * dt, bad, _hint(dt, m))
 
-    with hydro.installed(forces):
+    with hydro.installed(forces), _warnings_to(messages.append):
         mujoco.mj_forward(m, d)
         check(0)
         record(0)
@@ -318,6 +323,17 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
                       motor_angle=out["ma"][:k], motor_speed=out["ms"][:k], motor_torque=out["mt"][:k],
                       motor_power=out["mp"][:k], qpos=out["qpos"][:k], qvel=out["qvel"][:k], timestep=dt,
                       meta={"spec": spec.name, "links": spec.n_links, "fluid": spec.fluid.model})
+
+
+@contextlib.contextmanager
+def _warnings_to(sink):
+    """Route MuJoCo's warning text to ``sink`` (instead of stderr) while a run is stepping."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(sink)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 def _record_pre(d, m, record, k):
