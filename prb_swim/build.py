@@ -77,11 +77,17 @@ class RodModel:
 
 
 def _quat_yz(ay: float, az: float) -> np.ndarray:
-    """Quaternion of a rotation about y by ``ay`` followed by one about the new z by ``az`` [rad]."""
-    qy = np.array([math.cos(ay / 2), 0.0, math.sin(ay / 2), 0.0])
-    qz = np.array([math.cos(az / 2), 0.0, 0.0, math.sin(az / 2)])
+    """Quaternion of the rest rotation ``exp([0, ay, az])``: a turn by hypot(ay, az) about (0, ay, az) [rad].
+
+    This is the exact rotation of one element of a rod with constant curvature vector (0, k_y, k_z)
+    (a circle). Composing a turn about y with one about the new z instead adds a spurious twist
+    ay * az / 2 per joint, so a doubly curved rest shape became a helix converging only as 1/N.
+    """
+    ang = math.hypot(ay, az)
+    if ang == 0.0:
+        return np.array([1.0, 0.0, 0.0, 0.0])
     out = np.zeros(4)
-    mujoco.mju_mulQuat(out, qy, qz)
+    mujoco.mju_axisAngle2Quat(out, np.array([0.0, ay / ang, az / ang]), ang)
     return out
 
 
