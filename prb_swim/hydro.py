@@ -25,13 +25,23 @@ Added mass and buoyancy are not forces here: they are folded into the inertia an
 compensation at build time (see :mod:`prb_swim.build`). The one exception is the righting couple of
 a head whose centre of mass is off its centre of buoyancy, applied here.
 
-The kernel is compiled with numba; :func:`forces_numpy` is a vectorised NumPy twin used as the
-fallback and as the cross-check. Both return the generalised force and the per-body wrench.
+The kernel is compiled with numba; :func:`_kernel_py` is its pure-Python source and twin, used as
+the fallback without numba and as the cross-check (the compiled kernel reproduces it bit for bit).
+Both add the generalised force to ``qfrc`` and write the per-body wrench.
+
+Per-step cost: the passive callback's fixed overhead (entering Python, then numba's dispatcher
+type-checking and unboxing the kernel's 22 array arguments, ~2 us) exceeded the kernel itself
+(~1.5 us for a 20-link chain). The hot path therefore calls :func:`_kernel_packed`, which takes a
+single int64 array holding the array sizes and the data addresses of the 22 arrays bound for one
+``MjData``, rebuilds the arrays in compiled code and calls the same compiled kernel (one argument to
+unbox, ~0.45 us). The first call on a newly bound ``MjData`` still goes through the dispatcher; the
+packed argument is built on the second. See ``scripts/bench.py``.
 """
 from __future__ import annotations
 
 import contextlib
 import math
+import operator
 from dataclasses import dataclass
 
 import mujoco
@@ -151,7 +161,7 @@ def elements(rm: RodModel) -> FluidElements:
             rquad.append(0.5 * rho * head.cr * np.array([a_su, a_la, a_la]) * r ** 3)
             rlin.append(np.zeros(3))
         else:
-            req = (a * b * c) ** (1 / 3)
+            req = (3 * head.volume / (4 * math.pi)) ** (1 / 3)  # volume-equivalent sphere (any shape)
             quad.append(np.zeros((3, 3)))
             lin.append([6 * math.pi * mu * req] * 3)
             rquad.append(np.zeros(3))
@@ -242,10 +252,81 @@ def _kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, do
                 work[pb, k] += work[b, k]
 
 
+# The packed argument of _kernel_packed (int64): p[0:4] = nbody, nv, elements, couples; p[4:11] = data
+# addresses of the per-MjData arguments (xpos, xmat, cvel, subtree_com, cdof, gravity, qfrc); p[11:26]
+# = those of the model-constant ones (rootid, parentid, dofadr, dofnum, e_body, e_pos, e_quad, e_lin,
+# e_rquad, e_rlin, c_body, c_arm, c_mass, wrench, work). Indices below are positions in _kernel_py's
+# argument list; every array is C-contiguous with the dtype _PACK_DTYPES gives it.
+_PACK_SIZES = 4
+_PACK_DYNAMIC = (0, 1, 2, 3, 4, 9, 19)
+_PACK_STATIC = (5, 6, 7, 8, 10, 11, 12, 13, 14, 15, 16, 17, 18, 20, 21)
+_PACK_DTYPES = (np.float64,) * 5 + (np.int64,) * 4 + (np.float64,) + (np.int64,) + (np.float64,) * 5 + \
+    (np.int64,) + (np.float64,) * 5
+
+
+def _packable(a, dtype, shape) -> bool:
+    return isinstance(a, np.ndarray) and a.dtype == dtype and a.flags.c_contiguous and a.shape == shape
+
+
 if numba is not None:
+    from numba.core import cgutils, types
+    from numba.extending import intrinsic
+
     _kernel = numba.njit(cache=True, fastmath=False)(_kernel_py)
+
+    @intrinsic
+    def _address_as_pointer(typingctx, addr):
+        """int64 data address -> void* (for numba.carray)."""
+        if not isinstance(addr, types.Integer):
+            return None
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+        return types.voidptr(addr), codegen
+
+    @numba.njit(cache=True)
+    def _packed_arguments(nb, nv, ne, nc, static_addresses, xpos, xmat, cvel, subtree_com, cdof,
+                          gravity, qfrc):
+        """The packed argument (layout above) from the per-MjData arrays and the constant addresses
+        (compiled: ndarray.ctypes.data costs ~3 us an array in Python)."""
+        p = np.empty(_PACK_SIZES + 22, np.int64)
+        p[0], p[1], p[2], p[3] = nb, nv, ne, nc
+        p[4], p[5], p[6], p[7] = xpos.ctypes.data, xmat.ctypes.data, cvel.ctypes.data, subtree_com.ctypes.data
+        p[8], p[9], p[10] = cdof.ctypes.data, gravity.ctypes.data, qfrc.ctypes.data
+        p[11:] = static_addresses
+        return p
+
+    @numba.njit(cache=True, fastmath=False)
+    def _kernel_packed(p):
+        """Call :func:`_kernel` on the arrays described by ``p`` (layout above)."""
+        nb, nv, ne, nc = p[0], p[1], p[2], p[3]
+        f8, i8 = np.float64, np.int64
+        _kernel(numba.carray(_address_as_pointer(p[4]), (nb, 3), f8),       # xpos
+                numba.carray(_address_as_pointer(p[5]), (nb, 9), f8),       # xmat
+                numba.carray(_address_as_pointer(p[6]), (nb, 6), f8),       # cvel
+                numba.carray(_address_as_pointer(p[7]), (nb, 3), f8),       # subtree_com
+                numba.carray(_address_as_pointer(p[8]), (nv, 6), f8),       # cdof
+                numba.carray(_address_as_pointer(p[11]), (nb,), i8),        # rootid
+                numba.carray(_address_as_pointer(p[12]), (nb,), i8),        # parentid
+                numba.carray(_address_as_pointer(p[13]), (nb,), i8),        # dofadr
+                numba.carray(_address_as_pointer(p[14]), (nb,), i8),        # dofnum
+                numba.carray(_address_as_pointer(p[9]), (3,), f8),          # gravity
+                numba.carray(_address_as_pointer(p[15]), (ne,), i8),        # e_body
+                numba.carray(_address_as_pointer(p[16]), (ne, 3), f8),      # e_pos
+                numba.carray(_address_as_pointer(p[17]), (ne, 3, 3), f8),   # e_quad
+                numba.carray(_address_as_pointer(p[18]), (ne, 3), f8),      # e_lin
+                numba.carray(_address_as_pointer(p[19]), (ne, 3), f8),      # e_rquad
+                numba.carray(_address_as_pointer(p[20]), (ne, 3), f8),      # e_rlin
+                numba.carray(_address_as_pointer(p[21]), (nc,), i8),        # c_body
+                numba.carray(_address_as_pointer(p[22]), (nc, 3), f8),      # c_arm
+                numba.carray(_address_as_pointer(p[23]), (nc,), f8),        # c_mass
+                numba.carray(_address_as_pointer(p[10]), (nv,), f8),        # qfrc
+                numba.carray(_address_as_pointer(p[24]), (nb, 6), f8),      # wrench
+                numba.carray(_address_as_pointer(p[25]), (nb, 6), f8))      # work
 else:  # pragma: no cover
     _kernel = _kernel_py
+    _kernel_packed = None
 
 
 class FluidForces:
@@ -270,6 +351,9 @@ class FluidForces:
         self._gravity = np.array(m.opt.gravity, float)
         self._bound_data = None
         self._bound_args = None
+        self._packed = None
+        self._pack_tried = False
+        self._static = None
 
     def _bind(self, d: mujoco.MjData, qfrc):
         """Kernel arguments for ``d``. MjData arrays are fixed buffers, so the views are cached per
@@ -280,13 +364,55 @@ class FluidForces:
                 fe.rquad, fe.rlin, fe.couple_body, fe.couple_arm, fe.couple_mass,
                 d.qfrc_passive if qfrc is None else qfrc, self.wrench, self._work)
 
+    def _pack(self, d, args) -> np.ndarray | None:
+        """The packed argument of :func:`_kernel_packed` for ``args`` bound to ``d`` (or None).
+
+        It holds raw data addresses, valid while the arrays are alive: the ``MjData`` is kept in
+        ``_bound_data``, the other arrays in ``_bound_args`` and ``_static``. The MjData arrays
+        are C-contiguous float64 by construction (only their model's sizes are checked); the
+        model-constant arrays are checked (dtype, contiguity, shape) and addressed once, and again
+        only if one of them is replaced. Anything unusual, or a missing numba, returns None and
+        the caller uses the dispatcher path.
+        """
+        if _kernel_packed is None or not isinstance(d, mujoco.MjData):
+            return None
+        nb, nv = self.model.nbody, self.model.nv
+        if args[0].shape[0] != nb or args[4].shape[0] != nv or args[19].shape[0] != nv:
+            return None
+        ne, nc = len(args[10]), len(args[16])
+        static = tuple(args[i] for i in _PACK_STATIC)
+        cached = self._static
+        if cached is None or not all(map(operator.is_, static, cached[0])):
+            shapes = ((nb,), (nb,), (nb,), (nb,), (ne,), (ne, 3), (ne, 3, 3), (ne, 3), (ne, 3), (ne, 3),
+                      (nc,), (nc, 3), (nc,), (nb, 6), (nb, 6))
+            addr = None
+            if all(_packable(a, _PACK_DTYPES[i], sh) for a, i, sh in zip(static, _PACK_STATIC, shapes)):
+                addr = np.array([a.ctypes.data for a in static], np.int64)
+            self._static = cached = (static, addr)
+        if cached[1] is None or not _packable(args[9], np.float64, (3,)):
+            return None
+        return _packed_arguments(nb, nv, ne, nc, cached[1], args[0], args[1], args[2], args[3], args[4],
+                                 args[9], args[19])
+
     def apply(self, d: mujoco.MjData, qfrc: np.ndarray | None = None, kernel=None) -> None:
         if qfrc is None and kernel is None:
             if d is not self._bound_data:
                 self._gravity = np.array(self.model.opt.gravity, float)
                 self._bound_args = self._bind(d, None)
                 self._bound_data = d
-            _kernel(*self._bound_args)
+                self._packed = None
+                self._pack_tried = False
+                # First call on this MjData: the dispatcher. Packing (~10 us) pays off only when the
+                # same MjData comes back, so code alternating between MjData never pays for it.
+                _kernel(*self._bound_args)
+                return
+            if self._packed is None and not self._pack_tried:
+                self._pack_tried = True
+                self._packed = self._pack(d, self._bound_args)
+            if self._packed is not None:
+                _kernel_packed(self._packed)
+            else:
+                _kernel(*self._bound_args)
             return
         self._gravity = np.array(self.model.opt.gravity, float)
         (kernel or _kernel)(*self._bind(d, qfrc))
@@ -300,10 +426,15 @@ class FluidForces:
     def callback(self, previous=None):
         """An ``mjcb_passive`` function for this model; other models are passed on to ``previous``."""
         model = self.model
+        packed_kernel = _kernel_packed
 
         def cb(m, d):
             if m is model:
-                self.apply(d)
+                # Hot path (the MjData bound last time): skip the method call; same as apply(d).
+                if d is self._bound_data and self._packed is not None:
+                    packed_kernel(self._packed)
+                else:
+                    self.apply(d)
             elif previous is not None:
                 previous(m, d)
 

@@ -173,13 +173,10 @@ class _Probe:
         # MuJoCo's sensor balances the subtree without forces applied through qfrc_passive
         # (gravity compensation, our fluid callback); take them out to get the true interaction.
         g = self.m.opt.gravity
-        hf = np.zeros(3)
-        ht = np.zeros(3)
-        for b, gcm in zip(self.subtree, self.gc):
-            if gcm:
-                fb = -gcm * g
-                hf += fb
-                ht += np.cross(d.xipos[b] - ps, fb)
+        fb = -np.outer(self.gc, g)                          # (S, 3) gravcomp force on each body
+        hf = fb.sum(axis=0)
+        r = d.xipos[self.subtree] - ps
+        ht = np.cross(r, fb).sum(axis=0) if self.gc.any() else np.zeros(3)
         if self.forces is not None:
             w = self.forces.wrench
             c = d.subtree_com[self.m.body_rootid[self.base]]
