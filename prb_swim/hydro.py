@@ -40,6 +40,7 @@ packed argument is built on the second. See ``scripts/bench.py``.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import operator
 from dataclasses import dataclass
@@ -63,8 +64,12 @@ class FluidElements:
     body (ne,) body ids; pos (ne, 3) element position in the body frame [m];
     quad (ne, 3, 3) quadratic drag matrix [kg/m] (force = -|v| quad @ v [N], v in the body frame);
     lin (ne, 3) linear coefficients [N s/m]; rquad (ne, 3) rotational quadratic [N m s^2];
-    rlin (ne, 3) rotational linear [N m s]; couple_body, couple_arm (nc, 3), couple_mass (nc,):
-    buoyant lift rho V [kg] acting at ``couple_arm`` from the body's com.
+    rlin (ne, 3) rotational linear [N m s]; couple_body (nc,), couple_arm (nc, 3), couple_mass (nc,):
+    point loads of weight-like forces ``-couple_mass * gravity`` [kg * m/s^2] applied at
+    ``couple_arm``, a point in the body frame [m]. With MuJoCo's gravcomp holding the buoyancy at the
+    com, they are pairs (+rho V at the centre of buoyancy, -rho V at the com): the righting couple of
+    a head whose com is off its centre of buoyancy. When the kernel takes over gravcomp
+    (``elements(rm, take_gravcomp=True)``), they also carry each body's whole compensation.
     """
 
     body: np.ndarray
@@ -105,8 +110,14 @@ def section_drag_matrix(shape: str, width: float, thickness: float, radius: floa
                            [0.0, cl * h, cd * hz]])
 
 
-def elements(rm: RodModel) -> FluidElements:
-    """Build the fluid elements of ``rm`` for its spec's fluid model ("drag" or "stokes")."""
+def elements(rm: RodModel, take_gravcomp: bool = False) -> FluidElements:
+    """Build the fluid elements of ``rm`` for its spec's fluid model ("drag" or "stokes").
+
+    With ``take_gravcomp`` the elements also carry MuJoCo's gravity compensation of every body (its
+    buoyancy and added-mass weight) as point loads at the com, so that a runtime copy of the model
+    with ``body_gravcomp = 0`` behaves identically and skips MuJoCo's slower per-body gravcomp
+    (see :func:`runtime`).
+    """
     spec, geo, m = rm.spec, rm.geometry, rm.model
     fl = spec.fluid
     rho, mu = fl.density, fl.viscosity
@@ -167,9 +178,20 @@ def elements(rm: RodModel) -> FluidElements:
             rquad.append(np.zeros(3))
             rlin.append([8 * math.pi * mu * req ** 3] * 3)
     cb, ca, cm = [], [], []
+    m = rm.model
     for name, mass, arm in rm.buoyancy:
         if mass > 0 and np.any(arm != 0):
-            cb.append(rm.body_id(name)), ca.append(arm), cm.append(mass)
+            bid = rm.body_id(name)
+            com = np.array(m.body_ipos[bid], float)
+            # buoyancy acts at the centre of buoyancy, not at the com where gravcomp puts it
+            cb += [bid, bid]
+            ca += [com + arm, com]
+            cm += [mass, -mass]
+    if take_gravcomp:
+        for bid in np.flatnonzero(m.body_gravcomp > 0):
+            cb.append(int(bid))
+            ca.append(np.array(m.body_ipos[bid], float))
+            cm.append(float(m.body_gravcomp[bid] * m.body_mass[bid]))
     return FluidElements(body=np.array(body, np.int64), pos=np.array(pos, float).reshape(-1, 3),
                          quad=np.array(quad, float).reshape(-1, 3, 3), lin=np.array(lin, float).reshape(-1, 3),
                          rquad=np.array(rquad, float).reshape(-1, 3), rlin=np.array(rlin, float).reshape(-1, 3),
@@ -229,14 +251,19 @@ def _kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, do
         wrench[b, 5] += fz
     for c in range(c_body.shape[0]):
         b = c_body[c]
+        r = rootid[b]
         R = xmat[b]
-        ax = R[0] * c_arm[c, 0] + R[1] * c_arm[c, 1] + R[2] * c_arm[c, 2]
-        ay = R[3] * c_arm[c, 0] + R[4] * c_arm[c, 1] + R[5] * c_arm[c, 2]
-        az = R[6] * c_arm[c, 0] + R[7] * c_arm[c, 1] + R[8] * c_arm[c, 2]
+        px, py, pz = c_arm[c, 0], c_arm[c, 1], c_arm[c, 2]
+        dx = xpos[b, 0] + R[0] * px + R[1] * py + R[2] * pz - subtree_com[r, 0]
+        dy = xpos[b, 1] + R[3] * px + R[4] * py + R[5] * pz - subtree_com[r, 1]
+        dz = xpos[b, 2] + R[6] * px + R[7] * py + R[8] * pz - subtree_com[r, 2]
         bx, by, bz = -c_mass[c] * gravity[0], -c_mass[c] * gravity[1], -c_mass[c] * gravity[2]
-        wrench[b, 0] += ay * bz - az * by
-        wrench[b, 1] += az * bx - ax * bz
-        wrench[b, 2] += ax * by - ay * bx
+        wrench[b, 0] += dy * bz - dz * by
+        wrench[b, 1] += dz * bx - dx * bz
+        wrench[b, 2] += dx * by - dy * bx
+        wrench[b, 3] += bx
+        wrench[b, 4] += by
+        wrench[b, 5] += bz
     for b in range(nb):
         for k in range(6):
             work[b, k] = wrench[b, k]
@@ -337,11 +364,12 @@ class FluidForces:
     of mass, then force, both world frame [N m, N].
     """
 
-    def __init__(self, rm: RodModel, fe: FluidElements | None = None):
+    def __init__(self, rm: RodModel, fe: FluidElements | None = None, take_gravcomp: bool = False):
         self.rm = rm
         m = rm.model
         self.model = m
-        self.fe = fe if fe is not None else elements(rm)
+        self.take_gravcomp = take_gravcomp
+        self.fe = fe if fe is not None else elements(rm, take_gravcomp)
         self.wrench = np.zeros((m.nbody, 6))
         self._work = np.zeros((m.nbody, 6))
         self._rootid = np.ascontiguousarray(m.body_rootid, np.int64)
@@ -463,3 +491,24 @@ def forces_for(rm: RodModel) -> FluidForces | None:
     if not rm.spec.fluid.has_callback:
         return None
     return FluidForces(rm)
+
+
+def runtime(rm: RodModel) -> tuple[RodModel, FluidForces | None]:
+    """The model to step and its force path, with gravity compensation moved into the kernel.
+
+    MuJoCo's gravcomp (buoyancy and the weight of folded-in added mass) costs ~3.5 us a step at 20
+    links; the kernel adds the same loads for ~0.1 us. So callback runs step a copy of the model with
+    ``body_gravcomp = 0`` and a :class:`FluidForces` that carries the compensation (the built model,
+    and its MJCF, keep gravcomp, so they stay right on their own). Models without a callback are
+    returned unchanged.
+    """
+    if not rm.spec.fluid.has_callback:
+        return rm, None
+    if not np.any(rm.model.body_gravcomp > 0):
+        return rm, FluidForces(rm)
+    m = copy.deepcopy(rm.model)
+    ff = FluidForces(rm, take_gravcomp=True)   # reads the loads from the original's gravcomp
+    m.body_gravcomp[:] = 0.0
+    rt = RodModel(**{**rm.__dict__, "model": m})
+    ff.rm, ff.model = rt, m
+    return rt, ff

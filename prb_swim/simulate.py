@@ -159,6 +159,8 @@ class _Probe:
                 sub.append(b)
         self.subtree = np.array(sub)
         self.gc = m.body_gravcomp[self.subtree] * m.body_mass[self.subtree]
+        self.any_gc = bool(np.any(self.gc))
+        self.root = int(m.body_rootid[self.base])
         self.has_motor = rm.spec.motor is not None
         if self.has_motor:
             j = m.joint("motor")
@@ -168,24 +170,24 @@ class _Probe:
         """(force, torque about site_base) the rod exerts on its holder, world frame."""
         R = d.site_xmat[self.site].reshape(3, 3)
         ps = d.site_xpos[self.site]
-        f_int = R @ d.sensordata[self.fadr:self.fadr + 3]
-        t_int = R @ d.sensordata[self.tadr:self.tadr + 3]
+        sd = d.sensordata
+        f_int = R @ sd[self.fadr:self.fadr + 3]
+        t_int = R @ sd[self.tadr:self.tadr + 3]
         # MuJoCo's sensor balances the subtree without forces applied through qfrc_passive
         # (gravity compensation, our fluid callback); take them out to get the true interaction.
-        g = self.m.opt.gravity
-        fb = -np.outer(self.gc, g)                          # (S, 3) gravcomp force on each body
-        hf = fb.sum(axis=0)
-        r = d.xipos[self.subtree] - ps
-        ht = np.cross(r, fb).sum(axis=0) if self.gc.any() else np.zeros(3)
+        hf = np.zeros(3)
+        ht = np.zeros(3)
+        if self.any_gc:
+            fb = -np.outer(self.gc, self.m.opt.gravity)      # (S, 3) gravcomp force on each body
+            hf += fb.sum(axis=0)
+            ht += np.cross(d.xipos[self.subtree] - ps, fb).sum(axis=0)
         if self.forces is not None:
-            w = self.forces.wrench
-            c = d.subtree_com[self.m.body_rootid[self.base]]
-            fs = w[self.subtree, 3:].sum(axis=0)
-            ts = w[self.subtree, :3].sum(axis=0)
-            hf += fs
-            ht += ts + np.cross(c - ps, fs)
+            w = self.forces.wrench[self.subtree].sum(axis=0)
+            c = d.subtree_com[self.root]
+            hf += w[3:]
+            ht += w[:3] + np.cross(c - ps, w[3:])
         # Sensor = force on the rod from its parent + hidden forces; report the reaction on the parent.
-        return -(f_int - hf), -(t_int - ht)
+        return hf - f_int, ht - t_int
 
 
 def simulate(model, duration: float | None = None, *, timestep: float | None = None, overrides=(),
@@ -225,6 +227,8 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     every = max(1, int(round(1.0 / (sample_rate * dt))))
     n_samples = n_steps // every + 1
 
+    rm, forces = hydro.runtime(rm)          # gravcomp moves into our kernel when there is one
+    m = rm.model
     d = mujoco.MjData(m)
     qadr = rm.joint_qpos()
     ini = initial_joint_angles if initial_joint_angles is not None else spec.simulation.initial_joint_angles
@@ -233,7 +237,6 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         if ini.shape != (len(qadr),):
             raise ValueError(f"initial_joint_angles needs {len(qadr)} values")
         d.qpos[qadr] = ini
-    forces = hydro.forces_for(rm)
     probe = _Probe(rm, forces)
     B = len(probe.bodies)
     out = {k: np.zeros(s) for k, s in dict(
@@ -252,67 +255,89 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         targets, ctrl_at = None, None
     warn_idx = [getattr(mujoco.mjtWarning, w) for w in _WARNINGS]
     warn0 = [d.warning[w].number for w in warn_idx]
+    # Views of MjData's fixed buffers, taken once (attribute access costs more than the copy).
+    qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+    xpos, xquat, site_xpos, act_force = d.xpos, d.xquat, d.site_xpos, d.actuator_force
+    b0, b1 = int(probe.bodies[0]), int(probe.bodies[-1]) + 1
+    contiguous = np.array_equal(probe.bodies, np.arange(b0, b1))
+    saved_q, saved_v = np.zeros(m.nq), np.zeros(m.nv)
 
-    def record(i):
-        out["t"][i] = d.time
-        out["ja"][i] = d.qpos[qadr]
-        out["lp"][i] = d.xpos[probe.bodies]
-        out["lq"][i] = d.xquat[probe.bodies]
-        out["tip"][i] = d.site_xpos[probe.tip]
-        out["base"][i] = d.site_xpos[probe.site]
-        out["hp"][i] = d.xpos[probe.carrier]
-        out["hq"][i] = d.xquat[probe.carrier]
-        f, tq = probe.wrench(d)
-        out["bf"][i], out["bt"][i] = f, tq
+    def record(i, t_state, q, v):
+        """Sample i: time, state and the kinematics/sensors MuJoCo computed for that state."""
+        out["t"][i] = t_state
+        out["ja"][i] = q[qadr]
+        if contiguous:
+            out["lp"][i] = xpos[b0:b1]
+            out["lq"][i] = xquat[b0:b1]
+        else:
+            out["lp"][i] = xpos[probe.bodies]
+            out["lq"][i] = xquat[probe.bodies]
+        out["tip"][i] = site_xpos[probe.tip]
+        out["base"][i] = site_xpos[probe.site]
+        out["hp"][i] = xpos[probe.carrier]
+        out["hq"][i] = xquat[probe.carrier]
+        out["bf"][i], out["bt"][i] = probe.wrench(d)
         if probe.has_motor:
-            out["ma"][i] = d.qpos[probe.mq]
-            out["ms"][i] = d.qvel[probe.mv]
-            out["mt"][i] = d.actuator_force[0]
-            out["mp"][i] = d.actuator_force[0] * d.qvel[probe.mv]
-        out["qpos"][i] = d.qpos
-        out["qvel"][i] = d.qvel
+            out["ma"][i] = q[probe.mq]
+            out["ms"][i] = v[probe.mv]
+            out["mt"][i] = act_force[0]
+            out["mp"][i] = act_force[0] * v[probe.mv]
+        out["qpos"][i] = q
+        out["qvel"][i] = v
 
     messages = []
 
-    def check(step):
+    def check(t_now):
         bad = None
-        for w, n0 in zip(warn_idx, warn0):
-            if d.warning[w].number > n0:
-                bad = mujoco.mjtWarning(w).name
-                if messages:
-                    bad += ": " + messages[-1].split(". The simulation")[0].strip()
-                break
-        if bad is None and not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        if len(messages):
+            for w, n0 in zip(warn_idx, warn0):
+                if d.warning[w].number > n0:
+                    bad = mujoco.mjtWarning(w).name + ": " + messages[-1].split(". The simulation")[0].strip()
+                    break
+        if bad is None and not math.isfinite(float(qpos.sum()) + float(qvel.sum())):
             bad = "NaN in the state"
-        if bad is None and np.max(np.abs(d.qvel), initial=0.0) > _MAX_SPEED:
+        if bad is None and m.nv and float(np.abs(qvel).max()) > _MAX_SPEED:
             bad = f"speed above {_MAX_SPEED:g} (energy blow-up)"
         if bad is not None:
-            raise SimulationDiverged(step * dt, bad, _hint(dt, m))
+            raise SimulationDiverged(t_now, bad, _hint(dt, m))
 
+    def command(step):
+        if targets is not None:
+            ctrl[0] = targets[step]
+        elif ctrl_at is not None:
+            ctrl[:] = ctrl_at(d.time)
+
+    k = 0
     with hydro.installed(forces), _warnings_to(messages.append):
-        mujoco.mj_forward(m, d)
-        check(0)
-        record(0)
-        k = 1
+        check(0.0)
         for step in range(n_steps):
-            if targets is not None:
-                d.ctrl[0] = targets[step]
-            elif ctrl_at is not None:
-                d.ctrl[:] = ctrl_at(d.time)
+            command(step)
             if external is not None:
                 external(m, d)
+            sample = step % every == 0 and k < n_samples
+            if sample:
+                t_state = d.time
+                saved_q[:] = qpos
+                saved_v[:] = qvel
             t_before = d.time
             mujoco.mj_step(m, d)
             if d.time < t_before:  # MuJoCo reset the state after a failure
-                check(step)
+                check(t_before)
                 raise SimulationDiverged(t_before, "MuJoCo reset the simulation", _hint(dt, m))
-            if (step + 1) % every == 0:
-                # mj_step leaves kinematics, sensors and our wrench at the pre-step state:
-                # record that consistent snapshot with the state's own time.
-                check(step + 1)
-                if k < n_samples:
-                    _record_pre(d, m, record, k)
-                    k += 1
+            if sample:
+                # mj_step computed kinematics, sensors and our wrench for the state it started
+                # from, then integrated: record that snapshot with the saved state and time.
+                check(d.time)
+                record(k, t_state, saved_q, saved_v)
+                k += 1
+        if n_steps % every == 0 and k < n_samples:
+            command(n_steps)
+            if external is not None:
+                external(m, d)
+            mujoco.mj_forward(m, d)
+            check(d.time)
+            record(k, d.time, qpos, qvel)
+            k += 1
     return Trajectory(t=out["t"][:k], joint_names=list(rm.joint_names), joint_angles=out["ja"][:k],
                       body_names=list(rm.body_names), link_pos=out["lp"][:k], link_quat=out["lq"][:k],
                       tip_pos=out["tip"][:k], base_pos=out["base"][:k], head_pos=out["hp"][:k],
@@ -331,11 +356,3 @@ def _warnings_to(sink):
         yield
     finally:
         mujoco.set_mju_user_warning(previous)
-
-
-def _record_pre(d, m, record, k):
-    """Record sample k at the state mj_step just produced, with kinematics recomputed for it."""
-    # Recompute positions, velocities, sensors and the callback at the new state so every field of
-    # the sample belongs to the same instant (mj_step integrates after computing them).
-    mujoco.mj_forward(m, d)
-    record(k)

@@ -24,7 +24,7 @@ or cache load, first-touch allocations) and not timed.
 
 ``--breakdown`` adds, per chain, the step-loop cost with one piece of the callback path added at a
 time (MuJoCo's gravcomp for buoyancy, an empty Python callback, the kernel through numba's
-dispatcher, the shipped packed hot path, the same without gravcomp) and isolated call timings.
+dispatcher, the packed hot path, and the shipped path where the kernel carries gravcomp) and isolated call timings.
 """
 from __future__ import annotations
 
@@ -73,11 +73,15 @@ def strip_spec(links: int, fluid: dict) -> dict:
 
 
 def _step_loop(rm, n_steps: int) -> float:
-    """Seconds for n_steps of the bare stepping loop from rest (callback installed if any)."""
+    """Seconds for n_steps of the bare stepping loop from rest (callback installed if any).
+
+    The callback path steps what simulate() steps: hydro.runtime's copy of the model, whose buoyancy
+    and added-mass weight are loads in our kernel instead of MuJoCo's gravcomp.
+    """
+    rm, forces = hydro.runtime(rm)
     m = rm.model
     d = mujoco.MjData(m)
     targets = rm.spec.motor.target(np.arange(n_steps) * m.opt.timestep)
-    forces = hydro.forces_for(rm)
     step = mujoco.mj_step
     ctrl = d.ctrl
     with hydro.installed(forces):
@@ -131,9 +135,8 @@ def breakdown(links: int, n_steps: int, repeats: int) -> None:
     rm = build(strip_spec(links, FLUIDS["callback"]))
     m = rm.model
     ff = hydro.FluidForces(rm)
-    no_gc = copy.deepcopy(m)
-    no_gc.body_gravcomp[:] = 0.0
-    ff_no_gc = hydro.FluidForces(type(rm)(**{**rm.__dict__, "model": no_gc}))
+    rt, ff_rt = hydro.runtime(rm)   # gravcomp carried by the kernel (what simulate() runs)
+    no_gc = rt.model
 
     def empty(mm, dd):
         pass
@@ -149,8 +152,8 @@ def breakdown(links: int, n_steps: int, repeats: int) -> None:
              ("+ gravcomp (buoyancy, added-mass weight)", rm, None, None),
              ("+ empty Python mjcb_passive", rm, empty, None),
              ("+ kernel via numba dispatcher (22 args)", rm, dispatcher, None),
-             ("+ kernel via packed hot path (shipped)", rm, ff.callback(None), None),
-             ("shipped callback without gravcomp", rm, ff_no_gc.callback(None), no_gc)]
+             ("+ kernel via packed hot path", rm, ff.callback(None), None),
+             ("shipped: kernel carries gravcomp (runtime)", rm, ff_rt.callback(None), no_gc)]
     print(f"\n{links} links: per-step cost breakdown of the callback path (step loop, us/step)")
     for name, model, cb, mm in cases:
         _callback_loop(model, min(n_steps, 2000), cb, mm)

@@ -328,7 +328,8 @@ class Sentinel:
 @pytest.mark.parametrize("with_sentinel", [False, True], ids=["none-before", "sentinel-before"])
 def test_callback_installed_only_while_simulating(with_sentinel):
     rm = build(flapping(drag(added_mass=True)))
-    ref = hydro.FluidForces(rm)
+    # simulate() steps a copy with gravcomp moved into the kernel (hydro.runtime)
+    ref = hydro.FluidForces(rm, take_gravcomp=True)
     om = other_model()
     od = mujoco.MjData(om)
     seen = []
@@ -520,3 +521,30 @@ def test_hot_path_follows_the_bound_mjdata():
         cb(m, datas[k])
         assert np.array_equal(datas[k].qfrc_passive, q)
         assert np.array_equal(q, 2.0 * expected[k])       # drag only: doubling D doubles the force
+
+
+@pytest.mark.parametrize("case", list(KERNEL_CASES))
+def test_kernel_gravcomp_takeover_equals_mujoco_gravcomp(case):
+    """hydro.runtime moves buoyancy and added-mass weight from MuJoCo's gravcomp into the kernel:
+    at any state, runtime fluid force == MuJoCo gravcomp + fluid force on the built model."""
+    rm = build(KERNEL_CASES[case])
+    rt, ff_rt = hydro.runtime(rm)
+    assert ff_rt is not None
+    assert not np.any(rt.model.body_gravcomp)
+    if np.any(rm.model.body_gravcomp):
+        assert rt.model is not rm.model and np.any(rm.model.body_gravcomp)   # the built model is untouched
+    ff = hydro.FluidForces(rm)
+    rng = np.random.default_rng(7)
+    d0, d1 = mujoco.MjData(rm.model), mujoco.MjData(rt.model)
+    for _ in range(4):
+        q = rm.model.qpos0 + 0.3 * rng.normal(size=rm.model.nq)
+        v = rng.normal(size=rm.model.nv)
+        for d in (d0, d1):
+            d.qpos[:] = q
+            mujoco.mj_normalizeQuat(rm.model, d.qpos)
+            d.qvel[:] = v
+        mujoco.mj_forward(rm.model, d0)
+        mujoco.mj_forward(rt.model, d1)
+        want = d0.qfrc_gravcomp + ff.generalized(d0)
+        got = d1.qfrc_gravcomp + ff_rt.generalized(d1)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(np.max(np.abs(want)), 1e-30))
