@@ -357,7 +357,14 @@ def build(spec_or_path, overrides=()) -> RodModel:
                       objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname="motor")
     world.add_camera(name="side", pos=[spec.length / 2, -2.5 * spec.length, 0.0],
                   quat=list(_euler_quat([90, 0, 0])))
-    model = ms.compile()
+    # MuJoCo's compiler runs a forward pass; a Python passive callback installed meanwhile (another
+    # simulation's, e.g. from inside its `external` hook) breaks it (mujoco#1376). Lift it around.
+    previous = mujoco.get_mjcb_passive()
+    mujoco.set_mjcb_passive(None)
+    try:
+        model = ms.compile()
+    finally:
+        mujoco.set_mjcb_passive(previous)
     for b_idx, b in enumerate(bodies):
         buoy.append((b.name, rho_w * inertias[b_idx].volume, np.zeros(3)))
     return RodModel(spec=spec, geometry=geo, model=model, mjspec=ms, body_names=[b.name for b in bodies],

@@ -548,3 +548,19 @@ def test_kernel_gravcomp_takeover_equals_mujoco_gravcomp(case):
         want = d0.qfrc_gravcomp + ff.generalized(d0)
         got = d1.qfrc_gravcomp + ff_rt.generalized(d1)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(np.max(np.abs(want)), 1e-30))
+
+
+def test_build_and_simulate_inside_another_simulation():
+    """A model built (and run) from inside another run's hook: the compiler must not see the outer
+    callback, and the outer callback must be back in place afterwards."""
+    inner = []
+
+    def hook(m, d):
+        if not inner:
+            outer_cb = mujoco.get_mjcb_passive()
+            inner.append(simulate(strip_spec(drag(added_mass=True), links=3), 0.002))
+            assert mujoco.get_mjcb_passive() is outer_cb
+
+    simulate(flapping(drag(added_mass=True)), 0.002, external=hook)
+    assert inner and len(inner[0].t) > 1
+    assert mujoco.get_mjcb_passive() is None
