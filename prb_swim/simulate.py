@@ -136,6 +136,11 @@ def _hint(dt: float, model=None) -> str:
     return msg
 
 
+def _cross(a, b) -> np.ndarray:
+    """a x b for 3-vectors (np.cross costs ~30x more for one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 class _Probe:
     """Reads what a Trajectory needs from an MjData (the state MuJoCo's sensors saw)."""
 
@@ -185,7 +190,7 @@ class _Probe:
             w = self.forces.wrench[self.subtree].sum(axis=0)
             c = d.subtree_com[self.root]
             hf += w[3:]
-            ht += w[:3] + np.cross(c - ps, w[3:])
+            ht += w[:3] + _cross(c - ps, w[3:])
         # Sensor = force on the rod from its parent + hidden forces; report the reaction on the parent.
         return hf - f_int, ht - t_int
 
