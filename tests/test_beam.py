@@ -223,9 +223,9 @@ def test_tapered_cantilever_static_deflection():
                              {"youngs_modulus": E, "density": rho}))
         d = _static_solve(rm)
         err[n] = -d.site_xpos[_site(rm, "site_tip")][2] / ref - 1
-    # Required < 1 % at 20 links; measured +0.80 % (the taper raises the joint rule's error
-    # coefficient from the uniform rod's -1/2 to +0.32).
-    assert abs(err[20]) < 0.01
+    # Required < 1 % at 20 links; measured +0.32 % at 10 and +0.080 % at 20 links (the taper
+    # changes the joint rule's error coefficient from the uniform rod's -1/2 to +0.32).
+    assert abs(err[20]) < 0.002
     # Second-order convergence to the Euler-Bernoulli solution ...
     assert 3.5 < err[10] / err[20] < 4.5
     # ... with the derived leading coefficient (0.321): measured deviation 4e-6 at 20 links
