@@ -143,6 +143,12 @@ def main(argv=None) -> int:
     except SimulationDiverged as exc:
         print(f"prb-swim: error: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
+    except BrokenPipeError:  # e.g. `prb-swim info SPEC | head`
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
     except (PrbSwimError, OSError) as exc:
         msg = str(exc)
         if isinstance(exc, OSError) and exc.filename:
