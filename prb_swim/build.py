@@ -91,6 +91,12 @@ def _quat_yz(ay: float, az: float) -> np.ndarray:
     return out
 
 
+def _quat_mat(q) -> np.ndarray:
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(q, float))
+    return out.reshape(3, 3)
+
+
 def _euler_quat(euler_deg) -> np.ndarray:
     out = np.zeros(4)
     mujoco.mju_euler2Quat(out, np.radians(np.asarray(euler_deg, float)), "xyz")
@@ -216,7 +222,8 @@ def build(spec_or_path, overrides=()) -> RodModel:
     top_pos = np.array(mount.pos, float)
     top_quat = _euler_quat(mount.euler_deg)
     if mount.type == "arm":
-        arm = world.add_body(name="arm", pos=top_pos, quat=top_quat)
+        # the arm turns about the world's vertical through `pos`; `euler_deg` orients what it carries
+        arm = world.add_body(name="arm", pos=top_pos)
         j = arm.add_joint(name="arm", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
         j.damping = _dampvec(j, mount.damping)
         _friction(j, mount.frictionloss, spec.simulation.timestep)
@@ -226,7 +233,6 @@ def build(spec_or_path, overrides=()) -> RodModel:
                 quat=_Y90, rgba=(0.4, 0.4, 0.4, 1), name="arm_geom")
         parent = arm
         top_pos = np.array([mount.radius, 0.0, 0.0])
-        top_quat = np.array([1.0, 0, 0, 0])
 
     head = spec.head
     head_k = None
@@ -234,14 +240,17 @@ def build(spec_or_path, overrides=()) -> RodModel:
     if head is not None or mount.type in ("slider", "gantry", "free"):
         name = "head" if head is not None else "carriage"
         carrier = parent.add_body(name=name, pos=top_pos, quat=top_quat)
+        # Slides are along world axes whatever way the carried body is turned (joint axes are in
+        # the body frame, so rotate them back).
+        to_local = _quat_mat(top_quat).T
         if mount.type == "slider":
             j = carrier.add_joint(name="slide", type=mujoco.mjtJoint.mjJNT_SLIDE,
-                                  axis=list(np.asarray(mount.axis) / np.linalg.norm(mount.axis)))
+                                  axis=list(to_local @ (np.asarray(mount.axis) / np.linalg.norm(mount.axis))))
             j.damping = _dampvec(j, mount.damping)
             _friction(j, mount.frictionloss, spec.simulation.timestep)
         elif mount.type == "gantry":
-            for nm, ax in (("slide_x", [1, 0, 0]), ("slide_y", [0, 1, 0])):
-                j = carrier.add_joint(name=nm, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax)
+            for nm, ax in (("slide_x", [1.0, 0, 0]), ("slide_y", [0, 1.0, 0])):
+                j = carrier.add_joint(name=nm, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(to_local @ ax))
                 j.damping = _dampvec(j, mount.damping)
                 _friction(j, mount.frictionloss, spec.simulation.timestep)
         elif mount.type == "free":
@@ -346,6 +355,17 @@ def build(spec_or_path, overrides=()) -> RodModel:
                 _visual(b, mujoco.mjtGeom.mjGEOM_BOX, [half, sec.width / 2, sec.thickness / 2], pos=pos,
                         ellipsoid=ellipsoid)
 
+    lc = spec.length_constraint
+    if lc is not None:
+        tendon = ms.add_tendon(name="length_constraint", rgba=[0.9, 0.6, 0.1, 1.0], width=0.001)
+        tendon.wrap_site("site_base")
+        tendon.wrap_site("site_tip")
+        eq = ms.add_equality(name="length_constraint", type=mujoco.mjtEq.mjEQ_TENDON,
+                             objtype=mujoco.mjtObj.mjOBJ_TENDON, name1="length_constraint")
+        lc_eq = eq                               # polycoef[0] set after compiling (below)
+        eq.solref = [lc.time_constant or 2.0 * spec.simulation.timestep, 1.0]
+        ms.add_sensor(name="constraint_length", type=mujoco.mjtSensor.mjSENS_TENDONPOS,
+                      objtype=mujoco.mjtObj.mjOBJ_TENDON, objname="length_constraint")
     ms.add_sensor(name="base_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
                   objname="site_base")
     ms.add_sensor(name="base_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE,
@@ -357,6 +377,8 @@ def build(spec_or_path, overrides=()) -> RodModel:
                       objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname="motor")
     world.add_camera(name="side", pos=[spec.length / 2, -2.5 * spec.length, 0.0],
                   quat=list(_euler_quat([90, 0, 0])))
+    if lc is None:
+        lc_eq = None
     # MuJoCo's compiler runs a forward pass; a Python passive callback installed meanwhile (another
     # simulation's, e.g. from inside its `external` hook) breaks it (mujoco#1376). Lift it around.
     previous = mujoco.get_mjcb_passive()
@@ -365,6 +387,18 @@ def build(spec_or_path, overrides=()) -> RodModel:
         model = ms.compile()
     finally:
         mujoco.set_mjcb_passive(previous)
+    if lc_eq is not None:
+        # MuJoCo's tendon equality reads L - L(qpos0) = polycoef[0]: offset from the rest length.
+        tid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, "length_constraint")
+        eid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, "length_constraint")
+        data = np.zeros(len(lc_eq.data))
+        data[0] = lc.length - float(model.tendon_length0[tid])
+        lc_eq.data = data
+        model.eq_data[eid, :len(data)] = data
+        # MuJoCo scales the constraint's softness by the tendon's inverse inertia at qpos0, but a
+        # straight rod's chord is stationary there (dL/dq = 0), which would make the constraint
+        # infinitely stiff. Use its value in the buckled arc the constraint imposes instead.
+        model.tendon_invweight0[tid] = _constraint_invweight(model, spec, geo, joint_names, tid, lc.length)
     for b_idx, b in enumerate(bodies):
         buoy.append((b.name, rho_w * inertias[b_idx].volume, np.zeros(3)))
     return RodModel(spec=spec, geometry=geo, model=model, mjspec=ms, body_names=[b.name for b in bodies],
@@ -385,6 +419,41 @@ def _friction(joint, value, timestep):
     joint.frictionloss = value
     if value > 0:
         joint.solref_friction = friction_solref(timestep)
+
+
+def buckled_curvature(rod_length: float, chord: float) -> float:
+    """Curvature [1/m] of the circular arc of length ``rod_length`` whose chord is ``chord`` [m]."""
+    import scipy.optimize
+
+    ratio = chord / rod_length
+    # sin(x) / x = ratio with x = kappa L / 2 in (0, pi)
+    x = scipy.optimize.brentq(lambda x: math.sin(x) / x - ratio, 1e-9, math.pi - 1e-12)
+    return 2.0 * x / rod_length
+
+
+def _constraint_invweight(model, spec, geo, joint_names, tid, chord) -> float:
+    kappa = buckled_curvature(geo.length, chord)
+    d = mujoco.MjData(model)
+    for name in joint_names:
+        if name.startswith("twist_") or name.startswith("hinge_z_"):
+            continue
+        i = int(name.rsplit("_", 1)[1])
+        seg = spec.segments[geo.segment_of_joint[i]]
+        d.qpos[model.joint(name).qposadr[0]] = kappa * seg.length / seg.links
+    mujoco.mj_forward(model, d)
+    # dL/dq of the straight bar between the two sites: u . (J_tip - J_base)
+    sb = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "site_base")
+    st = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "site_tip")
+    jb, jt = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, d, jb, None, sb)
+    mujoco.mj_jacSite(model, d, jt, None, st)
+    u = d.site_xpos[st] - d.site_xpos[sb]
+    u = u / np.linalg.norm(u)
+    J = u @ (jt - jb)
+    Minv_J = np.zeros(model.nv)
+    mujoco.mj_solveM(model, d, Minv_J.reshape(1, -1), J.reshape(1, -1))
+    w = float(J @ Minv_J)
+    return w if w > 0 else 1.0
 
 
 def _dampvec(joint, value, attr="damping"):

@@ -122,6 +122,20 @@ def read_csv(path: str) -> dict:
     return {h: arr[:, i] for i, h in enumerate(head)}
 
 
+def curvature_angles(rm: RodModel, kappa: float) -> np.ndarray:
+    """Rod joint angles [rad] (in ``rm.joint_names`` order) bending the rod uniformly by ``kappa``
+    [1/m] about its bending axis (hinge_y for spatial rods) on top of its rest shape."""
+    geo = rm.geometry
+    out = np.zeros(len(rm.joint_names))
+    for k, name in enumerate(rm.joint_names):
+        if name.startswith("twist_") or name.startswith("hinge_z_"):
+            continue
+        i = int(name.rsplit("_", 1)[1])
+        seg = rm.spec.segments[geo.segment_of_joint[i]]
+        out[k] = kappa * seg.length / seg.links
+    return out
+
+
 def _hint(dt: float, model=None) -> str:
     msg = f"try a smaller timestep, e.g. --timestep {dt / 4:.3g}"
     if model is not None:
@@ -237,6 +251,8 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     d = mujoco.MjData(m)
     qadr = rm.joint_qpos()
     ini = initial_joint_angles if initial_joint_angles is not None else spec.simulation.initial_joint_angles
+    if ini is None and spec.simulation.initial_curvature is not None:
+        ini = curvature_angles(rm, spec.simulation.initial_curvature)
     if ini is not None:
         ini = np.asarray(ini, float)
         if ini.shape != (len(qadr),):

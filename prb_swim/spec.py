@@ -334,6 +334,19 @@ class Simulation:
     duration: float = 1.0
     sample_rate: float = 1000.0
     initial_joint_angles: tuple | None = None
+    initial_curvature: float | None = None
+
+
+@dataclass(frozen=True)
+class LengthConstraint:
+    """A rigid, massless element pinned at the rod's base and tip (``site_base`` to ``site_tip``).
+
+    ``length`` [m] (shorter than the rod, so it buckles: the bistable spine of 003);
+    ``time_constant`` [s] of MuJoCo's constraint (0: twice the timestep, the stiffest stable).
+    """
+
+    length: float
+    time_constant: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -350,6 +363,7 @@ class Spec:
     simulation: Simulation
     raw: dict = field(repr=False, compare=False, default_factory=dict)
     source: str = ""
+    length_constraint: "LengthConstraint | None" = None
 
     @property
     def length(self) -> float:
@@ -668,10 +682,24 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
             raise SpecError("simulation.initial_joint_angles", "must be a list of angles [rad]")
         sim = Simulation(**{**sim.__dict__,
                             "initial_joint_angles": tuple(_number(x, "simulation.initial_joint_angles") for x in v)})
+    if sim_t.has("initial_curvature"):
+        if sim.initial_joint_angles is not None:
+            raise SpecError("simulation.initial_curvature", "give initial_curvature or initial_joint_angles, not both")
+        sim = Simulation(**{**sim.__dict__, "initial_curvature": sim_t.number("initial_curvature")})
     sim_t.finish()
+    lc = None
+    if top.has("length_constraint"):
+        lt = top.table("length_constraint")
+        lc = LengthConstraint(length=lt.number("length", positive=True, required=True),
+                              time_constant=lt.number("time_constant", 0.0, nonnegative=True))
+        lt.finish()
+        total = sum(sg.length for sg in segments)
+        if lc.length >= total:
+            raise SpecError("length_constraint.length", f"must be shorter than the rod ({total:g} m)")
     top.finish()
     return Spec(name=name, segments=tuple(segments), head=head, mount=mount, motor=motor,
-                gravity=gravity, fluid=fluid, simulation=sim, raw=data, source=source)
+                gravity=gravity, fluid=fluid, simulation=sim, raw=data, source=source,
+                length_constraint=lc)
 
 
 def parse_value(text: str) -> Any:
