@@ -54,6 +54,55 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="print the discretised rod: joints, stiffness, masses")
     i.add_argument("spec", help="model spec (TOML)")
     add_set(i)
+
+    # --- fitting (prb_swim.deflection, prb_swim.spine) -----------------------------------------
+    f = sub.add_parser("fit", help="identify parameters from measured data; writes a fit record")
+    fsub = f.add_subparsers(dest="fit_command", metavar="WHAT")
+    fd = fsub.add_parser("deflection", help="joint stiffness and damping from a released-strip tip trace")
+    fd.add_argument("trace", help="CSV: t [s], x, y[, z] [m] tip coordinates (see README)")
+    fd.add_argument("--spec", required=True, help="spec of the clamped strip (TOML)")
+    fd.add_argument("--out", required=True, help="fit record to write (fits/NAME.json)")
+    fd.add_argument("--plot", help="PNG of the measured against the fitted trace")
+    fd.add_argument("--truncate", type=float, default=0.8,
+                    help="fit until the oscillation amplitude has fallen to this fraction (default 0.8)")
+    fd.add_argument("--starts", type=int, default=4, help="multistart count (default 4)")
+    add_set(fd)
+    fg = fsub.add_parser("gantry", help="gantry friction from measured mean speeds at several constraint lengths")
+    fg.add_argument("speeds", help="CSV: constraint_length [m], speed [m/s] (one row per run)")
+    fg.add_argument("--spec", required=True, help="spine spec (TOML)")
+    fg.add_argument("--out", required=True, help="fit record to write (fits/NAME.json)")
+    fg.add_argument("--plot", help="PNG of measured and simulated speeds")
+    add_set(fg)
+
+    # --- the bistable spine (prb_swim.spine) --------------------------------------------------
+    sp = sub.add_parser("spine", help="the bistable fiberglass spine of 003")
+    ssub = sp.add_subparsers(dest="spine_command", metavar="WHAT")
+    for name, hlp in (("states", "the two mirror C states with the servo held at zero"),
+                      ("threshold", "smallest servo amplitude that snaps the spine through (bisection)"),
+                      ("speed", "mean forward swimming speed (regression over a window)"),
+                      ("sweep", "swimming speed against constraint length (CSV + PNG)")):
+        q = ssub.add_parser(name, help=hlp)
+        q.add_argument("--spec", default=None, help="spine spec (default: the built-in models/bistable_spine.toml)")
+        q.add_argument("--out", help="write the result (JSON, or CSV for sweep)")
+        add_set(q)
+        if name == "threshold":
+            q.add_argument("--frequency", type=float, help="servo frequency [Hz] (default: the spec's)")
+            q.add_argument("--tolerance-deg", type=float, default=1.0, help="bisection tolerance [deg]")
+        if name == "sweep":
+            q.add_argument("--lengths", default="0.18,0.20,0.22,0.24,0.26",
+                           help="constraint lengths [m], comma-separated")
+            q.add_argument("--plot", help="PNG of speed against constraint length")
+    op = sub.add_parser("optimize", help="design optimisation")
+    osub = op.add_subparsers(dest="optimize_command", metavar="WHAT")
+    os_ = osub.add_parser("spine", help="maximise spine speed over constraint length and servo amplitude")
+    os_.add_argument("--spec", default=None, help="spine spec (default: the built-in one)")
+    os_.add_argument("--length-bounds", type=float, nargs=2, default=(0.18, 0.26), metavar=("LO", "HI"),
+                     help="constraint length bounds [m]")
+    os_.add_argument("--amplitude-bounds-deg", type=float, nargs=2, default=(80.0, 130.0), metavar=("LO", "HI"),
+                     help="servo amplitude bounds [deg]")
+    os_.add_argument("--max-simulations", type=int, default=40, help="simulation budget")
+    os_.add_argument("--out", help="write the result (JSON)")
+    add_set(os_)
     return p
 
 
@@ -140,6 +189,28 @@ def main(argv=None) -> int:
             print(f"  wrote {csv_path}, {png}, {js}")
         elif args.command == "info":
             _info(args.spec, args.set)
+        elif args.command == "fit":
+            if args.fit_command == "deflection":
+                from . import deflection
+
+                return deflection.run_cli(args)
+            if args.fit_command == "gantry":
+                from . import spine
+
+                return spine.run_fit_gantry_cli(args)
+            _parser().parse_args(["fit", "--help"])
+        elif args.command == "spine":
+            from . import spine
+
+            if args.spine_command is None:
+                _parser().parse_args(["spine", "--help"])
+            return spine.run_cli(args)
+        elif args.command == "optimize":
+            from . import spine
+
+            if args.optimize_command is None:
+                _parser().parse_args(["optimize", "--help"])
+            return spine.run_optimize_cli(args)
     except SimulationDiverged as exc:
         print(f"prb-swim: error: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
