@@ -125,7 +125,7 @@ def test_example_specs_build_to_named_deterministic_mjcf(tmp_path, name):
     # every body, joint, site and sensor has a name
     root = ET.parse(a).getroot()
     for tag in ("body", "joint", "site", "freejoint"):
-        for el in root.iter(tag):
+        for el in root.find("worldbody").iter(tag):   # (tendon paths reference sites by name)
             assert el.get("name"), f"unnamed <{tag}> in {name}"
     for el in root.find("sensor"):
         assert el.get("name")
