@@ -360,9 +360,18 @@ def build(spec_or_path, overrides=()) -> RodModel:
         tendon = ms.add_tendon(name="length_constraint", rgba=[0.9, 0.6, 0.1, 1.0], width=0.001)
         tendon.wrap_site("site_base")
         tendon.wrap_site("site_tip")
-        eq = ms.add_equality(name="length_constraint", type=mujoco.mjtEq.mjEQ_TENDON,
-                             objtype=mujoco.mjtObj.mjOBJ_TENDON, name1="length_constraint")
-        lc_eq = eq                               # polycoef[0] set after compiling (below)
+        if lc.anchor == "holder":
+            # The bar is rigid with the rod's holder, along the rod's x axis at qpos = 0: pin the tip
+            # to its far end (the tendon stays, for the constraint_length sensor).
+            end = np.asarray(base_pos, float) + _quat_mat(base_quat)[:, 0] * lc.length
+            parent.add_site(name="constraint_anchor", pos=list(end), size=[0.002, 0, 0], rgba=[0.9, 0.6, 0.1, 1])
+            eq = ms.add_equality(name="length_constraint", type=mujoco.mjtEq.mjEQ_CONNECT,
+                                 objtype=mujoco.mjtObj.mjOBJ_SITE, name1="site_tip", name2="constraint_anchor")
+            lc_eq = None
+        else:
+            eq = ms.add_equality(name="length_constraint", type=mujoco.mjtEq.mjEQ_TENDON,
+                                 objtype=mujoco.mjtObj.mjOBJ_TENDON, name1="length_constraint")
+            lc_eq = eq                           # polycoef[0] set after compiling (below)
         eq.solref = [lc.time_constant or 2.0 * spec.simulation.timestep, 1.0]
         ms.add_sensor(name="constraint_length", type=mujoco.mjtSensor.mjSENS_TENDONPOS,
                       objtype=mujoco.mjtObj.mjOBJ_TENDON, objname="length_constraint")

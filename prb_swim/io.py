@@ -20,6 +20,10 @@ def atomic_path(path: str, suffix: str = ""):
         raise InputError(f"{path}: output directory {d} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix or os.path.splitext(path)[1], dir=d)
     os.close(fd)
+    # mkstemp creates the file 0600; give the output the mode a plain open() would (0666 & ~umask)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     try:
         yield tmp
         os.replace(tmp, path)

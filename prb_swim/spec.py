@@ -343,10 +343,15 @@ class LengthConstraint:
 
     ``length`` [m] (shorter than the rod, so it buckles: the bistable spine of 003);
     ``time_constant`` [s] of MuJoCo's constraint (0: twice the timestep, the stiffest stable).
+    ``anchor``: "base" (default) pins the bar's root end at ``site_base``, free to turn there (a
+    distance constraint between the two sites); "holder" makes the bar rigid with the body holding the
+    rod (head, carriage or world), along its x axis: the tip is pinned to the point ``length`` along
+    it (site ``constraint_anchor``, a connect equality), so turning the motor bends the rod against it.
     """
 
     length: float
     time_constant: float = 0.0
+    anchor: str = "base"
 
 
 @dataclass(frozen=True)
@@ -436,11 +441,77 @@ def _per_joint(t: _Table, name: str, n: int, *, nonnegative=True, positive=False
     return tuple(_number(x, key, nonnegative=nonnegative, positive=positive) for x in v)
 
 
-def _parse_segment(t: _Table, name: str) -> Segment:
+RECORD_PARAMETERS = {"stiffness": ("stiffness", "N m/rad"), "joint_damping": ("damping", "N m s/rad")}
+RECORD_TRANSFERS = ("per_joint", "per_length")
+
+
+def _record_value(ref: Any, key: str, spec_key: str, base_dir: str, link_length: float) -> float:
+    """A joint stiffness/damping read from a fit record (README, "Fit records").
+
+    ``ref`` is a path string or a table ``{fit_record = PATH, parameter = NAME, transfer = ...}``;
+    the path is relative to the spec file's directory. ``transfer = "per_joint"`` (default) uses the
+    record's per-joint value as it is (what 003 did: Table 1's k on the 40 mm spine links was fitted
+    on 17 mm links); ``"per_length"`` keeps the bending rigidity k l (and c l) of the fitted strip,
+    scaling by l_fit / l with l_fit the record's ``extra.link_length_m``.
+    """
+    from .errors import InputError
+    from .records import load_record  # records imports nothing from spec
+
+    default_param, unit = RECORD_PARAMETERS[spec_key]
+    if isinstance(ref, str):
+        ref = {"fit_record": ref}
+    t = _Table(ref, key)
+    path = t.raw("fit_record")
+    if not isinstance(path, str) or not path:
+        raise SpecError(t.key("fit_record"), "must be the path of a fit record (JSON)")
+    pname = t.raw("parameter", default_param)
+    if not isinstance(pname, str):
+        raise SpecError(t.key("parameter"), "must be a parameter name")
+    transfer = t.choice("transfer", RECORD_TRANSFERS, "per_joint")
+    t.finish()
+    full = path if os.path.isabs(path) else os.path.join(base_dir, path)
+    try:
+        rec = load_record(full)
+    except InputError as exc:
+        raise SpecError(key, str(exc)) from None
+    if pname not in rec.parameters:
+        raise SpecError(key, f"{full}: the record has no parameter {pname!r} "
+                             f"(it has {', '.join(rec.parameters)})")
+    par = rec.parameters[pname]
+    if par.unit != unit:
+        raise SpecError(key, f"{full}: parameter {pname!r} is in {par.unit!r}, {spec_key} needs {unit!r}")
+    value = par.value
+    if not (math.isfinite(value) and value > 0):
+        raise SpecError(key, f"{full}: parameter {pname!r} = {value!r} is not a positive number")
+    if transfer == "per_length":
+        lfit = rec.extra.get("link_length_m")
+        if not isinstance(lfit, (int, float)) or not lfit > 0:
+            raise SpecError(t.key("transfer"), f"{full}: the record gives no link_length_m for a per_length transfer")
+        value = value * float(lfit) / link_length
+    return float(value)
+
+
+def _parse_segment(t: _Table, name: str, base_dir: str = "") -> Segment:
     length = t.number("length", positive=True, required=True)
     links = t.integer("links", required=True)
     if links < 1:
         raise SpecError(t.key("links"), f"must be positive, got {links}")
+    # Values read from fit records (the spec's raw data keeps the references).
+    from_record = {}
+    if t.has("fit_record"):
+        # shorthand: stiffness and joint_damping both from one record
+        for other in ("stiffness", "joint_damping", "stiffness_distribution"):
+            if t.has(other):
+                raise SpecError(t.key("fit_record"), f"give fit_record or {other}, not both")
+        ref = t.raw("fit_record")
+        if not isinstance(ref, str):
+            raise SpecError(t.key("fit_record"), "must be the path of a fit record (JSON)")
+        for spec_key in RECORD_PARAMETERS:
+            from_record[spec_key] = _record_value(ref, t.key("fit_record"), spec_key, base_dir, length / links)
+    for spec_key in RECORD_PARAMETERS:
+        if isinstance(t.data.get(spec_key), dict):
+            from_record[spec_key] = _record_value(t.raw(spec_key), t.key(spec_key), spec_key, base_dir,
+                                                  length / links)
     if not t.has("section"):
         raise SpecError(t.key("section"), "is required")
     section = _parse_section(t.table("section"))
@@ -450,7 +521,11 @@ def _parse_segment(t: _Table, name: str) -> Segment:
     bending = t.choice("bending", ("planar", "spatial"), "planar")
     axis = t.choice("bending_axis", ("y", "z"), "y")
     torsion = t.boolean("torsion", False)
-    damping = _per_joint(t, "joint_damping", links) or (0.0,) * links
+    if "joint_damping" in from_record:
+        t.used.add("joint_damping")
+        damping = (from_record["joint_damping"],) * links
+    else:
+        damping = _per_joint(t, "joint_damping", links) or (0.0,) * links
     tdamp = _per_joint(t, "torsion_damping", links)
     rc = t.raw("rest_curvature", 0.0)
     if isinstance(rc, (int, float)) and not isinstance(rc, bool):
@@ -458,7 +533,11 @@ def _parse_segment(t: _Table, name: str) -> Segment:
         rest = (k, 0.0) if (bending == "spatial" or axis == "y") else (0.0, k)
     else:
         rest = t.vector("rest_curvature", 2)
-    stiff = _per_joint(t, "stiffness", links, positive=True)
+    if "stiffness" in from_record:
+        t.used.add("stiffness")
+        stiff = (from_record["stiffness"],) * links
+    else:
+        stiff = _per_joint(t, "stiffness", links, positive=True)
     tstiff = _per_joint(t, "torsion_stiffness", links, positive=True)
     dist = None
     if t.has("stiffness_distribution"):
@@ -626,10 +705,14 @@ def _parse_fluid(t: _Table) -> Fluid:
 def parse_spec(data: dict, *, source: str = "") -> Spec:
     """Validate a spec given as nested dicts (as from TOML) and return a :class:`Spec`.
 
+    Fit-record paths in the spec are relative to ``source``'s directory (the working directory
+    when there is no source file).
+
     Raises:
         SpecError: naming the first bad key.
     """
     data = copy.deepcopy(data)
+    base_dir = os.path.dirname(os.path.abspath(source)) if source else os.getcwd()
     top = _Table(data, "")
     name = top.raw("name", os.path.splitext(os.path.basename(source))[0] if source else "prb")
     if not isinstance(name, str) or not name:
@@ -646,9 +729,9 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
         for i, s in enumerate(segs_raw):
             st = _Table(s, f"rod.segments.{i}")
             sname = st.raw("name", f"seg{i}")
-            segments.append(_parse_segment(st, str(sname)))
+            segments.append(_parse_segment(st, str(sname), base_dir))
     else:
-        segments = [_parse_segment(rod, "")]
+        segments = [_parse_segment(rod, "", base_dir)]
     names = [s.name for s in segments]
     if len(set(names)) != len(names):
         raise SpecError("rod.segments", "segment names must be unique")
@@ -691,7 +774,8 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
     if top.has("length_constraint"):
         lt = top.table("length_constraint")
         lc = LengthConstraint(length=lt.number("length", positive=True, required=True),
-                              time_constant=lt.number("time_constant", 0.0, nonnegative=True))
+                              time_constant=lt.number("time_constant", 0.0, nonnegative=True),
+                              anchor=lt.choice("anchor", ("base", "holder"), "base"))
         lt.finish()
         total = sum(sg.length for sg in segments)
         if lc.length >= total:
