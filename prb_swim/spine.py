@@ -1060,21 +1060,16 @@ def _check_out(*paths) -> None:
 
 
 def _jsonable(obj):
+    """Results (dataclasses, arrays, numpy scalars) as plain JSON; leaves as in fit records."""
+    from .records import _jsonable as leaf
+
     if hasattr(obj, "__dataclass_fields__"):
         return {k: _jsonable(v) for k, v in asdict(obj).items() if k != "run"}
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
+    return leaf(obj)
 
 
 def _write_json(path, obj) -> None:
