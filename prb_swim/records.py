@@ -201,15 +201,9 @@ def load_record(path) -> FitRecord:
     """Read a fit record. Raises InputError naming the file if it is missing, not JSON, or not a
     ``prb_swim.fit/1`` record."""
     path = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such fit record") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, not a fit record") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
+    from .io import read_text
+
+    text = read_text(path, "fit record")
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

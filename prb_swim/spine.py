@@ -810,15 +810,11 @@ def read_speeds(path: str) -> dict:
     Returns {constraint_length: (n,) speeds}, lengths in ascending order. Raises InputError naming
     the problem (missing file or column, non-numeric, NaN, non-positive values, fewer than two
     lengths)."""
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a directory") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
+    from .io import read_text
+
+    text = read_text(path, "file")
+    rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)
+            and not r[0].lstrip().startswith("#")]
     if not rows:
         raise InputError(f"{path}: empty (needs a header with {', '.join(SPEED_COLUMNS)} and data rows)")
     head = [h.strip().lower() for h in rows[0]]
