@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 
 from .errors import SpecError
-from .geometry import BodyInertia, RodGeometry, body_inertia, discretise, prolate_added_mass
+from .geometry import RodGeometry, body_inertia, discretise, prolate_added_mass
 from .spec import INTEGRATORS, Spec, load_spec
 
 _Y90 = (math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)  # turns a geom's z axis onto x
@@ -407,7 +407,7 @@ def build(spec_or_path, overrides=()) -> RodModel:
         # MuJoCo scales the constraint's softness by the tendon's inverse inertia at qpos0, but a
         # straight rod's chord is stationary there (dL/dq = 0), which would make the constraint
         # infinitely stiff. Use its value in the buckled arc the constraint imposes instead.
-        model.tendon_invweight0[tid] = _constraint_invweight(model, spec, geo, joint_names, tid, lc.length)
+        model.tendon_invweight0[tid] = _constraint_invweight(model, spec, geo, joint_names, lc.length)
     for b_idx, b in enumerate(bodies):
         buoy.append((b.name, rho_w * inertias[b_idx].volume, np.zeros(3)))
     return RodModel(spec=spec, geometry=geo, model=model, mjspec=ms, body_names=[b.name for b in bodies],
@@ -440,15 +440,22 @@ def buckled_curvature(rod_length: float, chord: float) -> float:
     return 2.0 * x / rod_length
 
 
-def _constraint_invweight(model, spec, geo, joint_names, tid, chord) -> float:
-    kappa = buckled_curvature(geo.length, chord)
-    d = mujoco.MjData(model)
-    for name in joint_names:
+def bend_angles(spec: Spec, geo: RodGeometry, joint_names, kappa: float) -> np.ndarray:
+    """Rod joint angles [rad] (in ``joint_names`` order) bending the rod uniformly by ``kappa``
+    [1/m] about its bending axis (hinge_y for spatial rods) on top of its rest shape."""
+    out = np.zeros(len(joint_names))
+    for k, name in enumerate(joint_names):
         if name.startswith("twist_") or name.startswith("hinge_z_"):
             continue
-        i = int(name.rsplit("_", 1)[1])
-        seg = spec.segments[geo.segment_of_joint[i]]
-        d.qpos[model.joint(name).qposadr[0]] = kappa * seg.length / seg.links
+        seg = spec.segments[geo.segment_of_joint[int(name.rsplit("_", 1)[1])]]
+        out[k] = kappa * seg.length / seg.links
+    return out
+
+
+def _constraint_invweight(model, spec, geo, joint_names, chord) -> float:
+    d = mujoco.MjData(model)
+    qadr = [model.joint(n).qposadr[0] for n in joint_names]
+    d.qpos[qadr] = bend_angles(spec, geo, joint_names, buckled_curvature(geo.length, chord))
     mujoco.mj_forward(model, d)
     # dL/dq of the straight bar between the two sites: u . (J_tip - J_base)
     sb = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "site_base")

@@ -123,17 +123,11 @@ def read_csv(path: str) -> dict:
 
 
 def curvature_angles(rm: RodModel, kappa: float) -> np.ndarray:
-    """Rod joint angles [rad] (in ``rm.joint_names`` order) bending the rod uniformly by ``kappa``
-    [1/m] about its bending axis (hinge_y for spatial rods) on top of its rest shape."""
-    geo = rm.geometry
-    out = np.zeros(len(rm.joint_names))
-    for k, name in enumerate(rm.joint_names):
-        if name.startswith("twist_") or name.startswith("hinge_z_"):
-            continue
-        i = int(name.rsplit("_", 1)[1])
-        seg = rm.spec.segments[geo.segment_of_joint[i]]
-        out[k] = kappa * seg.length / seg.links
-    return out
+    """Rod joint angles [rad] bending ``rm``'s rod uniformly by ``kappa`` [1/m] (see
+    :func:`prb_swim.build.bend_angles`)."""
+    from .build import bend_angles
+
+    return bend_angles(rm.spec, rm.geometry, rm.joint_names, kappa)
 
 
 def _hint(dt: float, model=None) -> str:
