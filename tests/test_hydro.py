@@ -82,16 +82,22 @@ def rod_force_closed_form(section, fluid, L, N, v):
         # lift (001 eq. 23: y row cd v_y - cl v_z, z row cl v_y + cd v_z): -cl rho h L |v| (x x v)
         lift = -cl * rho * p["h"] * L * s * np.cross(EX, v)
         return normal + tangential + lift
+    sphere, ct, cn = linear_coefficients(fluid, L, p)
+    if sphere is not None:
+        return -N * sphere * v
+    return -L * np.array([ct * v[0], cn * v[1], cn * v[2]])
+
+
+def linear_coefficients(fluid, L, p):
+    """Linear-law coefficients from the spec: (6 pi mu R per link, or None), c_t, c_n [N s/m^2]."""
     mu = fluid.get("viscosity", 0.0009)
     preset = fluid.get("preset", "rft")
     if preset == "sphere":
-        return -N * 6 * math.pi * mu * p["r_sphere"] * v
+        return 6 * math.pi * mu * p["r_sphere"], 0.0, 0.0
     if preset == "custom":
-        cn, ct = fluid["cn"], fluid.get("ct_linear", 0.0)
-    else:
-        lg = math.log(2 * L / p["a"])
-        cn, ct = 4 * math.pi * mu / (lg + 0.5), 2 * math.pi * mu / (lg - 0.5)
-    return -L * np.array([ct * v[0], cn * v[1], cn * v[2]])
+        return None, fluid.get("ct_linear", 0.0), fluid["cn"]
+    lg = math.log(2 * L / p["a"])
+    return None, 2 * math.pi * mu / (lg - 0.5), 4 * math.pi * mu / (lg + 0.5)
 
 
 def head_semi_axes(head):
@@ -286,15 +292,9 @@ def _law_rod(fluid, L, p, w, v):
         return -w * rho * s * np.array([0.5 * ct * p["half_perimeter"] * v[0],
                                         cd * p["hy"] * v[1] - cl * p["h"] * v[2],
                                         cl * p["h"] * v[1] + cd * p["hz"] * v[2]])
-    mu = fluid.get("viscosity", 0.0009)
-    preset = fluid.get("preset", "rft")
-    if preset == "sphere":
-        return -w * 6 * math.pi * mu * p["r_sphere"] * v
-    if preset == "custom":
-        cn, ct = fluid["cn"], fluid.get("ct_linear", 0.0)
-    else:
-        lg = math.log(2 * L / p["a"])
-        cn, ct = 4 * math.pi * mu / (lg + 0.5), 2 * math.pi * mu / (lg - 0.5)
+    sphere, ct, cn = linear_coefficients(fluid, L, p)
+    if sphere is not None:
+        return -w * sphere * v
     return -w * np.array([ct * v[0], cn * v[1], cn * v[2]])
 
 
