@@ -203,6 +203,30 @@ def elements(rm: RodModel, take_gravcomp: bool = False) -> FluidElements:
 # Kernels. Inputs are MjData/MjModel arrays; outputs: qfrc (nv,) is *added to*, wrench (nbody, 6) is
 # overwritten with each body's own fluid wrench [torque about the tree's com (world), force (world)].
 
+def _lever_py(xpos, R, c, b, px, py, pz):
+    """World vector from the tree's com ``c`` (3,) to the body-frame point (px, py, pz) of body b."""
+    return (xpos[b, 0] + R[0] * px + R[1] * py + R[2] * pz - c[0],
+            xpos[b, 1] + R[3] * px + R[4] * py + R[5] * pz - c[1],
+            xpos[b, 2] + R[6] * px + R[7] * py + R[8] * pz - c[2])
+
+
+def _add_wrench_py(wrench, b, dx, dy, dz, fx, fy, fz, tx, ty, tz):
+    """Add force f at lever d plus couple t to body b's wrench [torque, force]."""
+    wrench[b, 0] += dy * fz - dz * fy + tx
+    wrench[b, 1] += dz * fx - dx * fz + ty
+    wrench[b, 2] += dx * fy - dy * fx + tz
+    wrench[b, 3] += fx
+    wrench[b, 4] += fy
+    wrench[b, 5] += fz
+
+
+if numba is not None:
+    _lever = numba.njit(inline="always", cache=True)(_lever_py)
+    _add_wrench = numba.njit(inline="always", cache=True)(_add_wrench_py)
+else:  # pragma: no cover
+    _lever, _add_wrench = _lever_py, _add_wrench_py
+
+
 def _kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dofnum, gravity,
                e_body, e_pos, e_quad, e_lin, e_rquad, e_rlin, c_body, c_arm, c_mass, qfrc, wrench, work):
     nb = xpos.shape[0]
@@ -213,10 +237,7 @@ def _kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, do
         b = e_body[e]
         r = rootid[b]
         R = xmat[b]
-        px, py, pz = e_pos[e, 0], e_pos[e, 1], e_pos[e, 2]
-        dx = xpos[b, 0] + R[0] * px + R[1] * py + R[2] * pz - subtree_com[r, 0]
-        dy = xpos[b, 1] + R[3] * px + R[4] * py + R[5] * pz - subtree_com[r, 1]
-        dz = xpos[b, 2] + R[6] * px + R[7] * py + R[8] * pz - subtree_com[r, 2]
+        dx, dy, dz = _lever(xpos, R, subtree_com[r], b, e_pos[e, 0], e_pos[e, 1], e_pos[e, 2])
         wx, wy, wz = cvel[b, 0], cvel[b, 1], cvel[b, 2]
         vx = cvel[b, 3] + wy * dz - wz * dy
         vy = cvel[b, 4] + wz * dx - wx * dz
@@ -243,27 +264,14 @@ def _kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, do
         tx = R[0] * t0 + R[1] * t1 + R[2] * t2
         ty = R[3] * t0 + R[4] * t1 + R[5] * t2
         tz = R[6] * t0 + R[7] * t1 + R[8] * t2
-        wrench[b, 0] += dy * fz - dz * fy + tx
-        wrench[b, 1] += dz * fx - dx * fz + ty
-        wrench[b, 2] += dx * fy - dy * fx + tz
-        wrench[b, 3] += fx
-        wrench[b, 4] += fy
-        wrench[b, 5] += fz
+        _add_wrench(wrench, b, dx, dy, dz, fx, fy, fz, tx, ty, tz)
     for c in range(c_body.shape[0]):
         b = c_body[c]
         r = rootid[b]
         R = xmat[b]
-        px, py, pz = c_arm[c, 0], c_arm[c, 1], c_arm[c, 2]
-        dx = xpos[b, 0] + R[0] * px + R[1] * py + R[2] * pz - subtree_com[r, 0]
-        dy = xpos[b, 1] + R[3] * px + R[4] * py + R[5] * pz - subtree_com[r, 1]
-        dz = xpos[b, 2] + R[6] * px + R[7] * py + R[8] * pz - subtree_com[r, 2]
-        bx, by, bz = -c_mass[c] * gravity[0], -c_mass[c] * gravity[1], -c_mass[c] * gravity[2]
-        wrench[b, 0] += dy * bz - dz * by
-        wrench[b, 1] += dz * bx - dx * bz
-        wrench[b, 2] += dx * by - dy * bx
-        wrench[b, 3] += bx
-        wrench[b, 4] += by
-        wrench[b, 5] += bz
+        dx, dy, dz = _lever(xpos, R, subtree_com[r], b, c_arm[c, 0], c_arm[c, 1], c_arm[c, 2])
+        _add_wrench(wrench, b, dx, dy, dz, -c_mass[c] * gravity[0], -c_mass[c] * gravity[1],
+                    -c_mass[c] * gravity[2], 0.0, 0.0, 0.0)
     for b in range(nb):
         for k in range(6):
             work[b, k] = wrench[b, k]
