@@ -545,16 +545,21 @@ def test_added_mass_acceleration(case):
 # --------------------------------------------------------------------------------------------------
 # 5. The strip's natural frequency falls by the added-mass factor in water.
 
-def _tip_frequency(rm, mode, dt, periods=10):
-    """Frequency [Hz] of the free vibration started in joint-space shape ``mode`` (tip z crossings)."""
-    m = rm.model
+def _mass_and_stiffness(m):
+    """Joint-space mass matrix (nv, nv) at the rest pose and the joint stiffness matrix (diagonal)."""
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     M = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, M)
-    K = np.array([float(np.ravel(m.jnt_stiffness[j])[0]) for j in range(m.njnt)])
+    return M, np.diag([float(np.ravel(m.jnt_stiffness[j])[0]) for j in range(m.njnt)])
+
+
+def _tip_frequency(rm, mode, dt, periods=10):
+    """Frequency [Hz] of the free vibration started in joint-space shape ``mode`` (tip z crossings)."""
+    m = rm.model
+    M, K = _mass_and_stiffness(m)
     # Rayleigh quotient, only to size the run
-    f_guess = math.sqrt(mode @ (K * mode) / (mode @ M @ mode)) / (2 * math.pi)
+    f_guess = math.sqrt(mode @ K @ mode / (mode @ M @ mode)) / (2 * math.pi)
     # ~50 samples a period (recording costs more than stepping): linear interpolation of a sine's zero
     # crossing errs by O((2 pi / 50)^3 / 12) ~ 2e-4 of a crossing interval at worst, and averages out
     # over the ~20 crossings' fit.
@@ -576,12 +581,7 @@ def test_added_mass_lowers_natural_frequency():
     wat = build(make_spec(strip(w, t), {"model": "drag", "cd": 0.0, "cl": 0.0, "ct": 0.0}, **common))
     # Start both in the first mode shape of the vacuum chain so one mode rings (same shape in water:
     # the added mass scales the mass matrix uniformly), amplitude 1e-3 rad at the root.
-    m = vac.model
-    d = mujoco.MjData(m)
-    mujoco.mj_forward(m, d)
-    Mm = np.zeros((m.nv, m.nv))
-    mujoco.mj_fullM(m, d, Mm)
-    K = np.diag([float(np.ravel(m.jnt_stiffness[j])[0]) for j in range(m.njnt)])
+    Mm, K = _mass_and_stiffness(vac.model)
     _, V = scipy.linalg.eigh(K, Mm)
     mode = 1e-3 * V[:, 0] / V[0, 0]
     # Steps inside the stable limits (6.6e-5 s in vacuum, 2e-4 s in water).
