@@ -424,6 +424,22 @@ def friction_solref(timestep: float) -> list:
     return [2.0 * timestep, 1.0]
 
 
+def retimed(model: mujoco.MjModel, spec: Spec, timestep: float) -> mujoco.MjModel:
+    """A copy of ``model`` stepping at ``timestep`` [s], with every setting that follows the step
+    (dry-friction and default length-constraint time constants, 2 dt) updated with it."""
+    import copy
+
+    m = copy.deepcopy(model)
+    m.opt.timestep = timestep
+    for dof in np.flatnonzero(m.dof_frictionloss > 0):
+        m.dof_solref[dof] = friction_solref(timestep)
+    lc = spec.length_constraint
+    if lc is not None and not lc.time_constant:
+        eid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "length_constraint")
+        m.eq_solref[eid] = [2.0 * timestep, 1.0]
+    return m
+
+
 def _friction(joint, value, timestep):
     joint.frictionloss = value
     if value > 0:

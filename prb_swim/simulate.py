@@ -7,7 +7,6 @@ none), drives the motor from the spec's waveform, checks every step for divergen
 from __future__ import annotations
 
 import contextlib
-import copy
 import csv
 import math
 from dataclasses import dataclass, field
@@ -224,12 +223,9 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     spec = rm.spec
     m = rm.model
     if timestep is not None and timestep != m.opt.timestep:
-        m = copy.deepcopy(m)
-        m.opt.timestep = timestep
-        from .build import friction_solref
+        from .build import retimed
 
-        for dof in np.flatnonzero(m.dof_frictionloss > 0):
-            m.dof_solref[dof] = friction_solref(timestep)
+        m = retimed(m, spec, timestep)
         rm = RodModel(**{**rm.__dict__, "model": m})
     dt = m.opt.timestep
     duration = spec.simulation.duration if duration is None else duration

@@ -137,3 +137,20 @@ def test_cycle_mean_uses_whole_cycles_only():
         cycle_mean(t, bad, f)
     with pytest.raises(InputError, match="NaN"):
         mean_speed(t, bad)
+
+
+def test_timestep_override_retimes_step_dependent_constraints():
+    # Dry friction and the default length-constraint time constant follow the step (2 dt): a
+    # --timestep override must carry them along, or a coarser step would run a too-stiff constraint.
+    from prb_swim.build import retimed
+
+    spec = {"rod": rod(length=0.2, links=6), "mount": {"type": "gantry", "frictionloss": 0.1},
+            "length_constraint": {"length": 0.15},
+            "environment": {"gravity": [0.0, 0.0, 0.0]}, "simulation": {"timestep": 1e-4}}
+    rm = build(spec)
+    m = retimed(rm.model, rm.spec, 4e-4)
+    assert m.opt.timestep == 4e-4 and rm.model.opt.timestep == 1e-4      # the built model is untouched
+    dof = rm.model.joint("slide_x").dofadr[0]
+    np.testing.assert_allclose(m.dof_solref[dof], [8e-4, 1.0])
+    np.testing.assert_allclose(m.eq_solref[0], [8e-4, 1.0])
+    np.testing.assert_allclose(rm.model.eq_solref[0], [2e-4, 1.0])
