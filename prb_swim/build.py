@@ -333,6 +333,9 @@ def build(spec_or_path, overrides=()) -> RodModel:
         prev_s = geo.s_joint[i]
     body.add_site(name="site_tip", pos=[geo.length - geo.s_joint[-1], 0, 0], size=[0.002, 0, 0],
                   rgba=[0.2, 1, 0.2, 1])
+    if spec.tip is not None:
+        _visual(body, mujoco.mjtGeom.mjGEOM_SPHERE, [spec.tip.radius], pos=[geo.length - geo.s_joint[-1], 0, 0],
+                rgba=(0.8, 0.4, 0.2, 1.0), name="tip_sphere", ellipsoid=ellipsoid)
 
     inertias = []
     for b_idx, b in enumerate(bodies):

@@ -111,10 +111,22 @@ def _parser() -> argparse.ArgumentParser:
 
     _vehicle.add_vehicle_arguments(flsub.add_parser(
         "vehicle", help="the four-flagella vehicle of 001 Sec. VI: straight, steer or hold"))
+    from . import microswimmer as _micro
+    from . import sweep as _sweep
+
+    mw = sub.add_parser("microswimmer", help="the one-point-actuated microswimmer of 002")
+    _micro.add_arguments(mw.add_subparsers(dest="microswimmer_command", metavar="WHAT"))
+    _sweep.add_sweep_arguments(sub.add_parser(
+        "sweep", help="run (or resume) a design sweep over a base spec; results CSV"))
     rp = sub.add_parser("reproduce", help="reproduce a paper's table")
     rsub = rp.add_subparsers(dest="reproduce_command", metavar="WHAT")
     _mgr.add_reproduce_arguments(rsub.add_parser(
         "table-iv", help="001 Table IV: merry-go-round speeds of the four modules at four motor speeds"))
+    from . import microswimmer_report as _msr
+
+    _msr.add_reproduce_arguments(rsub.add_parser(
+        "microswimmer-guidelines",
+        help="002 Table 3: stiffness-distribution guidelines and the paper's trends from a microswimmer sweep"))
     op = sub.add_parser("optimize", help="design optimisation")
     osub = op.add_subparsers(dest="optimize_command", metavar="WHAT")
     os_ = osub.add_parser("spine", help="maximise spine speed over constraint length and servo amplitude")
@@ -246,9 +258,23 @@ def main(argv=None) -> int:
 
                 return vehicle.run_vehicle_cli(args)
             return flagellum.run_cli(args)
+        elif args.command == "microswimmer":
+            from . import microswimmer
+
+            if args.microswimmer_command is None:
+                _parser().parse_args(["microswimmer", "--help"])
+            return microswimmer.run_cli(args)
+        elif args.command == "sweep":
+            from . import sweep
+
+            return sweep.run_cli(args)
         elif args.command == "reproduce":
             if args.reproduce_command is None:
                 _parser().parse_args(["reproduce", "--help"])
+            if args.reproduce_command == "microswimmer-guidelines":
+                from . import microswimmer_report
+
+                return microswimmer_report.run_reproduce_cli(args)
             from . import merry_go_round
 
             return merry_go_round.run_reproduce_cli(args)

@@ -137,6 +137,12 @@ class DCMotor:
         return self.gear_ratio ** 2 * self.viscous_friction
 
     @property
+    def back_emf_damping(self) -> float:
+        """N^2 (kt ke / R + b) [N m s/rad]: the shaft damping of the quasi-static armature (L -> 0) plus
+        the rotor friction; what :func:`mujoco_external` with ``back_emf="implicit"`` puts on the joint."""
+        return self.gear_ratio ** 2 * (self.kt * self.ke / self.R + self.viscous_friction)
+
+    @property
     def electrical_time_constant(self) -> float:
         """L / R [s]."""
         return self.inductance / self.resistance
@@ -584,6 +590,13 @@ class MotorController:
         ``load_torque`` [N m] (optional) is the torque the load applies to the shaft; it only feeds
         the ``load`` power record.
         """
+        v = self.compensate(theta_ref, theta)
+        # Armature circuit, exact for held v and omega.
+        return self._circuit(v, omega, load_torque)
+
+    def compensate(self, theta_ref: float, theta: float) -> float:
+        """Advance the compensator one step on the error ``theta_ref - theta`` [rad] and return the
+        held terminal voltage [V] (clipped to the supply, with anti-windup)."""
         e = theta_ref - theta
         x, n = self._x, self._n
         cx = 0.0
@@ -609,7 +622,9 @@ class MotorController:
                     acc += row[k] * x[k]
                 nx[r] = acc
             self._x = nx
-        # Armature circuit, exact for held v and omega.
+        return v
+
+    def _circuit(self, v: float, omega: float, load_torque):
         i0 = self.current
         iss = (v - self._keps * omega) / self._r
         d0 = i0 - iss
@@ -645,8 +660,14 @@ class MotorController:
 class _ExternalHook:
     """``external(model, data)`` for :func:`prb_swim.simulate.simulate`; see :func:`mujoco_external`."""
 
-    def __init__(self, controller: MotorController, reference, joint: str, actuator: str):
+    def __init__(self, controller: MotorController, reference, joint: str, actuator: str,
+                 torque_scale: float = 1.0, back_emf: str = "explicit"):
         self.controller = controller
+        self.torque_scale = float(torque_scale)
+        if back_emf not in ("explicit", "implicit"):
+            raise InputError(f"back_emf: must be 'explicit' or 'implicit', got {back_emf!r}")
+        self.back_emf = back_emf
+        self._pending = None
         self.reference = reference
         self.joint = joint
         self.actuator = actuator
@@ -679,7 +700,13 @@ class _ExternalHook:
             lo, hi = m.actuator_ctrlrange[a.id]
             if self.controller.motor.stall_torque > min(-lo, hi):
                 warnings.warn(f"actuator {self.actuator!r}: ctrlrange [{lo}, {hi}] clips the motor torque")
-        arm = float(m.dof_armature[j.dofadr[0]])
+        arm = float(m.dof_armature[j.dofadr[0]]) / self.torque_scale
+        if self.back_emf == "implicit":
+            want = self.controller.motor.back_emf_damping
+            have = float(m.dof_damping[j.dofadr[0]]) / self.torque_scale
+            if abs(have - want) > 1e-6 * want:
+                raise InputError(f"joint {self.joint!r}: damping {have:g} N m s/rad must equal the motor's "
+                                 f"back-EMF damping {want:g} for back_emf='implicit'")
         if arm < 0.99 * self.controller.motor.reflected_inertia:
             warnings.warn(f"joint {self.joint!r}: armature {arm:g} kg m^2 is below the rotor's reflected "
                           f"inertia {self.controller.motor.reflected_inertia:g}")
@@ -691,15 +718,55 @@ class _ExternalHook:
         qa, va, aid = self._ids
         t = float(d.time)
         if self._t_last is not None and t == self._t_last:
-            d.ctrl[aid] = self._torque  # called again without a step in between (final sample)
+            d.ctrl[aid] = self._torque * self.torque_scale  # called again without a step (final sample)
+            if self._pending is not None:
+                self._settle(float(d.qvel[va]))
             return
         theta, omega = float(d.qpos[qa]), float(d.qvel[va])
         ref = float(self.reference(t))
+        if self.back_emf == "implicit":
+            self._implicit(d, aid, t, ref, theta, omega)
+            return
         v, i, tau = self.controller.step(ref, theta, omega)
-        d.ctrl[aid] = tau
+        d.ctrl[aid] = tau * self.torque_scale
         self._torque, self._t_last = tau, t
         lg, p = self.log, self.controller.last
         for k, val in (("t", t), ("theta_ref", ref), ("theta", theta), ("omega", omega), ("voltage", v),
+                       ("current", i), ("torque", tau), ("electrical", p.electrical), ("copper", p.copper),
+                       ("mechanical", p.mechanical)):
+            lg[k].append(val)
+
+    def _implicit(self, d, aid, t, ref, theta, omega):
+        # Quasi-static armature (L -> 0): shaft torque N kt (V - N ke w) / R - N^2 b w. The term in w sits
+        # on the joint as damping, which MuJoCo's implicit integrators treat implicitly at w_(k+1);
+        # the drive N kt V / R is the control. The step's current and powers follow once w_(k+1) is
+        # known (next call), so electrical = copper + mechanical + friction holds exactly per step.
+        if self._pending is not None:
+            self._settle(omega)
+        c = self.controller
+        v = c.compensate(ref, theta)
+        drive = c._ktau * v / c._r
+        d.ctrl[aid] = drive * self.torque_scale
+        self._torque, self._t_last = drive, t
+        self._pending = (t, ref, theta, omega, v)
+
+    def _settle(self, omega_next: float) -> None:
+        t, ref, theta, omega, v = self._pending
+        self._pending = None
+        c = self.controller
+        w = omega_next
+        i = (v - c._keps * w) / c._r
+        tau = c._ktau * i - c._bf * w
+        p = c.last
+        p.electrical, p.copper, p.magnetic = v * i, c._r * i * i, 0.0
+        p.conversion, p.friction, p.mechanical, p.load = c._keps * w * i, c._bf * w * w, tau * w, math.nan
+        en, dt = c.energy, c.dt
+        for k in ("electrical", "copper", "conversion", "friction", "mechanical"):
+            en[k] += getattr(p, k) * dt
+        c.current = i
+        c.steps += 1
+        lg = self.log
+        for k, val in (("t", t), ("theta_ref", ref), ("theta", theta), ("omega", w), ("voltage", v),
                        ("current", i), ("torque", tau), ("electrical", p.electrical), ("copper", p.copper),
                        ("mechanical", p.mechanical)):
             lg[k].append(val)
@@ -711,7 +778,8 @@ class _ExternalHook:
 
 
 def mujoco_external(controller: MotorController, reference, *, joint: str = "motor",
-                    actuator: str = "motor") -> _ExternalHook:
+                    actuator: str = "motor", torque_scale: float = 1.0,
+                    back_emf: str = "explicit") -> _ExternalHook:
     """An ``external(model, data)`` callable for :func:`prb_swim.simulate.simulate` that runs
     ``controller`` once per MuJoCo step.
 
@@ -720,10 +788,21 @@ def mujoco_external(controller: MotorController, reference, *, joint: str = "mot
     ``data.ctrl`` of ``actuator``, which must be a plain torque motor (``set_to_motor``, gear 1).
     The joint should carry the rotor inertia as armature (:attr:`DCMotor.reflected_inertia`). The
     hook keeps a per-step log (``.arrays()``) for the electrical power of the performance indices.
+
+    ``torque_scale`` converts the SI torque [N m] to the model's torque unit (a model built in mm and
+    mg has 1e12 units per N m; its armature and damping are then in the same unit); the log stays SI.
+
+    ``back_emf="implicit"``: the armature is quasi-static (L -> 0, valid when L/R is far below the
+    step) and its back-EMF damping N^2 (kt ke / R + b) sits on the joint as MuJoCo damping (set the
+    joint's damping to :attr:`DCMotor.back_emf_damping`), which the implicit integrators treat
+    implicitly. Needed when that damping is stiff for the step (R J / kt^2 below dt: a light rotor),
+    where the explicit back-EMF is unstable or off by O(dt). In this mode the log's ``omega`` is the
+    speed at the end of each step (the one MuJoCo advanced the angle with) and every step's
+    electrical = copper + mechanical + friction exactly.
     """
     if not callable(reference):
         raise InputError("reference: must be a callable t -> theta_ref [rad]")
-    return _ExternalHook(controller, reference, joint, actuator)
+    return _ExternalHook(controller, reference, joint, actuator, torque_scale, back_emf)
 
 
 # --------------------------------------------------------------------------------------------------

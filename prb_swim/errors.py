@@ -13,7 +13,11 @@ class SpecError(PrbSwimError, ValueError):
 
     def __init__(self, key: str, message: str):
         self.key = key
+        self.message = message
         super().__init__(f"{key}: {message}" if key else message)
+
+    def __reduce__(self):  # picklable across process pools
+        return (type(self), (self.key, self.message))
 
 
 class InputError(PrbSwimError, ValueError):
@@ -31,10 +35,14 @@ class SimulationDiverged(PrbSwimError, RuntimeError):
     def __init__(self, time: float, warning: str, hint: str = ""):
         self.time = float(time)
         self.warning = warning
+        self.hint = hint
         msg = f"simulation diverged at t = {self.time:.6g} s ({warning})"
         if hint:
             msg += f"; {hint}"
         super().__init__(msg)
+
+    def __reduce__(self):  # picklable across process pools
+        return (type(self), (self.time, self.warning, self.hint))
 
 
 def require_positive(name: str, value) -> None:

@@ -198,9 +198,23 @@ def body_inertia(spec: Spec, geo: RodGeometry, body: int, *, fluid_density: floa
             max_ += np.sum(ws * iso * (xs - x0))
             ma_y_terms.append((xs - x0, ws, may))
             ma_z_terms.append((xs - x0, ws, maz))
+    tip = getattr(spec, "tip", None)
+    point_terms = []                          # (x, mass, own inertia) of a tip sphere on the last body
+    if tip is not None and body == len(geo.s_joint):
+        x_tip = geo.length - x0
+        m_add_tip = 0.5 * fluid_density * tip.volume if (added_mass and fluid_density > 0) else 0.0
+        own = 0.4 * tip.mass * tip.radius ** 2
+        m += tip.mass
+        mx += tip.mass * x_tip
+        vol += tip.volume
+        ixx += own
+        ma += m_add_tip
+        max_ += m_add_tip * x_tip
+        point_terms.append((x_tip, tip.mass + m_add_tip, own))
     total = m + ma
     xc = (mx + max_) / total
     parallel = sum(np.sum(ws * lam * (xs - xc) ** 2) for xs, ws, lam in struct_terms)
+    parallel += sum(mp * (xp - xc) ** 2 + own for xp, mp, own in point_terms)
     # Rotation about y moves sections along z (and vice versa).
     added_about_y = sum(np.sum(ws * maz * (xs - xc) ** 2) for xs, ws, maz in ma_z_terms)
     added_about_z = sum(np.sum(ws * may * (xs - xc) ** 2) for xs, ws, may in ma_y_terms)

@@ -16,7 +16,13 @@ the link frame, x along the rod) the force and torque on the body are
 - linear viscous drag (fluid model "stokes"), per unit length, ``C = diag(c_t, c_n, c_n)``. Preset
   "rft" (resistive-force theory, slender body of length L and radius a): ``c_n = 4 pi mu / (ln(2L/a) +
   0.5)``, ``c_t = 2 pi mu / (ln(2L/a) - 0.5)``; "custom": the spec's ``cn`` and ``ct_linear``; "sphere"
-  (seed 002 eq. 3): each link is a sphere of the local radius, ``6 pi mu R`` per link, isotropic.
+  (seed 002 eq. 3): each link is a sphere of the local radius, ``6 pi mu R`` per link, isotropic (which,
+  for any periodic stroke, gives zero mean thrust: the drag on the whole tail is -C times the velocity of
+  its centre of drag, whose mean vanishes); "element" (002's dampers, placed perpendicular to each
+  element): ``6 pi mu R`` per element length along the normals only, ``c_t = 0`` (a strip's R is half its
+  width).
+- a tip sphere (``[tip]``) of radius r: ``6 pi mu r`` and ``8 pi mu r^3`` under "stokes", quadratic
+  ``0.5 rho cd pi r^2 |v| v`` under "drag".
 - heads: quadratic ``D = 0.5 rho diag(cd_x A_x, cd_y A_y, cd_z A_z)`` on the frontal areas and
   rotational ``Dr = 0.5 rho cr diag(A_su R^3, A_la R^3, A_la R^3)`` (001 eq. 24, the canister block);
   under "stokes" a sphere of the volume-equivalent radius r: ``6 pi mu r`` and ``8 pi mu r^3``.
@@ -152,11 +158,33 @@ def elements(rm: RodModel, take_gravcomp: bool = False) -> FluidElements:
                 else:
                     if fl.preset == "custom":
                         ct_l, cn_l = fl.ct_linear, fl.cn_linear
+                    elif fl.preset == "element":
+                        # 002's dampers: 6 pi mu R per element, perpendicular to it only
+                        rr = r if sec.shape == "circle" else sec.width / 2
+                        ct_l, cn_l = 0.0, 6 * math.pi * mu * rr / nominal[p.segment]
                     else:
                         a = r if sec.shape == "circle" else sec.width / 4  # a strip's equivalent radius
                         ct_l, cn_l = _rft(mu, spec.length, a)
                     quad.append(np.zeros((3, 3)))
                     lin.append([w * ct_l, w * cn_l, w * cn_l])
+    tip = spec.tip
+    if tip is not None and fl.model in ("drag", "stokes"):
+        # a sphere at the tip of the last link: Stokes 6 pi mu r v and 8 pi mu r^3 w, or quadratic drag
+        # 0.5 rho cd pi r^2 |v| v with the fluid's cd
+        last = len(rm.body_names) - 1
+        body.append(rm.body_id(rm.body_names[last]))
+        pos.append([geo.length - geo.s_body_start[last], 0.0, 0.0])
+        r = tip.radius
+        if fl.model == "stokes":
+            quad.append(np.zeros((3, 3)))
+            lin.append([6 * math.pi * mu * r] * 3)
+            rquad.append(np.zeros(3))
+            rlin.append([8 * math.pi * mu * r ** 3] * 3)
+        else:
+            quad.append(0.5 * rho * fl.cd * math.pi * r * r * np.eye(3))
+            lin.append(np.zeros(3))
+            rquad.append(np.zeros(3))
+            rlin.append(np.zeros(3))
     head = spec.head
     if head is not None:
         bid = rm.body_id("head")

@@ -359,6 +359,23 @@ class LengthConstraint:
 
 
 @dataclass(frozen=True)
+class TipMass:
+    """A solid sphere welded to the rod's last link, centred at the tip (002's conical tail with a
+    spherical tip mass). ``diameter`` [m], ``mass`` [kg]; volume and inertia are the sphere's."""
+
+    diameter: float
+    mass: float
+
+    @property
+    def radius(self) -> float:
+        return self.diameter / 2
+
+    @property
+    def volume(self) -> float:
+        return math.pi * self.diameter ** 3 / 6
+
+
+@dataclass(frozen=True)
 class Spec:
     """A validated model spec. ``raw`` is the (override-applied) TOML data it came from."""
 
@@ -373,6 +390,7 @@ class Spec:
     raw: dict = field(repr=False, compare=False, default_factory=dict)
     source: str = ""
     length_constraint: "LengthConstraint | None" = None
+    tip: "TipMass | None" = None
 
     @property
     def length(self) -> float:
@@ -691,7 +709,7 @@ def _parse_fluid(t: _Table) -> Fluid:
         added_mass=t.boolean("added_mass", model != "mujoco"),
         added_mass_coefficient=t.number("added_mass_coefficient", None, nonnegative=True),
         shape=t.choice("shape", ("inertia", "ellipsoid"), "inertia"),
-        preset=t.choice("preset", ("rft", "sphere", "custom"), "rft"),
+        preset=t.choice("preset", ("rft", "sphere", "element", "custom"), "rft"),
         cn_linear=t.number("cn", 0.0, nonnegative=True),
         ct_linear=t.number("ct_linear", 0.0, nonnegative=True),
         quadrature_points=t.integer("quadrature_points", 2, minimum=1),
@@ -792,10 +810,20 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
         total = sum(sg.length for sg in segments)
         if lc.length >= total:
             raise SpecError("length_constraint.length", f"must be shorter than the rod ({total:g} m)")
+    tip = None
+    if top.has("tip"):
+        tt = top.table("tip")
+        dia = tt.number("diameter", positive=True, required=True)
+        if tt.has("mass") == tt.has("density"):
+            raise SpecError(tt.key("mass"), "give the tip sphere's mass or its density (one of them)")
+        vol = math.pi * dia ** 3 / 6
+        mass = tt.number("mass", positive=True) if tt.has("mass") else tt.number("density", positive=True) * vol
+        tt.finish()
+        tip = TipMass(diameter=dia, mass=mass)
     top.finish()
     return Spec(name=name, segments=tuple(segments), head=head, mount=mount, motor=motor,
                 gravity=gravity, fluid=fluid, simulation=sim, raw=data, source=source,
-                length_constraint=lc)
+                length_constraint=lc, tip=tip)
 
 
 def parse_value(text: str) -> Any:

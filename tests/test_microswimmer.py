@@ -1,0 +1,266 @@
+"""The microswimmer of 002: tail geometry and stiffness mapping, the motor and compensator in a run,
+the power balance, and the performance indices on cases with known answers."""
+from __future__ import annotations
+
+import math
+import types
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from prb_swim import dcmotor
+from prb_swim import microswimmer as ms
+from prb_swim.build import build
+from prb_swim.errors import SpecError
+from prb_swim.metrics import cycle_mean
+from prb_swim.simulate import simulate
+
+FAST = {"swimmer.frequency": 90.0, "simulation.cycles": 5, "simulation.settle_cycles": 3}
+
+
+def swimmer(**kw):
+    return ms.load_swimmer(None, {**FAST, **kw})
+
+
+# --- stiffness segments and distributions -----------------------------------------------------
+def test_segments_map_two_joints_each_and_by_position():
+    seg = ms.segment_of_joints(10)
+    assert seg.tolist() == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4]
+    edges = [0.0, *ms.SEGMENT_BREAKS, 1.0]
+    for n in (5, 10, 11, 20, 33):
+        u = (np.arange(n) + 0.5) / n                      # joints at element centres
+        s = ms.segment_of_joints(n)
+        for j in range(n):
+            assert edges[s[j]] <= u[j] < edges[s[j] + 1]
+        assert np.all(np.diff(s) >= 0)
+
+
+def test_segment_lengths_are_the_papers_breaks():
+    lam = ms.segment_lengths()
+    assert lam.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(lam, [0.2444, 0.1564, 0.1842, 0.1824, 0.2326], atol=1e-12)
+
+
+def test_distributions_start_at_k_ref_and_follow_their_laws():
+    c = 10.0
+    for d in ms.DISTRIBUTIONS[:-1]:
+        assert ms.segment_factors(d, c)[0] == pytest.approx(1.0)
+    np.testing.assert_allclose(ms.segment_factors("descending linear", c), [1, .775, .55, .325, .1])
+    np.testing.assert_allclose(ms.segment_factors("ascending linear", c), [1, 3.25, 5.5, 7.75, 10])
+    np.testing.assert_allclose(np.log10(ms.segment_factors("descending logarithmic", c)), [0, -.25, -.5, -.75, -1])
+    np.testing.assert_allclose(ms.segment_factors("ascending logarithmic", c), 1 / ms.segment_factors("descending logarithmic", c))
+    lam = [0.2444, 0.1564, 0.1842, 0.1824, 0.2326]
+    for a in (1, 2, 3):
+        k = [1.0]
+        for i in range(1, 5):
+            k.append(k[-1] * math.exp(-a * (lam[i] + 0.2)))       # 002 eq. 4
+        np.testing.assert_allclose(ms.segment_factors(f"exponential a={a}"), k, rtol=1e-12)
+    # no contrast: every group-1 distribution is the uniform one
+    for d in ("descending linear", "ascending linear", "descending logarithmic", "ascending logarithmic"):
+        np.testing.assert_allclose(ms.segment_factors(d, 1.0), np.ones(5))
+
+
+def test_joint_stiffness_maps_segments_onto_joints():
+    sw = swimmer(**{"swimmer.distribution": "descending linear"})
+    k = ms.joint_stiffness(sw)
+    kref = ms.reference_stiffness(sw)
+    f = ms.segment_factors("descending linear")
+    np.testing.assert_allclose(k, kref * np.repeat(f, 2), rtol=1e-12)
+    # and the built model carries them (model units: 1e-12 N m per unit)
+    rm = build(ms.rod_spec(sw, "clamped"))
+    np.testing.assert_allclose(rm.model.jnt_stiffness[[rm.model.joint(n).id for n in rm.joint_names]] * ms.UT,
+                               k, rtol=1e-12)
+
+
+def test_reference_stiffness_is_beam_theory_and_in_the_papers_range():
+    sw = swimmer()
+    tg = ms.tail_geometry(sw)
+    r = tg.base_radius
+    assert ms.reference_stiffness(sw) == pytest.approx(1.25e5 * math.pi * r ** 4 / 4 / (4.3e-3 / 10), rel=1e-12)
+    # 002: uniform k from eq. 2 (l = the flagellum length) lies in [1e-9, 1e-8] N m for every geometry
+    for g in ms.GEOMETRIES:
+        s = ms.load_swimmer(None, {"swimmer.geometry": g, "tail.stiffness_rule": "paper"})
+        assert 1e-9 <= ms.reference_stiffness(s) <= 1.2e-8, g
+    # the as-cast (beam) tail: uniform for the prismatic ones, r^4 for the cone
+    for g in ("cylindrical", "flat"):
+        s = ms.load_swimmer(None, {"swimmer.geometry": g, "swimmer.distribution": "beam"})
+        np.testing.assert_allclose(ms.joint_stiffness(s), ms.reference_stiffness(s), rtol=1e-9)
+    s = ms.load_swimmer(None, {"swimmer.geometry": "conical", "swimmer.distribution": "beam"})
+    k = ms.joint_stiffness(s)
+    tg = ms.tail_geometry(s)
+    # independent: the element's compliance integral(ds / E I) by a fine midpoint rule
+    ref = []
+    for j in range(10):
+        u = (j + (np.arange(4000) + 0.5) / 4000) / 10
+        r = tg.base_radius + (tg.tip_radius - tg.base_radius) * u
+        ref.append(1 / np.mean(1 / (1.25e5 * math.pi * r ** 4 / 4)) / (tg.length / 10))
+    np.testing.assert_allclose(k, ref, rtol=1e-6)
+    assert np.all(np.diff(k) < 0)
+
+
+def test_damping_rule():
+    sw = swimmer()
+    k = ms.joint_stiffness(sw)
+    np.testing.assert_allclose(ms.joint_damping(sw, k), 1e-6 * np.sqrt(4 * k * 2.02e-7 / 11))
+
+
+@pytest.mark.parametrize("geometry", ms.GEOMETRIES)
+def test_four_geometries_have_equal_mass_and_the_papers_lengths(geometry):
+    sw = swimmer(**{"swimmer.geometry": geometry})
+    rm = build(ms.rod_spec(sw, "clamped"))
+    structural = sum(b.structural_mass for b in rm.inertias) * ms.UM   # engine's own mass integration
+    assert structural == pytest.approx(2.02e-7, rel=1e-9)
+    assert rm.spec.length * ms.UL == pytest.approx({"cylindrical": 4.3e-3, "flat": 4.3e-3, "conical": 6.6e-3,
+                                                    "conical_with_sphere": 5.5e-3}[geometry])
+    assert (rm.spec.tip is not None) == (geometry == "conical_with_sphere")
+
+
+def test_spec_errors_name_the_key():
+    with pytest.raises(SpecError, match="swimmer.geometry"):
+        ms.load_swimmer(None, {"swimmer.geometry": "helical"})
+    with pytest.raises(SpecError, match="tail.colour"):
+        ms.load_swimmer(None, {"tail.colour": 1.0})
+    with pytest.raises(SpecError, match="simulation.settle_cycles"):
+        ms.load_swimmer(None, {"simulation.cycles": 4, "simulation.settle_cycles": 4})
+    with pytest.raises(SpecError, match="motor.coil"):
+        ms.load_swimmer(None, {"motor.coil": 1.0})
+    with pytest.raises(SpecError, match="compensator.phase_margin_deg"):
+        ms.load_swimmer(None, {"compensator.phase_margin_deg": 30.0})
+    with pytest.raises(SpecError, match="swimmer.frequency"):
+        ms.load_swimmer(None, {"swimmer.frequency": -1.0})
+
+
+def test_shipped_spec_equals_the_defaults():
+    a, b = ms.load_swimmer("models/microswimmer.toml"), ms.load_swimmer(None)
+    assert dcmotor.DCMotor(**a.motor) == dcmotor.DCMotor(**b.motor)
+    assert replace(a, motor={}) == replace(b, motor={})
+
+
+# --- motor and compensator --------------------------------------------------------------------
+def test_compensator_meets_its_margin_and_tracks_in_the_run():
+    sw = swimmer()
+    _motor, _tail, comp = ms.design(sw)
+    mg = comp.margins
+    assert mg.stable and mg.phase_margin_deg >= 45 and mg.bandwidth_hz >= 90
+    assert mg.gain_margin_db > 6
+    idx = ms.evaluate(sw, runs=("slider",))
+    assert idx["tracking_ratio"] == pytest.approx(1.0, abs=0.05)      # theta follows A sin(2 pi 90 t)
+
+
+def test_motor_power_balance_in_a_run():
+    """Electrical = mechanical + copper (+ rotor friction) over whole cycles, and the mechanical power
+    is the work MuJoCo's joint receives: torque x the angle increments."""
+    sw = swimmer()
+    run = ms.run_point(sw, "clamped")
+    lg, (t0, t1) = run.log, run.window
+    sel = (lg["t"] >= t0 - 1e-12) & (lg["t"] < t1 - 1e-12)
+    motor = dcmotor.DCMotor(**sw.motor)
+    el = lg["electrical"][sel].sum()
+    cu = lg["copper"][sel].sum()
+    mech = lg["mechanical"][sel].sum()
+    fric = (motor.reflected_friction * lg["omega"][sel] ** 2).sum()
+    assert el > 0 and cu > 0 and mech > 0
+    assert abs(el - (cu + mech + fric)) / el < 1e-9
+    assert 0.5 < mech / el < 1
+    # MuJoCo's angle advances by omega_(k+1) dt: the shaft work equals torque x angle increments
+    th = lg["theta"]
+    work_q = np.sum(lg["torque"][:-1] * np.diff(th))
+    work_p = np.sum(ms.shaft_power(lg)[:-1]) * sw.timestep
+    assert work_p == pytest.approx(work_q, rel=1e-9)
+
+
+# --- performance indices on cases with known answers -----------------------------------------
+def _fake_runs(sw, speed=2e-3, force=1e-6, p_el=3e-6, p_mech=1e-6):
+    """Synthetic runs: head moving forward at ``speed`` with a cycle ripple, clamped base force
+    ``force`` forward with a ripple, constant electrical power; indices must recover them exactly."""
+    f, dt = sw.frequency, sw.timestep
+    t = np.arange(0, sw.cycles / f + dt / 2, 1 / (sw.samples_per_cycle * f))
+    ripple = np.sin(2 * math.pi * f * t)
+    traj = types.SimpleNamespace(
+        t=t, head_pos=np.column_stack([-(speed * t + 1e-5 * ripple) / ms.UL, 0 * t, 0 * t]),
+        base_force=np.column_stack([-(force + 5e-6 * ripple) / ms.UF, 0 * t, 0 * t]),
+        tip_pos=np.column_stack([0 * t, 0 * t, 1e-4 * ripple / ms.UL]))
+    ts = np.arange(0, sw.cycles / f, dt)
+    om = np.full_like(ts, 2.0)
+    log = dict(t=ts, electrical=np.full_like(ts, p_el), copper=np.full_like(ts, p_el - p_mech),
+               torque=np.full_like(ts, p_mech / 2.0), omega=om, theta=np.sin(2 * math.pi * f * ts),
+               theta_ref=np.sin(2 * math.pi * f * ts))
+    window = (sw.settle_cycles / f, sw.cycles / f)
+    return ms.Run("clamped", traj, log, window), ms.Run("slider", traj, log, window)
+
+
+def test_indices_on_a_synthetic_case():
+    sw = swimmer()
+    c, s = _fake_runs(sw)
+    idx = ms.indices(sw, c, s)
+    assert idx["vx"] == pytest.approx(2e-3, rel=1e-9)
+    assert idx["fx"] == pytest.approx(1e-6, rel=1e-6)
+    assert idx["efficiency"] == pytest.approx(1 / 3, rel=1e-9)
+    assert idx["cot_m"] == pytest.approx(3e-6 / 2e-3, rel=1e-9)
+    assert idx["tip_amplitude"] == pytest.approx(1e-4, rel=1e-3)
+    c, s = _fake_runs(sw, speed=-1e-3)
+    assert ms.indices(sw, c, s)["cot_m"] == math.inf       # a swimmer going backwards never arrives
+
+
+def test_isotropic_drag_cannot_propel():
+    """Per-element drag the same in every direction (002's 6 pi mu R taken isotropically): the drag
+    on the tail is -C times the velocity of its centre of drag, whose cycle mean vanishes, so thrust
+    and speed vanish but for small inertial effects; the normal-only law (002's perpendicular
+    dampers) propels."""
+    iso = ms.evaluate(swimmer(**{"swimmer.drag": "sphere"}))
+    nor = ms.evaluate(swimmer(**{"swimmer.drag": "stokes"}))
+    assert nor["vx"] > 0 and nor["fx"] > 0
+    assert abs(iso["fx"]) < 0.05 * nor["fx"]
+    assert abs(iso["vx"]) < 0.02 * nor["vx"]
+
+
+def test_rigid_tail_power_and_no_thrust():
+    """A rigid tail swung about its base is a reciprocal stroke: at zero Reynolds number the mean
+    thrust vanishes (here to first order in dt, the integrator's: the discrete stroke is not exactly
+    reciprocal), and the shaft power is the closed
+    form 1/2 c_rot (A omega)^2 with c_rot = c_n L^3 / 3 for the per-element Stokes law."""
+    out = []
+    for dt in (1e-5, 5e-6):
+        sw = swimmer(**{"simulation.timestep": dt})
+        tg = ms.tail_geometry(sw)
+        L = tg.length
+        cn = 6 * math.pi * sw.viscosity * tg.base_radius / (L / sw.joints)
+        crot = cn * L ** 3 / 3
+        d = ms.rod_spec(sw, "clamped")
+        d["rod"]["joint_damping"] = [1e4 * crot / ms.UT] * sw.joints   # lock the joints (implicit damping)
+        rm = build(d)
+        motor, _tail, comp = ms.design(sw)
+        ctl = dcmotor.MotorController(motor, comp, dt)
+        A, w = math.radians(sw.amplitude_deg), 2 * math.pi * sw.frequency
+        hook = dcmotor.mujoco_external(ctl, lambda t: A * math.sin(w * t), torque_scale=1 / ms.UT,
+                                       back_emf="implicit")
+        tr = simulate(rm, external=hook)
+        lg = hook.arrays()
+        t0, t1 = sw.settle_cycles / sw.frequency, sw.cycles / sw.frequency
+        sel = (lg["t"] >= t0 - 1e-12) & (lg["t"] < t1 - 1e-12)
+        amp = 0.5 * np.ptp(lg["theta"][sel])
+        p = np.mean(ms.shaft_power(lg)[sel])
+        assert p == pytest.approx(0.5 * crot * (amp * w) ** 2, rel=1e-3)
+        fl = ms.tail_fluid_force_x(rm, tr)
+        fx = float(cycle_mean(tr.t, -fl, sw.frequency, start=t0)) * ms.UF
+        rms = float(np.std(fl[tr.t >= t0])) * ms.UF
+        out.append((fx, rms))
+    (f1, rms), (f2, _) = out
+    assert abs(f1) < 0.005 * rms
+    assert f2 / f1 == pytest.approx(0.5, abs=0.02)              # first order in dt ...
+    assert abs(2 * f2 - f1) < 0.02 * abs(f1)                    # ... extrapolating to zero
+
+
+def test_zero_contrast_gives_the_uniform_result():
+    a = ms.evaluate(swimmer(**{"swimmer.contrast": 1.0, "swimmer.distribution": "descending linear"}),
+                    runs=("clamped",))
+    b = ms.evaluate(swimmer(**{"swimmer.distribution": "uniform"}), runs=("clamped",))
+    assert a == b
+
+
+def test_evaluate_point_applies_sweep_values(tmp_path):
+    idx = ms.evaluate_point("models/microswimmer.toml", {**FAST, "swimmer.geometry": "flat"})
+    for k in ("vx", "fx", "efficiency", "cot_m", "p_elec", "p_mech"):
+        assert math.isfinite(idx[k])
+    assert 0 < idx["efficiency"] < 1
