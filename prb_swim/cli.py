@@ -198,11 +198,19 @@ def main(argv=None) -> int:
             from . import vehicle
             from .build import write_xml
 
+            from . import microswimmer
+
             if vehicle.is_vehicle_spec(args.spec):
                 from .io import atomic_write_text
 
                 rm = vehicle.build_vehicle(args.spec, args.set)
                 atomic_write_text(args.out, rm.to_xml())
+            elif microswimmer.is_swimmer_spec(args.spec):
+                from .io import atomic_write_text
+
+                rm = microswimmer.build_model(args.spec, args.set)
+                atomic_write_text(args.out, rm.to_xml())
+                print("  (a microswimmer model: MuJoCo units are mm, mg and s)")
             else:
                 rm = write_xml(args.spec, args.out, args.set)
             print(f"wrote {args.out}: {rm.model.nbody - 1} bodies, {rm.model.njnt} joints")

@@ -633,3 +633,20 @@ def run_cli(args) -> int:
                                                  "drag": sw.drag, **idx}, indent=2, allow_nan=True) + "\n")
         print(f"  wrote {args.json}")
     return 0
+
+
+def is_swimmer_spec(path) -> bool:
+    """True if the TOML file at ``path`` is a swimmer spec (it has a ``[swimmer]`` table and no ``[rod]``)."""
+    try:
+        data = read_toml(os.fspath(path))
+    except SpecError:
+        return False
+    return isinstance(data, dict) and "swimmer" in data and "rod" not in data
+
+
+def build_model(path_or_spec=None, overrides=(), mount: str = "slider"):
+    """The engine's :class:`~prb_swim.build.RodModel` of a swimmer spec (model units: mm, mg, s)."""
+    from .build import build
+
+    sw = path_or_spec if isinstance(path_or_spec, SwimmerSpec) else load_swimmer(path_or_spec, overrides)
+    return build(rod_spec(sw, mount))

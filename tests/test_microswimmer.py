@@ -264,3 +264,36 @@ def test_evaluate_point_applies_sweep_values(tmp_path):
     for k in ("vx", "fx", "efficiency", "cot_m", "p_elec", "p_mech"):
         assert math.isfinite(idx[k])
     assert 0 < idx["efficiency"] < 1
+
+
+def test_sweep_and_guidelines_through_the_cli(tmp_path, capsys):
+    """A 2 x 2 microswimmer sweep through `prb-swim sweep`, then the guideline report on it."""
+    import os
+
+    from prb_swim.cli import main
+
+    base = os.path.abspath("models/microswimmer.toml")
+    sweep_file = tmp_path / "small.toml"
+    sweep_file.write_text(f'''[sweep]
+system = "microswimmer"
+base = "{base}"
+metrics = ["vx", "fx", "efficiency", "cot_m"]
+[sweep.fixed]
+"swimmer.frequency" = 90.0
+"simulation.cycles" = 5
+"simulation.settle_cycles" = 3
+[sweep.axes]
+"swimmer.geometry" = ["cylindrical", "flat"]
+"swimmer.distribution" = ["uniform", "ascending linear"]
+''')
+    out = tmp_path / "res.csv"
+    assert main(["sweep", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    lines = out.read_text().splitlines()
+    assert len(lines) == 5 and lines[0].startswith("point,swimmer.geometry,swimmer.distribution,vx,fx")
+    vals = [ln.split(",") for ln in lines[1:]]
+    assert all(v[-2] == "" for v in vals)                        # no errors
+    # ascending stiffness is slower than uniform for both tails (002 Sec. 4.3)
+    vx = {(v[1], v[2]): float(v[3]) for v in vals}
+    for g in ("cylindrical", "flat"):
+        assert vx[(g, "ascending linear")] < vx[(g, "uniform")]
+    assert main(["sweep", str(tmp_path / "missing.toml"), "--out", str(out)]) == 2

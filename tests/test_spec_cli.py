@@ -115,6 +115,12 @@ def test_overrides_reach_the_model(tmp_path):
 @pytest.mark.parametrize("name", sorted(f for f in os.listdir(MODELS) if f.endswith(".toml")))
 def test_example_specs_build_to_named_deterministic_mjcf(tmp_path, name):
     path = os.path.join(MODELS, name)
+    from prb_swim import microswimmer, sweep
+    from prb_swim.spec import read_toml
+
+    if "sweep" in read_toml(path):               # a sweep file, not a model: it must load and expand
+        assert sweep.design_points(sweep.load_sweep(path))
+        return
     a, b = tmp_path / "a.xml", tmp_path / "b.xml"
     assert cli.main(["build", path, "--out", str(a)]) == 0
     assert cli.main(["build", path, "--out", str(b)]) == 0
@@ -122,7 +128,12 @@ def test_example_specs_build_to_named_deterministic_mjcf(tmp_path, name):
     m = mujoco.MjModel.from_xml_path(str(a))  # loads as written, as in MuJoCo's own viewer
     from prb_swim import vehicle
 
-    rm = vehicle.build_vehicle(path) if vehicle.is_vehicle_spec(path) else build(path)
+    if vehicle.is_vehicle_spec(path):
+        rm = vehicle.build_vehicle(path)
+    elif microswimmer.is_swimmer_spec(path):
+        rm = microswimmer.build_model(path)
+    else:
+        rm = build(path)
     assert m.nbody == rm.model.nbody and m.njnt == rm.model.njnt
     # every body, joint, site and sensor has a name
     root = ET.parse(a).getroot()
