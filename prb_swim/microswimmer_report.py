@@ -466,6 +466,11 @@ def compare_guidelines(ours, paper_csv=PAPER_CSV) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------------------- trends
+def _with_count(verdict_text: str, count: str) -> str:
+    """The verdict with its k/n count, once ("partly (3/6)" already carries it)."""
+    return verdict_text if f"({count})" in verdict_text else f"{verdict_text} ({count})"
+
+
 def verdict(agreed: int, total: int) -> str:
     """"agreed" (all cases), "not agreed" (none), "partly (k/n)", or "no data" (no case)."""
     if total == 0:
@@ -988,8 +993,8 @@ def report_text(rows, paper_csv=PAPER_CSV) -> str:
                        f"| {x['distributions'][a] or '–'} | {x['distributions'][b] or '–'} | {_mark(x['same'])} |")
         out += ["", f"| trend | {a} | {b} | same |", "|---|---|---|---|"]
         for x in dc["trends"]:
-            out.append(f"| {x['id']} | {x['verdicts'][a]} ({x['agreed'][a]}) | {x['verdicts'][b]} ({x['agreed'][b]}) "
-                       f"| {_mark(x['same'])} |")
+            out.append(f"| {x['id']} | {_with_count(x['verdicts'][a], x['agreed'][a])} "
+                       f"| {_with_count(x['verdicts'][b], x['agreed'][b])} | {_mark(x['same'])} |")
         sp = dc["spearman"]
         out += ["", f"Spearman rank correlation of the distributions' v_x ranking under {a} and {b}, mean over "
                     f"{len(sp)} (geometry, frequency) pairs: {_fmt(dc['spearman_mean'], '.3f')}"

@@ -1045,6 +1045,131 @@ def plot_gantry(fit: GantryFit, meas: dict, path: str) -> None:
     plt.close(fig)
 
 
+# ---------------------------------------------------------------------------------------- CLI plots
+def plot_states(r: StatesResult, path: str, spec=None, overrides=()) -> None:
+    """The two mirror C states (PNG, atomic), body frame [mm]: the static rest shapes of the chain
+    (:func:`equilibrium`, servo at zero; the settled runs lie within ``equilibrium_error`` of
+    them), the bar, and the settled runs' tip and mid-length points."""
+    from .plot import _save, plt
+
+    rm = build(_with(load(spec, overrides), amplitude_deg=0.0))
+    lc = rm.spec.length_constraint.length
+    fig, ax = plt.subplots(figsize=(7.5, 5.5), constrained_layout=True)
+    ax.plot([0.0, lc * 1e3], [0.0, 0.0], "-", color="0.3", lw=3, alpha=0.5, label=f"bar ({lc * 1e3:g} mm)")
+    for st, c, name in ((r.plus, "tab:blue", "+ (left)"), (r.minus, "tab:orange", "- (right)")):
+        eq = equilibrium(rm, st.side or (1 if st is r.plus else -1))
+        p = eq.points * 1e3
+        ax.plot(p[:, 0], p[:, 1], "-o", ms=3, lw=1.2, color=c, label=f"state {name}: static rest shape")
+        ax.plot(*(np.array(st.mid) * 1e3), "D", ms=8, mfc="none", mew=1.5, color=c,
+                label=f"state {name}: settled mid-length point, w = {st.w * 1e3:+.1f} mm")
+        ax.plot(*(np.array(st.tip) * 1e3), "s", ms=8, mfc="none", mew=1.5, color=c,
+                label=f"state {name}: settled tip" if st is r.plus else None)
+    ax.plot(0.0, 0.0, "k^", ms=9, label="servo axis (base)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("body x, servo -> tail [mm]")
+    ax.set_ylabel("body y (left) [mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"bistable states, servo at zero; mirror error {r.shape_mirror_error:.2g} m\n"
+                 f"{_fmt_setting(r.setting)}", fontsize=9)
+    _save(fig, path)
+
+
+def plot_threshold(r: ThresholdResult, path: str) -> None:
+    """The bisection's trials (PNG, atomic): each trial's final mid-point deflection over its rest
+    deflection (+1: stayed, -1: snapped fully) against the servo amplitude [deg], in trial order,
+    the threshold, its bracket and the quasi-static fold."""
+    from .plot import _save, plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    ax.axvspan(*r.bracket_deg, color="0.9", label=f"bracket {r.bracket_deg[0]:.2f}..{r.bracket_deg[1]:.2f} deg")
+    for snapped, c, m, lab in ((True, "tab:green", "o", "snapped"), (False, "tab:red", "x", "did not snap")):
+        tr = [(i, x) for i, x in enumerate(r.trials) if x.snapped == snapped]
+        if tr:
+            ax.plot([x.amplitude_deg for _, x in tr], [x.w_end / abs(x.w_rest) for _, x in tr], m, ms=8, mew=2,
+                    color=c, label=lab)
+            for i, x in tr:
+                ax.annotate(str(i + 1), (x.amplitude_deg, x.w_end / abs(x.w_rest)), textcoords="offset points",
+                            xytext=(4, 4), fontsize=7)
+    ax.axvline(r.amplitude_deg, color="k", lw=1.2, label=f"threshold {r.amplitude_deg:.2f} deg")
+    ax.axvline(r.static_fold_deg, color="tab:purple", ls="--", lw=1,
+               label=f"quasi-static fold {r.static_fold_deg:.2f} deg")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_ylim(-1.3, 1.3)
+    ax.set_xlabel("servo amplitude [deg]")
+    ax.set_ylabel("final / rest mid-point deflection [-]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="center left")
+    ax.set_title(f"snap-through threshold at {r.frequency:g} Hz (numbers: trial order)\n"
+                 f"{_fmt_setting(r.setting)}", fontsize=9)
+    _save(fig, path)
+
+
+def plot_speed(r: SpeedResult, path: str, spec=None, overrides=()) -> None:
+    """One speed run (PNG, atomic; ``r`` from ``speed(..., keep_run=True)``): the head's forward
+    displacement [mm] against time with the regression line whose slope is the speed, and the
+    head's path in the horizontal plane [mm] with the strip's shape at nine instants."""
+    from .plot import _save, draw_trajectory, plt
+
+    if r.run is None:
+        raise InputError("plot_speed: the speed result has no run (call speed(..., keep_run=True))")
+    tr = r.run.traj
+    fwd = forward_axis(build(load(spec, overrides)), tr)[0]
+    x = (tr.head_pos - tr.head_pos[0]) @ fwd
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
+    ax[0].plot(tr.t, x * 1e3, "-", lw=1, label="head, along the nose")
+    t0, t1 = r.window
+    sel = (tr.t >= t0 - 1e-12) & (tr.t <= t1 + 1e-12)
+    icpt = float(np.mean(x[sel]) - r.speed * np.mean(tr.t[sel]))
+    ax[0].plot([t0, t1], [(icpt + r.speed * t0) * 1e3, (icpt + r.speed * t1) * 1e3], "--", color="k",
+               label=f"regression: {r.speed * 1e3:.2f} +- {r.stderr * 1e3:.2g} mm/s")
+    ax[0].set_xlabel("t [s]")
+    ax[0].set_ylabel("forward displacement [mm]")
+    ax[0].grid(alpha=0.3)
+    ax[0].legend(fontsize=8)
+    ax[0].set_title(f"{r.constraint_length * 1e3:g} mm bar, {r.amplitude_deg:g} deg, {r.frequency:g} Hz, "
+                    f"{r.snaps} snaps", fontsize=9)
+    for i in np.unique(np.linspace(0, len(tr.t) - 1, 9).astype(int)):
+        pts = np.vstack([tr.link_pos[i], tr.tip_pos[i][None]])[:, :2] * 1e3
+        ax[1].plot(pts[:, 0], pts[:, 1], "-", lw=0.8, alpha=0.6, color=plt.cm.viridis(tr.t[i] / max(tr.t[-1], 1e-12)))
+    ax[1].plot([], [], "-", color=plt.cm.viridis(0.5), label="strip (colour = time)")
+    draw_trajectory(ax[1], [("head", tr.head_pos[:, :2])], scale=1e3)
+    ax[1].set_xlabel("world x [mm]")
+    ax[1].set_ylabel("world y [mm]")
+    ax[1].set_title(f"top view; lateral drift {r.lateral * 1e3:+.2f} mm/s", fontsize=9)
+    fig.suptitle(f"spine speed ({_fmt_setting(r.setting)})", fontsize=10)
+    _save(fig, path)
+
+
+def plot_optimize(r: OptimizeResult, path: str) -> None:
+    """The optimiser's evaluations (PNG, atomic): constraint length [mm] x servo amplitude [deg],
+    coloured by mean speed [mm/s], numbered in order, the optimum starred, the bounds boxed; points
+    that are not designs (no rest shape the servo holds) marked x."""
+    from .plot import _save, plt
+
+    fig, ax = plt.subplots(figsize=(7, 5), constrained_layout=True)
+    (l0, l1), (a0, a1) = r.bounds["length"], r.bounds["amplitude_deg"]
+    ax.add_patch(plt.Rectangle((l0 * 1e3, a0), (l1 - l0) * 1e3, a1 - a0, fill=False, ls=":", color="0.4"))
+    h = np.array([(L, A, v) for L, A, v in r.history], float).reshape(-1, 3)
+    ok = h[:, 2] != -1.0            # -1: the objective's mark of a point that is not a design
+    if ok.any():
+        sc = ax.scatter(h[ok, 0] * 1e3, h[ok, 1], c=h[ok, 2] * 1e3, cmap="viridis", s=45, edgecolors="k", zorder=3)
+        fig.colorbar(sc, ax=ax, label="mean forward speed [mm/s]")
+    if (~ok).any():
+        ax.plot(h[~ok, 0] * 1e3, h[~ok, 1], "x", color="tab:red", ms=8, mew=2, label="not a design", zorder=3)
+    ax.plot(h[:, 0] * 1e3, h[:, 1], "-", color="0.6", lw=0.6, zorder=2)
+    for i, (L, A, _) in enumerate(h):
+        ax.annotate(str(i + 1), (L * 1e3, A), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax.plot(r.length * 1e3, r.amplitude_deg, "*", ms=22, mfc="none", mec="tab:orange", mew=1.5, zorder=4,
+            label=f"best: {r.length * 1e3:.1f} mm, {r.amplitude_deg:.1f} deg, {r.speed * 1e3:.2f} mm/s")
+    ax.set_xlabel("constraint length [mm]")
+    ax.set_ylabel("servo amplitude [deg]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(f"spine optimisation: {r.simulations} simulations (budget {r.budget}); numbers: order", fontsize=9)
+    _save(fig, path)
+
+
 # ---------------------------------------------------------------------------------------------- CLI
 def _spec_arg(args) -> str:
     return args.spec if getattr(args, "spec", None) else SPEC_PATH
@@ -1075,13 +1200,16 @@ def _fmt_setting(st: dict) -> str:
 
 
 def run_cli(args) -> int:
-    """``prb-swim spine states|threshold|speed|sweep``."""
+    """``prb-swim spine states|threshold|speed|sweep [--out FILE] [--plot PNG]``: every command takes
+    ``--plot`` (read as ``args.plot`` when the parser has it): states -> :func:`plot_states`,
+    threshold -> :func:`plot_threshold`, speed -> :func:`plot_speed`, sweep -> :func:`plot_sweep`."""
     cmd = args.spine_command
     spec = _spec_arg(args)
     ov = list(args.set or ())
     out = getattr(args, "out", None)
+    plot = getattr(args, "plot", None)
     if cmd == "states":
-        check_output_dirs(out)
+        check_output_dirs(out, plot)
         r = states(spec, ov)
         print(f"bistable spine, servo held at zero ({_fmt_setting(r.setting)}; settled {r.settle_time:g} s)")
         print("body frame: x from the servo towards the tail, y to the side; positions relative to the base [mm];")
@@ -1094,11 +1222,13 @@ def run_cli(args) -> int:
                   f"off the static rest shape by {st.equilibrium_error * 1e3:.4f} mm")
         print(f"  mirror error: tip {r.tip_mirror_error:.3g} m, whole shape {r.shape_mirror_error:.3g} m; "
               f"{r.simulations} simulations")
+        if plot:                                # the riskier output first: no JSON without its plot
+            plot_states(r, plot, spec, ov)
         if out:
             _write_json(out, r)
         return 0
     if cmd == "threshold":
-        check_output_dirs(out)
+        check_output_dirs(out, plot)
         r = threshold(spec, ov, frequency=args.frequency, tolerance_deg=args.tolerance_deg)
         print(f"snap-through threshold at {r.frequency:g} Hz ({_fmt_setting(r.setting)}): "
               f"{r.amplitude_deg:.2f} deg (bracket {r.bracket_deg[0]:.2f} .. {r.bracket_deg[1]:.2f} deg, "
@@ -1107,22 +1237,25 @@ def run_cli(args) -> int:
               + "  (* = snapped)")
         print(f"  quasi-static fold (no dynamics): {r.static_fold_deg:.2f} deg; 003 reports 80 deg in simulation")
         print(f"  {r.simulations} simulations")
+        if plot:
+            plot_threshold(r, plot)
         if out:
             _write_json(out, r)
         return 0
     if cmd == "speed":
-        check_output_dirs(out)
-        r = speed(spec, ov)
+        check_output_dirs(out, plot)
+        r = speed(spec, ov, keep_run=bool(plot))
         print(f"mean forward speed {r.speed * 1e3:.3f} mm/s (+- {r.stderr * 1e3:.2g} s.e.), lateral drift "
               f"{r.lateral * 1e3:.3f} mm/s; regression over {r.window[0]:g}..{r.window[1]:.4g} s")
         print(f"  constraint {r.constraint_length * 1e3:g} mm, amplitude {r.amplitude_deg:g} deg, "
               f"{r.frequency:g} Hz, gantry frictionloss {r.frictionloss:g} N, damping {r.damping:g} N s/m; "
               f"{r.snaps} snaps; {_fmt_setting(r.setting)}; 1 simulation")
+        if plot:
+            plot_speed(r, plot, spec, ov)
         if out:
             _write_json(out, r)
         return 0
     if cmd == "sweep":
-        plot = getattr(args, "plot", None)
         check_output_dirs(out, plot)
         try:
             lengths = [float(x) for x in str(args.lengths).split(",") if x.strip()]
@@ -1153,9 +1286,10 @@ def run_cli(args) -> int:
 
 
 def run_optimize_cli(args) -> int:
-    """``prb-swim optimize spine``."""
+    """``prb-swim optimize spine [--out JSON] [--plot PNG]`` (the plot: :func:`plot_optimize`)."""
     out = getattr(args, "out", None)
-    check_output_dirs(out)
+    plot = getattr(args, "plot", None)
+    check_output_dirs(out, plot)
     r = optimize(_spec_arg(args), list(args.set or ()), tuple(args.length_bounds), tuple(args.amplitude_bounds_deg),
                  args.max_simulations)
     print(f"optimum: constraint length {r.length * 1e3:.2f} mm, amplitude {r.amplitude_deg:.2f} deg -> "
@@ -1163,6 +1297,8 @@ def run_optimize_cli(args) -> int:
     print(f"  bounds: length {r.bounds['length'][0] * 1e3:g}..{r.bounds['length'][1] * 1e3:g} mm, amplitude "
           f"{r.bounds['amplitude_deg'][0]:g}..{r.bounds['amplitude_deg'][1]:g} deg; {r.method}")
     print(f"  {r.simulations} simulations (budget {r.budget}); {r.message}")
+    if plot:
+        plot_optimize(r, plot)
     if out:
         _write_json(out, r)
     return 0
