@@ -100,7 +100,10 @@ def _parser() -> argparse.ArgumentParser:
         if name == "sweep":
             q.add_argument("--lengths", default="0.18,0.20,0.22,0.24,0.26",
                            help="constraint lengths [m], comma-separated")
-            q.add_argument("--plot", help="PNG of speed against constraint length")
+        q.add_argument("--plot", help={"states": "PNG of the two mirror C states",
+                                       "threshold": "PNG of the bisection's trials against servo amplitude",
+                                       "speed": "PNG of the head's forward displacement and top-view path",
+                                       "sweep": "PNG of speed against constraint length"}[name])
     # --- the flagellum propeller (prb_swim.flagellum) ------------------------------------------
     fl = sub.add_parser("flagellum", help="the soft flagellum propeller of 000/001: rigs and studies")
     flsub = fl.add_subparsers(dest="flagellum_command", metavar="WHAT")
@@ -137,7 +140,12 @@ def _parser() -> argparse.ArgumentParser:
                      help="servo amplitude bounds [deg]")
     os_.add_argument("--max-simulations", type=int, default=40, help="simulation budget")
     os_.add_argument("--out", help="write the result (JSON)")
+    os_.add_argument("--plot", help="PNG of the evaluated designs (length x amplitude, coloured by speed)")
     add_set(os_)
+    from . import plot as _plot
+
+    pl = sub.add_parser("plot", help="re-plot saved results: sweep heat maps, base wrench, paths")
+    _plot.add_arguments(pl.add_subparsers(dest="plot_command", metavar="WHAT"))
     return p
 
 
@@ -272,6 +280,12 @@ def main(argv=None) -> int:
             if args.microswimmer_command is None:
                 _parser().parse_args(["microswimmer", "--help"])
             return microswimmer.run_cli(args)
+        elif args.command == "plot":
+            from . import plot
+
+            if args.plot_command is None:
+                _parser().parse_args(["plot", "--help"])
+            return plot.run_cli(args)
         elif args.command == "sweep":
             from . import sweep
 

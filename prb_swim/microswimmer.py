@@ -597,6 +597,7 @@ def add_arguments(sub) -> None:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a swimmer-spec value, e.g. swimmer.geometry='\"flat\"' (repeatable)")
     r.add_argument("--json", help="also write the indices as JSON")
+    r.add_argument("--plot", help="PNG: tracked motor angle, the tail's thrust and the head's path against time")
     m = sub.add_parser("motor", help="the DC motor and compensator design: margins, bandwidth, tracking")
     m.add_argument("spec", nargs="?", default=None, help="swimmer spec (TOML; default: the built-in defaults)")
     m.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a swimmer-spec value")
@@ -616,12 +617,17 @@ def run_cli(args) -> int:
         for ln in dcmotor.report_lines(comp):
             print(ln)
         return 0
-    check_output_dirs(args.json)
+    plot_path = getattr(args, "plot", None)
+    check_output_dirs(args.json, plot_path)
     tg = tail_geometry(sw)
     k = joint_stiffness(sw, tg)
     print(f"{sw.geometry} tail, {tg.length * 1e3:.3g} mm, {sw.tail_mass * 1e6:.4g} mg, {sw.distribution} k "
           f"({k.min():.3g}..{k.max():.3g} N m/rad), {sw.drag} drag, {sw.frequency:g} Hz, A = {sw.amplitude_deg:g} deg")
-    idx = evaluate(sw)
+    clamped, slide = run_point(sw, "clamped"), run_point(sw, "slider")
+    idx = indices(sw, clamped, slide)
+    if plot_path:
+        plot_point(sw, clamped, slide, idx, plot_path)
+        print(f"  wrote {plot_path}")
     print(f"  vx {idx['vx'] * 1e3:.5g} mm/s, fx {idx['fx'] * 1e6:.5g} uN, efficiency {idx['efficiency']:.5g}, "
           f"CoT_m {idx['cot_m']:.5g} J/m")
     print(f"  P_el {idx['p_elec'] * 1e6:.5g} uW, P_mech {idx['p_mech'] * 1e6:.5g} uW, copper {idx['p_copper'] * 1e6:.5g} uW, "
@@ -650,3 +656,34 @@ def build_model(path_or_spec=None, overrides=(), mount: str = "slider"):
 
     sw = path_or_spec if isinstance(path_or_spec, SwimmerSpec) else load_swimmer(path_or_spec, overrides)
     return build(rod_spec(sw, mount))
+
+
+def plot_point(sw: SwimmerSpec, clamped: Run, slide: Run, idx: dict, out_png: str) -> None:
+    """PNG of one design point: reference and tracked motor angle, the fluid force on the clamped tail
+    with its cycle mean (the thrust), and the head's forward position on the slide."""
+    from .plot import atomic_path, plt
+
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    lg = slide.log
+    ax[0].plot(lg["t"], np.degrees(lg["theta_ref"]), "k--", lw=1, label="reference")
+    ax[0].plot(lg["t"], np.degrees(lg["theta"]), lw=1, label="motor angle")
+    ax[0].set_ylabel("angle [deg]")
+    ax[0].legend(loc="upper right", fontsize=8)
+    tr = clamped.traj
+    ax[1].plot(tr.t, -clamped.fluid_x * UF * 1e6, lw=1, label="forward fluid force on the tail")
+    ax[1].axhline(idx["fx"] * 1e6, color="C3", label=f"thrust {idx['fx'] * 1e6:.3g} uN (whole cycles)")
+    ax[1].set_ylabel("force [uN]")
+    ax[1].legend(loc="upper right", fontsize=8)
+    ts = slide.traj
+    ax[2].plot(ts.t, -ts.head_pos[:, 0] * UL * 1e3, lw=1)
+    ax[2].set_ylabel("head forward position [mm]")
+    ax[2].set_xlabel("t [s]")
+    for a in ax:
+        a.axvspan(*slide.window, color="0.92", zorder=-1)
+        a.grid(alpha=0.3)
+    ax[0].set_title(f"{sw.geometry}, {sw.distribution}, {sw.frequency:g} Hz: vx {idx['vx'] * 1e3:.3g} mm/s, "
+                    f"efficiency {idx['efficiency']:.3g} (shaded: averaging window)", fontsize=9)
+    fig.tight_layout()
+    with atomic_path(out_png, suffix=".png") as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)

@@ -1063,7 +1063,7 @@ def plot_states(r: StatesResult, path: str, spec=None, overrides=()) -> None:
         ax.plot(*(np.array(st.mid) * 1e3), "D", ms=8, mfc="none", mew=1.5, color=c,
                 label=f"state {name}: settled mid-length point, w = {st.w * 1e3:+.1f} mm")
         ax.plot(*(np.array(st.tip) * 1e3), "s", ms=8, mfc="none", mew=1.5, color=c,
-                label=f"state {name}: settled tip" if st is r.plus else None)
+                label="settled tips (both states)" if st is r.plus else None)
     ax.plot(0.0, 0.0, "k^", ms=9, label="servo axis (base)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("body x, servo -> tail [mm]")

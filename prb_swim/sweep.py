@@ -400,14 +400,25 @@ def evaluate_rod(base: str, values: dict) -> dict:
     Raises InputError when the second half holds no whole motor cycle (run longer), SpecError for a
     bad override, SimulationDiverged: the sweep records these as the point's error.
     """
-    import numpy as np
-
-    from . import metrics
     from .simulate import simulate
     from .spec import load_spec
 
     spec = load_spec(base, overrides_for(values))
-    tr = simulate(spec)
+    return rod_metrics(spec, simulate(spec))
+
+
+#: the batched evaluator of ``system = "rod"`` (``executor = "batch"``): see :mod:`prb_swim.batch`
+evaluate_rod.batched = "prb_swim.batch"
+
+
+def rod_metrics(spec, tr) -> dict:
+    """The ``rod`` evaluator's metrics (see :func:`evaluate_rod`) of a run ``tr``
+    (:class:`~prb_swim.simulate.Trajectory`) of ``spec``: the same reduction for the serial and the
+    batched paths."""
+    import numpy as np
+
+    from . import metrics
+
     t = tr.t
     t0, t1 = float(t[0] + (t[-1] - t[0]) / 2.0), float(t[-1])
     half = t >= t0 - 1e-12

@@ -297,3 +297,22 @@ metrics = ["vx", "fx", "efficiency", "cot_m"]
     for g in ("cylindrical", "flat"):
         assert vx[(g, "ascending linear")] < vx[(g, "uniform")]
     assert main(["sweep", str(tmp_path / "missing.toml"), "--out", str(out)]) == 2
+
+
+def test_run_cli_writes_json_and_plot(tmp_path, capsys):
+    import json
+
+    import matplotlib.image as mpimg
+
+    from prb_swim.cli import main
+
+    js, png = tmp_path / "p.json", tmp_path / "p.png"
+    args = ["microswimmer", "run"]
+    for k, v in FAST.items():
+        args += ["--set", f"{k}={v}"]
+    assert main(args + ["--json", str(js), "--plot", str(png)]) == 0
+    data = json.loads(js.read_text())
+    assert data["vx"] > 0 and data["fx"] > 0
+    img = mpimg.imread(str(png))
+    assert img.shape[0] > 100 and img.std() > 0
+    assert main(["microswimmer", "run", "--plot", str(tmp_path / "no" / "p.png")]) == 2
