@@ -7,11 +7,22 @@ Typical use::
 
 Units are SI throughout.
 """
-from .build import RodModel, build
-from .errors import InputError, PrbSwimError, SimulationDiverged, SpecError
-from .metrics import cycle_mean, mean_power, mean_speed
-from .simulate import Trajectory, simulate
-from .spec import Spec, load_spec
+import ctypes.util as _cu
+import os as _os
+
+# Offscreen rendering (prb-swim render) needs a GL backend chosen before mujoco is imported: EGL
+# (Mesa, CPU) where libEGL exists, else OSMesa; never GLFW (no display). A user's MUJOCO_GL wins.
+if "MUJOCO_GL" not in _os.environ:
+    if _cu.find_library("EGL"):
+        _os.environ["MUJOCO_GL"] = "egl"
+    elif _cu.find_library("OSMesa"):
+        _os.environ["MUJOCO_GL"] = "osmesa"
+
+from .build import RodModel, build  # noqa: E402
+from .errors import InputError, PrbSwimError, SimulationDiverged, SpecError  # noqa: E402
+from .metrics import cycle_mean, mean_power, mean_speed  # noqa: E402
+from .simulate import Trajectory, simulate  # noqa: E402
+from .spec import Spec, load_spec  # noqa: E402
 
 __all__ = ["RodModel", "Spec", "Trajectory", "build", "simulate", "load_spec", "mean_speed",
            "cycle_mean", "mean_power", "SpecError", "InputError", "PrbSwimError", "SimulationDiverged"]

@@ -142,6 +142,13 @@ def _parser() -> argparse.ArgumentParser:
     os_.add_argument("--out", help="write the result (JSON)")
     os_.add_argument("--plot", help="PNG of the evaluated designs (length x amplitude, coloured by speed)")
     add_set(os_)
+    from . import render as _render
+    from . import track as _track
+
+    _render.add_render_arguments(sub.add_parser(
+        "render", help="render a run offscreen to an MP4 (simulates SPEC, or --run RUN.csv --spec SPEC)"))
+    _track.add_track_arguments(sub.add_parser(
+        "track", help="track coloured markers in a video into a trace that prb-swim fit reads"))
     from . import plot as _plot
 
     pl = sub.add_parser("plot", help="re-plot saved results: sweep heat maps, base wrench, paths")
@@ -280,6 +287,14 @@ def main(argv=None) -> int:
             if args.microswimmer_command is None:
                 _parser().parse_args(["microswimmer", "--help"])
             return microswimmer.run_cli(args)
+        elif args.command == "render":
+            from . import render
+
+            return render.render_cli(args)
+        elif args.command == "track":
+            from . import track
+
+            return track.track_cli(args)
         elif args.command == "plot":
             from . import plot
 

@@ -5,9 +5,11 @@ sets ``qpos`` from the trajectory at the frame's time (the sample itself when on
 linear interpolation with quaternions renormalised), runs ``mj_forward`` and renders.
 
 OpenGL backend. MuJoCo picks its GL platform when ``mujoco`` is first imported, from ``MUJOCO_GL``.
-This module sets ``MUJOCO_GL=egl`` unless it is already set, but ``import prb_swim`` imports mujoco
-first, so the variable only takes effect when it is set before that (in the shell, or at the top of
-the program). Whatever mujoco picked, :func:`make_renderer` uses it only if it is an offscreen
+This module sets ``MUJOCO_GL=egl`` unless it is already set (``osmesa`` where only libOSMesa is
+installed; neither where the library is missing, since PyOpenGL then fails inside ``import mujoco``
+itself), but ``import prb_swim`` imports mujoco first, so the variable takes effect in this process
+only when it is set before that (in the shell, or at the top of the program), and otherwise in the
+processes it starts. Whatever mujoco picked, :func:`make_renderer` uses it only if it is an offscreen
 platform (EGL or OSMesa) and otherwise hands ``mujoco.Renderer`` an EGL context, then an OSMesa one
 (the first that works). OSMesa is only tried where ``libOSMesa`` exists: without it PyOpenGL fails
 with an AttributeError rather than an ImportError. The platform used is reported in
@@ -16,9 +18,11 @@ with an AttributeError rather than an ImportError. The platform used is reported
 Cameras (:func:`camera_rig`). Presets built as MuJoCo free cameras framed on the whole motion (every
 body origin, the tip and the geoms' bounding spheres over all frames): ``side`` (looking along +y:
 x to the right, z up), ``front`` (along -x: y to the right, z up), ``top`` (down -z: x to the right,
-y up), ``track`` and ``track-top`` (side and top views whose look-at point follows the head, carriage
-or rod base), and ``auto`` (the view along a clamped or hinged rod's bending axis; ``top`` for mounts
-that move in the horizontal plane, ``track`` on a slider). Any other name is a camera of the model
+y up), ``oblique`` (a three-quarter view from above: azimuth 120 deg, elevation -35 deg), ``track``
+and ``track-top`` (side and top views whose look-at point follows the head, carriage or rod base),
+and ``auto``: for a clamped or hinged rod the view along its bending axis (``oblique`` for a strip,
+which that view would show edge-on), ``top`` for mounts that move in the horizontal plane, ``track``
+on a slider, ``track-top`` for a vehicle. Any other name is a camera of the model
 (``model:NAME`` reaches a model camera whose name is also a preset, such as build.py's ``side``).
 The vertical field of view is the model's (``visual.global.fovy`` for free cameras, the camera's own
 for model cameras).
@@ -47,11 +51,18 @@ Units: SI (times in s, positions in m, sizes in pixels where named ``*_px``).
 """
 from __future__ import annotations
 
+import ctypes.util
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+# MUJOCO_GL=egl (osmesa where only libOSMesa exists) unless set; only where the library is there:
+# PyOpenGL fails on a missing platform library with an AttributeError (seen with OSMesa), which
+# mujoco does not catch: `import mujoco` itself would break.
+if "MUJOCO_GL" not in os.environ:
+    if ctypes.util.find_library("EGL"):
+        os.environ["MUJOCO_GL"] = "egl"
+    elif ctypes.util.find_library("OSMesa"):
+        os.environ["MUJOCO_GL"] = "osmesa"
 
-import ctypes.util  # noqa: E402
 import dataclasses  # noqa: E402
 import math  # noqa: E402
 import time  # noqa: E402
@@ -62,7 +73,7 @@ import numpy as np  # noqa: E402
 
 from .errors import InputError, PrbSwimError, require_positive  # noqa: E402
 
-PRESETS = ("auto", "side", "front", "top", "track", "track-top")
+PRESETS = ("auto", "side", "front", "top", "oblique", "track", "track-top")
 OVERLAYS = ("time", "trail", "markers")
 MARKER_RGBA = (1.0, 0.0, 0.0, 1.0)          # pure red: hue 0, full saturation
 TRAIL_BGR = (0, 215, 255)                   # gold
@@ -70,7 +81,7 @@ MEASURED_BGR = (255, 255, 0)                # cyan
 TEXT_BGR = (255, 255, 255)
 _VIEW = {  # azimuth, elevation [deg] of MuJoCo's free camera for each preset direction
     "side": (90.0, 0.0), "track": (90.0, 0.0), "front": (180.0, 0.0),
-    "top": (90.0, -90.0), "track-top": (90.0, -90.0),
+    "top": (90.0, -90.0), "track-top": (90.0, -90.0), "oblique": (120.0, -35.0),
 }
 _MARGIN = 0.12              # fraction of the framed extent left free on each side
 
@@ -106,14 +117,9 @@ def make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Rend
 
     current = getattr(gl_context, "GLContext", None)
     current_name = getattr(current, "__module__", "") or ""
-    order = []
-    if "backend" in _BACKEND:
-        order.append(_BACKEND["backend"])
-    if current_name.startswith("mujoco.egl"):
-        order.append("egl")
-    elif current_name.startswith("mujoco.osmesa"):
-        order.append("osmesa")
-    order += [b for b in ("egl", "osmesa") if b not in order]
+    first = [_BACKEND.get("backend"), "egl" if current_name.startswith("mujoco.egl") else
+             "osmesa" if current_name.startswith("mujoco.osmesa") else None, "egl", "osmesa"]
+    order = list(dict.fromkeys(b for b in first if b))     # never GLFW: it needs a display
     errors = []
     for name in order:
         try:
@@ -264,9 +270,11 @@ def auto_camera(rm) -> str:
         return "track-top"
     if mount == "slider":
         return "track"
+    segs = getattr(spec, "segments", [])
+    if segs and any(s.section.shape == "rectangle" for s in segs):
+        return "oblique"                     # a strip seen along its bending axis is edge-on
     if mount in ("gantry", "hull", "arm", "free"):
         return "top"
-    segs = getattr(spec, "segments", [])
     if segs and all(s.bending == "planar" for s in segs):
         m = rm.model
         d = mujoco.MjData(m)
@@ -527,7 +535,8 @@ def measured_markers(path: str, *, sim_t=None, sim_tip=None) -> MeasuredMarkers:
         raise InputError(f"{path}: a deflection trace is drawn registered to the simulated tip; no simulated tip given")
     world, err = register_trace(tr.t, tr.pos[:, :2], sim_t, sim_tip)
     return MeasuredMarkers(t=tr.t, pos=world[:, None, :], source=path,
-                           notes=[f"trace registered to the simulated tip in the bending plane: rms {err * 1e3:.3g} mm"])
+                           notes=[f"trace registered to the simulated tip in the bending plane: "
+                                  f"rms {err * 1e3:.3g} mm"])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -700,6 +709,8 @@ def render_video(rm_or_spec, traj, out_mp4: str, *, fps: float = 30.0, width: in
     model = copy.deepcopy(model0)
     model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), int(width))
     model.vis.global_.offheight = max(int(model.vis.global_.offheight), int(height))
+    model.vis.headlight.ambient[:] = np.maximum(model.vis.headlight.ambient, 0.25)   # brighter than the
+    model.vis.headlight.diffuse[:] = np.maximum(model.vis.headlight.diffuse, 0.6)    # default 0.1 / 0.4
     times = frame_times(motion.t, fps, duration=duration, start=start, slowdown=slowdown)
     data = mujoco.MjData(model)
     quats = _quat_blocks(model)
@@ -767,7 +778,7 @@ def render_video(rm_or_spec, traj, out_mp4: str, *, fps: float = 30.0, width: in
                         pix = project(model, data, cam, tip_world[lo:k + 1], width, height)
                         pix = pix[np.all(np.isfinite(pix), axis=1)]
                         if len(pix) >= 2:
-                            cv2.polylines(frame, [np.round((pix + 0.5) * 16).astype(np.int32)], False, TRAIL_BGR,
+                            cv2.polylines(frame, [np.round(pix * 16).astype(np.int32)], False, TRAIL_BGR,
                                           1, cv2.LINE_AA, shift=4)
                     if meas is not None:
                         _draw_measured(cv2, frame, model, data, cam, meas, tk, width, height, ring)
@@ -801,7 +812,7 @@ def _draw_measured(cv2, frame, model, data, cam, meas: MeasuredMarkers, tk, widt
     pix = project(model, data, cam, meas.pos[i], width, height)
     for p in pix:
         if np.all(np.isfinite(p)):
-            c = tuple(int(v) for v in np.round((p + 0.5) * 16))
+            c = tuple(int(v) for v in np.round(p * 16))   # OpenCV: pixel centres at integers, as project()
             cv2.circle(frame, c, int(round(ring * 16)), MEASURED_BGR, 1, cv2.LINE_AA, shift=4)
 
 

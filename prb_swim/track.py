@@ -13,7 +13,10 @@ two known positions (or held at its last one) and the markers are matched to the
 minimum-total-distance assignment (Hungarian), refusing matches farther than ``max_jump`` pixels
 per frame since the marker was last seen. A blob that is also the nearest candidate of a marker
 left without a match, or much larger than the marker's recent size (``merge_ratio``, default 1.8),
-is two markers seen as one (overlapping in the image) and is given to neither. A marker without a match is NaN in that frame and is re-associated in the next one.
+is two markers seen as one (overlapping in the image) and is given to neither. A marker without
+a match is NaN in that frame and is re-associated in the next one. Identity through an overlap
+rests on the constant-velocity prediction, so the frame rate must resolve the markers' relative
+motion (the flagellum closed loop needs 100 fps at omega_max; at 50 fps two markers swapped).
 
 Order along the body: by distance from a given base point [px] in the first complete frame, or
 along the principal axis of that frame's markers, directed from the marker that moves least (a
@@ -21,7 +24,7 @@ clamped or hinged base) to the others.
 
 Calibration (:class:`Calibration`): a scale ``m_per_px`` (x = column s, y = (height - 1 - row) s, a
 right-handed frame with y up), a planar homography from four or more points (CSV ``px_x, px_y, x, y``;
-``cv2.findHomography``, least squares), or a camera matrix from six or more non-coplanar points
+normalised DLT, least squares), or a camera matrix from six or more non-coplanar points
 (CSV ``px_x, px_y, x, y, z``; normalised DLT), for 3-D markers triangulated from two or more views.
 Lenses are taken as ideal (no distortion model).
 
@@ -29,7 +32,9 @@ Outputs (:func:`write_deflection_trace`, :func:`write_marker_file`): the deflect
 :mod:`prb_swim.traces` (``t, x, y`` of the tip, i.e. the last marker, plus ``m<i>_x, m<i>_y`` for
 every marker when there are several; rows where the tip was missed are left out, and counted in a
 comment) or the marker file of :mod:`prb_swim.shape_fit` (``t, m1_x, m1_y, m1_z, ...`` in the
-calibration's world frame, with its ``# arc_lengths`` line; rows missing any marker are left out).
+calibration's world frame, with its ``# arc_lengths`` line; rows missing any marker are left out;
+a marker whose views disagree, reprojecting more than ``max_reprojection`` px from a detection,
+counts as missing).
 Times are ``frame index / fps + time_offset`` [s].
 
 Bad input raises :class:`~prb_swim.errors.InputError` naming the file: missing, not a video or
@@ -49,6 +54,8 @@ from .errors import InputError, require_positive
 MIN_FRAMES = 10
 #: a blob this much larger than a marker's recent median area is two markers seen as one
 MERGE_RATIO = 1.8
+#: a triangulated marker reprojecting farther than this from a view's detection [px] is rejected
+MAX_REPROJECTION = 2.0
 #: named colours: hue ranges (OpenCV H, 0-179) and the saturation and value floors
 COLORS = {
     "red": ([(0, 10), (170, 179)], 100, 40),
@@ -306,7 +313,10 @@ def track_video(path, *, markers: int = 1, color="red", min_area: int = 4, max_a
         raise InputError(f"--end: must be after --start ({start:g} s), got {end}")
     col = parse_color(color)
     path = os.fspath(path)
+    import cv2
+
     cap, rate, w, h = open_video(path, fps)
+    stated = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
     dets, idx = [], []
     i = -1
     try:
@@ -344,8 +354,11 @@ def track_video(path, *, markers: int = 1, color="red", min_area: int = 4, max_a
     t = np.array(idx, float) / rate + float(time_offset)
     res = TrackResult(path=path, t=t, px=px, area=area, fps=rate, width=w, height=h, candidates=counts,
                       first_frame=int(f0), color=col.name)
+    if end is None and stated > i + 1:
+        res.notes.append(f"the file states {stated} frames but only {i + 1} could be decoded (truncated or corrupt?)")
     if f0 > 0:
-        res.notes.append(f"the first {f0} frame(s) show fewer than {markers} markers: tracking starts at frame {idx[f0]}")
+        res.notes.append(f"the first {f0} frame(s) show fewer than {markers} markers: tracking starts at "
+                         f"frame {idx[f0]}")
     miss = res.missed
     if miss.any():
         res.notes.append("missed frames per marker (base to tip): " + ", ".join(str(int(m)) for m in miss))
@@ -432,20 +445,43 @@ def _read_points(path: str):
     return np.array(data, float).reshape(-1, len(cols)), cols
 
 
-def homography_calibration(px, xy, source: str = "") -> Calibration:
-    """Least-squares planar homography from >= 4 points: px (N, 2) [px] -> xy (N, 2) [m]."""
-    import cv2
+def _normaliser(p: np.ndarray) -> np.ndarray:
+    """Hartley's similarity taking points (N, d) to centroid 0 and mean distance sqrt(d)."""
+    d = p.shape[1]
+    c = p.mean(axis=0)
+    s = math.sqrt(d) / max(float(np.mean(np.linalg.norm(p - c, axis=1))), 1e-300)
+    T = np.eye(d + 1)
+    T[:d, :d] *= s
+    T[:d, d] = -s * c
+    return T
 
+
+def homography_calibration(px, xy, source: str = "") -> Calibration:
+    """Planar homography px (N, 2) [px] -> xy (N, 2) [m] from N >= 4 points: the normalised DLT
+    (exact for four points, linear least squares for more), in double precision: it reproduces a
+    known homography to ~1e-16, where ``cv2.findHomography`` gave ~1e-8 relative errors."""
     px, xy = np.asarray(px, float), np.asarray(xy, float)
-    if len(px) < 4:
-        raise InputError(f"{source}: a homography needs at least 4 points, got {len(px)}")
-    H, _ = cv2.findHomography(px, xy, 0)
-    if H is None or not np.all(np.isfinite(H)) or abs(np.linalg.det(H)) < 1e-300:
+    n = len(px)
+    if n < 4:
+        raise InputError(f"{source}: a homography needs at least 4 points, got {n}")
+    Tp, Tw = _normaliser(px), _normaliser(xy)
+    a = np.column_stack([px, np.ones(n)]) @ Tp.T
+    b = np.column_stack([xy, np.ones(n)]) @ Tw.T
+    A = np.zeros((2 * n, 9))
+    A[0::2, 0:3] = a
+    A[0::2, 6:9] = -b[:, :1] * a
+    A[1::2, 3:6] = a
+    A[1::2, 6:9] = -b[:, 1:2] * a
+    _, sv, vt = np.linalg.svd(A)
+    Hn = vt[-1].reshape(3, 3)
+    if sv[-2] < 1e-9 * sv[0] or abs(np.linalg.det(Hn)) < 1e-12:
         raise InputError(f"{source}: the points do not define a homography (three or more collinear?)")
-    Hi = np.linalg.inv(H)
-    back = np.column_stack([xy, np.ones(len(xy))]) @ Hi.T
+    Hm = np.linalg.inv(Tw) @ Hn @ Tp
+    Hm /= Hm[2, 2] if abs(Hm[2, 2]) > 1e-300 else np.linalg.norm(Hm)
+    Hi = np.linalg.inv(Hm)
+    back = np.column_stack([xy, np.ones(n)]) @ Hi.T
     rms = float(np.sqrt(np.mean(np.sum((back[:, :2] / back[:, 2:3] - px) ** 2, axis=1))))
-    return Calibration(kind="homography", matrix=H, source=source, rms_px=rms, points=len(px))
+    return Calibration(kind="homography", matrix=Hm, source=source, rms_px=rms, points=n)
 
 
 def dlt_calibration(px, xyz, source: str = "") -> Calibration:
@@ -454,14 +490,9 @@ def dlt_calibration(px, xyz, source: str = "") -> Calibration:
     n = len(px)
     if n < 6:
         raise InputError(f"{source}: a 3-D camera calibration needs at least 6 points, got {n}")
-    c2, c3 = px.mean(axis=0), xyz.mean(axis=0)
-    s2 = math.sqrt(2) / max(np.mean(np.linalg.norm(px - c2, axis=1)), 1e-300)
-    s3 = math.sqrt(3) / max(np.mean(np.linalg.norm(xyz - c3, axis=1)), 1e-300)
-    T2 = np.array([[s2, 0, -s2 * c2[0]], [0, s2, -s2 * c2[1]], [0, 0, 1]])
-    T3 = np.diag([s3, s3, s3, 1.0])
-    T3[:3, 3] = -s3 * c3
-    u = (px - c2) * s2
-    X = np.column_stack([(xyz - c3) * s3, np.ones(n)])
+    T2, T3 = _normaliser(px), _normaliser(xyz)
+    u = (np.column_stack([px, np.ones(n)]) @ T2.T)[:, :2]
+    X = np.column_stack([xyz, np.ones(n)]) @ T3.T
     A = np.zeros((2 * n, 12))
     A[0::2, 0:4] = X
     A[0::2, 8:12] = -u[:, :1] * X
@@ -540,9 +571,14 @@ def write_deflection_trace(path: str, res: TrackResult, cal: Calibration, commen
     return n
 
 
-def marker_positions_3d(results, calibrations) -> tuple[np.ndarray, np.ndarray]:
-    """(t (F,), pos (F, K, 3) [m]) triangulated from synchronised views (same frame count used: the
-    shortest)."""
+def marker_positions_3d(results, calibrations, *, max_reprojection: float = MAX_REPROJECTION):
+    """(t (F,), pos (F, K, 3) [m], rejected) triangulated from synchronised views (the shortest
+    video's frames).
+
+    A marker whose triangulated point reprojects farther than ``max_reprojection`` [px] from where a
+    view saw it (two markers swapped or merged in one view) is retried without its worst view while
+    two views remain, else left NaN; ``rejected`` counts those left NaN.
+    """
     if len(results) != len(calibrations):
         raise InputError("give one --calibrate file per video")
     if len(results) < 2:
@@ -555,8 +591,25 @@ def marker_positions_3d(results, calibrations) -> tuple[np.ndarray, np.ndarray]:
     if len(K) != 1:
         raise InputError("every view must track the same number of markers")
     F = min(len(r.t) for r in results)
-    pos = triangulate(calibrations, [r.px[:F] for r in results])
-    return results[0].t[:F], pos
+    views = [r.px[:F].copy() for r in results]
+    rejected = 0
+    while True:
+        pos = triangulate(calibrations, views)
+        err = np.stack([np.linalg.norm(c.project(pos) - v, axis=-1) for c, v in zip(calibrations, views)])
+        bad = np.nan_to_num(err, nan=-1.0) > max_reprojection              # (V, F, K)
+        worst = np.argmax(np.nan_to_num(err, nan=-1.0), axis=0)             # (F, K)
+        seen = np.sum(np.isfinite(np.stack([v[..., 0] for v in views])), axis=0)
+        fix = bad.any(axis=0)
+        if not fix.any():
+            break
+        for f, k in zip(*np.nonzero(fix)):
+            if seen[f, k] > 2:
+                views[worst[f, k]][f, k] = np.nan
+            else:
+                for v in views:
+                    v[f, k] = np.nan
+                rejected += 1
+    return results[0].t[:F], pos, rejected
 
 
 def write_marker_file(path: str, t, pos, arc_lengths=None, comments=()) -> int:
@@ -670,9 +723,12 @@ def track_cli(args) -> int:
         n = write_deflection_trace(args.out, results[0], cals[0])
         print(f"  calibration: {cals[0].describe()}")
     else:
-        t, pos = marker_positions_3d(results, cals)
+        t, pos, rejected = marker_positions_3d(results, cals)
         for c in cals:
             print(f"  calibration: {c.describe()}")
+        if rejected:
+            print(f"  note: {rejected} marker position(s) whose views disagree by more than {MAX_REPROJECTION:g} px "
+                  f"left out (swapped or merged in one view)")
         n = write_marker_file(args.out, t, pos, arcs,
                               comments=[f"tracked by prb-swim track from {', '.join(videos)}"])
     print(f"  wrote {args.out}: {n} rows ({args.format} format)")
