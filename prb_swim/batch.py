@@ -598,10 +598,8 @@ def simulate_batch(models, duration: float | None = None, *, chunk: int = 1, sam
             else:
                 stepper.advance(tg, n)
             step += n
-            if sample or step >= n_steps:
+            if sample or step >= n_steps:      # (a reset between samples shows at the next one: time is off)
                 check(step * dt)
-            elif np.any(active & (np.abs(stepper.time - step * dt) > 0.5 * dt)):
-                check(step * dt)                                      # MuJoCo reset one
         if n_steps % every == 0 and k < n_samples and active.any():
             forces()
             record_kinematics(k)
@@ -633,3 +631,171 @@ def simulate_batch(models, duration: float | None = None, *, chunk: int = 1, sam
             meta={"spec": d.spec.name, "links": d.spec.n_links, "fluid": d.spec.fluid.model,
                   "batch": {"backend": backend, "chunk": chunk, "designs": S}}))
     return results
+
+
+# ---------------------------------------------------------------------- the sweep's rod evaluator
+def plan(base: str, values_list: list):
+    """Group the points of a ``system = "rod"`` sweep into batches (``executor = "batch"``).
+
+    Args:
+        base: the base spec path. values_list: each point's overrides (dotted key -> value).
+
+    Returns:
+        (groups, errors, built): ``groups`` lists of indices into ``values_list`` whose models share
+        one :func:`structure_key`, duration and sample rate (a point that cannot be batched, rk4,
+        is a group of its own); ``errors`` {index: one-line error} for points whose spec or model
+        is bad (the sweep records them as failed, as the serial evaluator would); ``built``
+        {index: RodModel} the models built here (reused by :func:`evaluate` in this process).
+    """
+    from .spec import load_spec
+    from .sweep import _one_line, overrides_for
+
+    by_key: dict = {}
+    errors, built = {}, {}
+    for i, values in enumerate(values_list):
+        try:
+            rm = build(load_spec(base, overrides_for(values)))
+        except PrbSwimError as exc:
+            errors[i] = _one_line(exc)
+            continue
+        sim = rm.spec.simulation
+        key = ("rk4", i) if sim.integrator == "rk4" else (structure_key(rm), sim.duration, sim.sample_rate)
+        by_key.setdefault(key, []).append(i)
+        built[i] = rm
+    return list(by_key.values()), errors, built
+
+
+def evaluate(base: str, values_list: list, *, chunk: int = 1, backend: str = "auto", built=None,
+             threads: int = 1) -> list:
+    """The batched ``rod`` evaluator: the points' models stepped together by :func:`simulate_batch`
+    and reduced by :func:`prb_swim.sweep.rod_metrics` (the serial evaluator's reduction).
+
+    Args:
+        values_list: the points' overrides, all of one structure (see :func:`plan`).
+        built: the points' RodModels when already built (or None entries), else they are built here.
+        threads: MuJoCo threads stepping the batch.
+
+    Returns:
+        One (metrics or None, error or None, wall time [s]) per point, as the serial path's
+        ``_run_point``: the batch's wall time is shared equally among its points.
+    """
+    from . import sweep as _sweep
+    from .spec import load_spec
+
+    t0 = _sweep._clock()
+    n = len(values_list)
+    out: list = [None] * n
+    rms, idx = [], []
+    for i, values in enumerate(values_list):
+        rm = built[i] if built is not None and built[i] is not None else None
+        if rm is None:
+            try:
+                rm = build(load_spec(base, _sweep.overrides_for(values)))
+            except PrbSwimError as exc:
+                out[i] = (None, _sweep._one_line(exc))
+                continue
+        rms.append(rm)
+        idx.append(i)
+    if rms:
+        for i, rm, tr in zip(idx, rms, simulate_batch(rms, chunk=chunk, backend=backend, threads=threads)):
+            if isinstance(tr, PrbSwimError):
+                out[i] = (None, _sweep._one_line(tr))
+                continue
+            try:
+                out[i] = (_sweep.rod_metrics(rm.spec, tr), None)
+            except PrbSwimError as exc:
+                out[i] = (None, _sweep._one_line(exc))
+    wall = (_sweep._clock() - t0) / max(n, 1)
+    return [(raw, err, wall) for raw, err in out]
+
+
+# ------------------------------------------------------------------ the deflection fit's releases
+def release_many(model, jobs, duration: float, *, threads: int = 1) -> list:
+    """:meth:`prb_swim.deflection.StripModel.release` of several (k, c, u0) ``jobs`` at once: one
+    ``mujoco.rollout`` call over per-job model copies (per-job stiffness, damping and timestep),
+    on ``threads`` threads (the rollout releases the GIL). Each job's (t, u, w) equals its serial
+    release bit for bit (tested): the same model values, initial state and steps; a job whose
+    timestep is smaller runs the longest job's step count and is cut back.
+
+    A strip with a fluid callback cannot run in ``mujoco.rollout`` (a Python callback takes the GIL
+    every step): its jobs are released one by one.
+
+    Raises:
+        SimulationDiverged: the first job (in order) whose strip blew up.
+    """
+    import copy
+
+    import mujoco.rollout as ro
+
+    threads = _positive_int("threads", threads)
+    if model.callback or len(jobs) < 2:
+        return [model.release(k, c, u0, duration) for k, c, u0 in jobs]
+    models, states, meta = [], [], []
+    d = model._roll_data
+    for k, c, u0 in jobs:
+        theta_r, tip_r, e_u, e_w = model.rest(k)
+        theta0 = model.initial_angles(k, u0)
+        model._set(k, c)
+        m = model.model
+        dt = model.timestep(k)
+        m.opt.timestep = dt
+        nstep = int(math.ceil(duration / dt)) + 2
+        mujoco.mj_resetData(m, d)
+        d.qpos[model.qadr] = theta0
+        st = np.zeros(mujoco.mj_stateSize(m, _FULL))
+        mujoco.mj_getState(m, d, st, _FULL)
+        models.append(copy.deepcopy(m))
+        states.append(st)
+        meta.append((k, c, dt, nstep, tip_r, e_u, e_w))
+    model.simulations += len(jobs)
+    nmax = max(x[3] for x in meta)
+    datas = [mujoco.MjData(models[0]) for _ in range(threads)]
+    state, sens = ro.rollout(models, datas, np.array(states), nstep=nmax)
+    out = []
+    for j, (k, c, dt, nstep, tip_r, e_u, e_w) in enumerate(meta):
+        st, se = state[j, :nstep], sens[j, :nstep]
+        tip = se[:, model.tip_adr:model.tip_adr + 3]
+        t = np.arange(nstep) * dt
+        times = st[:, 0]
+        if not np.all(np.isfinite(st)) or not np.all(np.isfinite(tip)) or np.any(np.diff(times) <= 0):
+            bad = np.flatnonzero(~np.isfinite(st).all(axis=1) | (np.r_[1.0, np.diff(times)] <= 0))
+            t_bad = float(bad[0] * dt) if bad.size else float(nstep * dt)
+            raise SimulationDiverged(t_bad, "the released strip blew up",
+                                     f"k = {k:g} N m/rad, c = {c:g} N m s/rad, dt = {dt:.3g} s")
+        rel = tip - tip_r
+        out.append((t, rel @ e_u, rel @ e_w))
+    return out
+
+
+class DeflectionEvaluator:
+    """The ``evaluate_many`` hook of a deflection fit (:class:`prb_swim.deflection.DeflectionProblem`):
+    the simulations the points need that the problem's cache does not hold, released at once by
+    :func:`release_many`, then each point's residual from the cache (release time and rest offset
+    cost no simulation, as in the serial residual)::
+
+        prob = DeflectionProblem(StripModel(spec), defl)
+        fit(prob.residual, prob.parameters(), evaluate_many=DeflectionEvaluator(prob, threads=2))
+
+    The residuals are the serial residual's, bit for bit.
+    """
+
+    def __init__(self, problem, threads: int = 1):
+        self.problem = problem
+        self.threads = _positive_int("threads", threads)
+        self.batches = []               # the number of new simulations of each call
+
+    def __call__(self, values_list) -> list:
+        from .deflection import _spline
+
+        prob = self.problem
+        vals = [{**prob.fixed, **v} for v in values_list]
+        keys = list(dict.fromkeys((v["stiffness"], v["damping"], v["initial_deflection"]) for v in vals))
+        keys = [key for key in keys if key not in prob._cache]
+        self.batches.append(len(keys))
+        if keys:
+            duration = prob.tau[-1] + prob.t0_bound + 1e-3 * prob.defl.period
+            if len(prob._cache) + len(keys) > 256:
+                prob._cache.clear()
+            for key, (t, u, w) in zip(keys, release_many(prob.model, keys, duration, threads=self.threads)):
+                prob._cache[key] = _spline(t, u, w)
+        return [prob.residual(v) for v in values_list]

@@ -26,6 +26,19 @@ Method
   (exp for log parameters, which makes those intervals asymmetric and always positive). The
   standard error of a log parameter is the delta-method value * sd(z). A rank-deficient J gives
   None for the parameters it cannot determine.
+
+Batched evaluations
+-------------------
+The forward-difference Jacobian needs n residuals at once (one per parameter), and the screening
+of starts (``refine``) one per start. Given an ``evaluate_many(list of values) -> list of residual
+arrays`` hook (``fit(..., evaluate_many=f)``, or a residual that has an ``evaluate_many``
+attribute, or a bound method whose object has one), or ``workers=N`` (a process pool mapping a
+picklable residual), those points are evaluated in one call instead of one at a time: SciPy's own
+finite-difference rule builds the points (``least_squares(workers=...)``, SciPy >= 1.16), so the
+Jacobian, the iterates and the result are the serial fit's. With ``speculative=True`` every
+residual evaluation also evaluates the Jacobian points at that point in the same call (one round
+instead of two when the workers outnumber the parameters; the points of a rejected step are wasted
+and counted in ``nfev``).
 """
 from __future__ import annotations
 
@@ -233,7 +246,8 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         max_nfev: int | None = None, ftol: float = 1e-10, xtol: float = 1e-10, gtol: float = 1e-10,
         diff_step: float | None = None, loss: str = "linear", skip_errors=(),
         start_points: list | None = None, merge_radius: float | None = 0.5,
-        refine: int | None = None) -> FitResult:
+        refine: int | None = None, evaluate_many: Callable | None = None, workers: int | None = None,
+        speculative: bool = False) -> FitResult:
     """Minimise 0.5 * sum(residual(values)^2) over bounded parameters from several starts.
 
     Args:
@@ -255,6 +269,13 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         refine: screen the starts first (one residual each) and run the local solver only from x0
             and the ``refine - 1`` other starts with the lowest initial cost (None: from all). The
             others are reported as screened out.
+        evaluate_many: ``f(list of values dicts) -> list of residual arrays`` (same order): the
+            Jacobian's columns and the screened starts are evaluated in one call (see "Batched
+            evaluations"). Default: ``residual.evaluate_many`` or, for a bound method, its object's
+            ``evaluate_many`` if there is one; else, with ``workers``, a process pool.
+        workers: processes evaluating the points of the default ``evaluate_many`` (the residual
+            must pickle: a module-level function or a picklable object). None or 1: no pool.
+        speculative: also evaluate the Jacobian's points with every residual (needs a hook).
 
     Returns:
         :class:`FitResult` (the best start; ``starts`` lists all of them).
@@ -282,9 +303,8 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
     def values_of(z):
         return {p.name: p.from_internal(zi) for p, zi in zip(params, z)}
 
-    def fun(z):
-        nfev[0] += 1
-        r = np.asarray(residual(values_of(z)), float).ravel()
+    def checked(z, r):
+        r = np.asarray(r, float).ravel()
         if not np.all(np.isfinite(r)):
             raise FloatingPointError("the residual returned NaN or inf")
         if merge_radius is not None and optima:
@@ -294,6 +314,67 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                     raise _Merged(io)
         return r
 
+    many = _evaluate_many_of(residual, evaluate_many, workers)
+    if speculative and many is None:
+        raise ValueError("speculative needs evaluate_many (or workers)")
+    ahead: dict = {}          # z.tobytes() -> residual evaluated ahead (speculative Jacobian points)
+
+    def evaluate(zs):
+        """Residuals at the internal points ``zs`` in order, in one batch (cached ones reused)."""
+        need = list({z.tobytes(): z for z in zs if z.tobytes() not in ahead}.values())
+        if need:
+            got = list(many([values_of(z) for z in need]))
+            if len(got) != len(need):
+                raise ValueError(f"evaluate_many returned {len(got)} residuals for {len(need)} points")
+            nfev[0] += len(need)
+            for z, r in zip(need, got):
+                ahead[z.tobytes()] = r
+        out = [checked(z, ahead[z.tobytes()]) for z in zs]
+        for z in zs:
+            ahead.pop(z.tobytes(), None)
+        return out
+
+    def fun(z):
+        if many is None:
+            nfev[0] += 1
+            return checked(z, residual(values_of(z)))
+        if not speculative:
+            return evaluate([np.asarray(z, float)])[0]
+        pts = [np.asarray(z, float)] + _fd_points(z, diff_step, lo, hi)
+        fresh = list({p.tobytes(): p for p in pts if p.tobytes() not in ahead}.values())
+        if fresh:
+            got = list(many([values_of(p) for p in fresh]))
+            if len(got) != len(fresh):
+                raise ValueError(f"evaluate_many returned {len(got)} residuals for {len(fresh)} points")
+            nfev[0] += len(fresh)
+            for p, r in zip(fresh, got):
+                ahead[p.tobytes()] = r
+        return checked(pts[0], ahead.pop(pts[0].tobytes()))
+
+    solver_kw = {}
+    if many is not None:
+        if _least_squares_has_workers():
+            solver_kw["workers"] = lambda f, xs: evaluate([np.asarray(x, float) for x in xs])
+        else:  # SciPy < 1.16: the same forward differences, evaluated in one batch
+            def jac(z):
+                f0 = last.get(z.tobytes())
+                if f0 is None:
+                    f0 = fun(z)
+                pts = _fd_points(z, diff_step, lo, hi)
+                rs = evaluate(pts)
+                return np.column_stack([(r - f0) / (p[i] - z[i]) for i, (p, r) in enumerate(zip(pts, rs))])
+
+            last: dict = {}
+            plain_fun = fun
+
+            def fun(z):  # noqa: F811 (keeps the last residual for jac)
+                r = plain_fun(z)
+                last.clear()
+                last[np.asarray(z, float).tobytes()] = r
+                return r
+
+            solver_kw["jac"] = jac
+
     points = [{p.name: p.x0 for p in params}]
     for sp in start_points or ():
         v = {p.name: p.x0 for p in params}
@@ -302,69 +383,152 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
     points += latin_hypercube(params, max(0, starts - len(points)), seed)
     points = points[:max(starts, 1 + len(start_points or ()))]
 
-    t_start = time.perf_counter()
-    found, best, best_res = {}, None, None
-    last_error = None
-    order = list(range(len(points)))
-    screened = {}
-    refined = set(order)
-    if refine is not None and refine < len(points):
-        for i in order[1:]:
-            z0 = np.clip(np.array([p.to_internal(points[i][p.name]) for p in params]), lo, hi)
+    try:
+        t_start = time.perf_counter()
+        found, best, best_res = {}, None, None
+        last_error = None
+        order = list(range(len(points)))
+        screened = {}
+        refined = set(order)
+        if refine is not None and refine < len(points):
+            zs = {i: np.clip(np.array([p.to_internal(points[i][p.name]) for p in params]), lo, hi) for i in order[1:]}
+            batch = None
+            if many is not None and len(zs) > 1:
+                try:
+                    batch = dict(zip(zs, evaluate(list(zs.values()))))
+                except tuple(skip_errors):
+                    batch = None          # find which start failed: one at a time
+            for i in order[1:]:
+                try:
+                    r0 = batch[i] if batch is not None else fun(zs[i])
+                    screened[i] = 0.5 * float(r0 @ r0)
+                except tuple(skip_errors):
+                    screened[i] = math.inf
+            keep = [0] + sorted(order[1:], key=lambda i: screened[i])[:max(refine, 1) - 1]
+            refined = set(keep)
+            order = sorted(keep) + [i for i in order if i not in keep]
+        for i in order:
+            v0 = points[i]
+            if i not in refined:
+                found[i] = StartResult(x0=dict(v0), values=dict(v0), cost=screened[i], nfev=1, status=0,
+                                       message="screened out (initial cost above the refined starts')",
+                                       failed="screened")
+                continue
+            z0 = np.clip(np.array([p.to_internal(v0[p.name]) for p in params]), lo, hi)
+            n0 = nfev[0]
+            ahead.clear()
             try:
-                r0 = fun(z0)
-                screened[i] = 0.5 * float(r0 @ r0)
-            except tuple(skip_errors):
-                screened[i] = math.inf
-        keep = [0] + sorted(order[1:], key=lambda i: screened[i])[:max(refine, 1) - 1]
-        refined = set(keep)
-        order = sorted(keep) + [i for i in order if i not in keep]
-    for i in order:
-        v0 = points[i]
-        if i not in refined:
-            found[i] = StartResult(x0=dict(v0), values=dict(v0), cost=screened[i], nfev=1, status=0,
-                                   message="screened out (initial cost above the refined starts')",
-                                   failed="screened")
-            continue
-        z0 = np.clip(np.array([p.to_internal(v0[p.name]) for p in params]), lo, hi)
-        n0 = nfev[0]
-        try:
-            res = scipy.optimize.least_squares(fun, z0, bounds=(lo, hi), x_scale=scale, method="trf",
-                                               ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev,
-                                               diff_step=diff_step, loss=loss)
-        except _Merged as mg:
-            zo, _, co, io = next(o for o in optima if o[3] == mg.into)
-            found[i] = StartResult(x0=dict(v0), values=values_of(zo), cost=co, nfev=nfev[0] - n0 + (i in screened),
-                                   status=0, message=f"merged into start {io} (entered its basin)",
-                                   failed="merged")
-            continue
-        except tuple(skip_errors) as exc:  # a start that wandered into trouble
-            last_error = exc
-            found[i] = StartResult(x0=dict(v0), values={}, cost=math.inf, nfev=nfev[0] - n0 + (i in screened),
-                                   status=-1, message=str(exc), failed=type(exc).__name__)
-            continue
-        found[i] = StartResult(x0=dict(v0), values=values_of(res.x), cost=float(res.cost),
-                               nfev=nfev[0] - n0 + (i in screened), status=int(res.status), message=str(res.message))
-        if merge_radius is not None:
-            cov_i, _, _ = covariance(np.asarray(res.jac, float), res.fun)
-            sd = np.sqrt(np.abs(np.diag(cov_i)))
-            if np.all(np.isfinite(sd)) and np.all(sd > 0):
-                optima.append((res.x.copy(), sd, float(res.cost), i))
-        if best is None or res.cost < best_res.cost:
-            best, best_res = i, res
-    results = [found[i] for i in range(len(points))]
-    if best_res is None:
-        raise last_error
-    z = best_res.x
-    r = best_res.fun
-    J = np.asarray(best_res.jac, float)
-    cov, corr, dof = covariance(J, r)
-    stderr, ci = _interval(params, z, cov, dof)
-    at_bound = [p.name for p, zi, a, b in zip(params, z, lo, hi)
-                if abs(zi - a) <= 1e-6 * max(1.0, abs(a)) or abs(zi - b) <= 1e-6 * max(1.0, abs(b))]
-    m = r.size
-    return FitResult(params=params, values=values_of(z), stderr=stderr, ci95=ci, cost=float(best_res.cost),
-                     rmse=float(math.sqrt(float(r @ r) / m)), nfev=nfev[0], status=int(best_res.status),
-                     message=str(best_res.message), n_data=int(m), dof=int(dof), residuals=r, jac=J, cov=cov,
-                     corr=corr, starts=results, best_start=int(best), at_bound=at_bound,
-                     wall_time=time.perf_counter() - t_start)
+                res = scipy.optimize.least_squares(fun, z0, bounds=(lo, hi), x_scale=scale, method="trf",
+                                                   ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev,
+                                                   diff_step=diff_step, loss=loss, **solver_kw)
+            except _Merged as mg:
+                zo, _, co, io = next(o for o in optima if o[3] == mg.into)
+                found[i] = StartResult(x0=dict(v0), values=values_of(zo), cost=co, nfev=nfev[0] - n0 + (i in screened),
+                                       status=0, message=f"merged into start {io} (entered its basin)",
+                                       failed="merged")
+                continue
+            except tuple(skip_errors) as exc:  # a start that wandered into trouble
+                last_error = exc
+                found[i] = StartResult(x0=dict(v0), values={}, cost=math.inf, nfev=nfev[0] - n0 + (i in screened),
+                                       status=-1, message=str(exc), failed=type(exc).__name__)
+                continue
+            found[i] = StartResult(x0=dict(v0), values=values_of(res.x), cost=float(res.cost),
+                                   nfev=nfev[0] - n0 + (i in screened), status=int(res.status), message=str(res.message))
+            if merge_radius is not None:
+                cov_i, _, _ = covariance(np.asarray(res.jac, float), res.fun)
+                sd = np.sqrt(np.abs(np.diag(cov_i)))
+                if np.all(np.isfinite(sd)) and np.all(sd > 0):
+                    optima.append((res.x.copy(), sd, float(res.cost), i))
+            if best is None or res.cost < best_res.cost:
+                best, best_res = i, res
+        results = [found[i] for i in range(len(points))]
+        if best_res is None:
+            raise last_error
+        z = best_res.x
+        r = best_res.fun
+        J = np.asarray(best_res.jac, float)
+        cov, corr, dof = covariance(J, r)
+        stderr, ci = _interval(params, z, cov, dof)
+        at_bound = [p.name for p, zi, a, b in zip(params, z, lo, hi)
+                    if abs(zi - a) <= 1e-6 * max(1.0, abs(a)) or abs(zi - b) <= 1e-6 * max(1.0, abs(b))]
+        m = r.size
+        return FitResult(params=params, values=values_of(z), stderr=stderr, ci95=ci, cost=float(best_res.cost),
+                         rmse=float(math.sqrt(float(r @ r) / m)), nfev=nfev[0], status=int(best_res.status),
+                         message=str(best_res.message), n_data=int(m), dof=int(dof), residuals=r, jac=J, cov=cov,
+                         corr=corr, starts=results, best_start=int(best), at_bound=at_bound,
+                         wall_time=time.perf_counter() - t_start)
+
+    finally:
+        close = getattr(many, "close", None)
+        if close is not None and many is not evaluate_many:
+            close()
+
+
+def _least_squares_has_workers() -> bool:
+    import inspect
+
+    import scipy.optimize
+
+    return "workers" in inspect.signature(scipy.optimize.least_squares).parameters
+
+
+def _fd_points(z, diff_step, lo, hi) -> list:
+    """The forward-difference points of ``least_squares``' 2-point Jacobian at ``z`` (SciPy's rule:
+    the relative step ``diff_step``, else sqrt(eps), times max(1, |z|) or |z|, turned back at a
+    bound), bit for bit as SciPy builds them, so the points evaluated ahead are the ones it asks for."""
+    z = np.asarray(z, float)
+    try:
+        from scipy.optimize._numdiff import _adjust_scheme_to_bounds, _compute_absolute_step
+
+        h = _compute_absolute_step(diff_step, z, z, "2-point")
+        h, _ = _adjust_scheme_to_bounds(z, h, 1, "1-sided", lo, hi)
+    except (ImportError, TypeError):  # pragma: no cover (a SciPy without these helpers: the same rule, by hand)
+        sign = (z >= 0).astype(float) * 2 - 1
+        eps = np.finfo(float).eps ** 0.5
+        h = (diff_step * sign * np.abs(z)) if diff_step is not None else eps * sign * np.maximum(1.0, np.abs(z))
+        h = np.where(((z + h) - z) == 0, eps * sign * np.maximum(1.0, np.abs(z)), h)
+        h = np.where((z + h < lo) | (z + h > hi), -h, h)
+    pts = []
+    for i in range(z.size):
+        x1 = np.copy(z)
+        x1[i] = z[i] + h[i]
+        pts.append(x1)
+    return pts
+
+
+class _PoolMap:
+    """``evaluate_many`` over a process pool ("spawn") of ``workers`` processes mapping ``residual``."""
+
+    def __init__(self, residual, workers: int):
+        self.residual, self.workers, self._ex = residual, workers, None
+
+    def __call__(self, values_list):
+        if self._ex is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+        return list(self._ex.map(self.residual, values_list))
+
+    def close(self):
+        if self._ex is not None:
+            self._ex.shutdown(wait=True, cancel_futures=True)
+            self._ex = None
+
+
+def _evaluate_many_of(residual, evaluate_many, workers):
+    """The batch hook of a fit: the argument, the residual's own, its object's, a pool, or None."""
+    if evaluate_many is not None:
+        if not callable(evaluate_many):
+            raise TypeError("evaluate_many must be callable")
+        return evaluate_many
+    for owner in (residual, getattr(residual, "__self__", None)):
+        hook = getattr(owner, "evaluate_many", None)
+        if callable(hook):
+            return hook
+    if workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be a positive integer, got {workers!r}")
+        if workers > 1:
+            return _PoolMap(residual, workers)
+    return None

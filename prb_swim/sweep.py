@@ -31,6 +31,7 @@ import math
 import os
 import sys
 import time
+import types
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -39,13 +40,15 @@ from .errors import InputError, PrbSwimError, SpecError
 #: evaluator names -> "module:function" import strings, imported only when a sweep runs
 SYSTEMS = {"rod": "prb_swim.sweep:evaluate_rod", "microswimmer": "prb_swim.microswimmer:evaluate_point"}
 DESIGNS = ("grid", "lhs", "random")
-EXECUTORS = ("process",)
+EXECUTORS = ("process", "batch", "dask")
 #: the CSV's fixed columns: ``point`` first, then the axes and metrics, then these two
 POINT_COLUMN = "point"
 TAIL_COLUMNS = ("error", "wall_time")
 _SWEEP_KEYS = ("name", "system", "base", "metrics", "design", "samples", "seed", "workers", "axes", "fixed")
 _RANGE_KEYS = ("low", "high", "log", "integer")
 
+#: how long ``--scheduler ADDRESS`` may take to answer before the sweep gives up (a dask duration)
+DASK_CONNECT_TIMEOUT = "10s"
 #: the clock timing each point's evaluation [s] (module level, so tests can make it deterministic)
 _clock = time.perf_counter
 
@@ -80,9 +83,12 @@ class Sweep:
         axes: the :class:`Axis` tuple, in the file's order.
         fixed: dotted key -> value applied to every point (before the point's axes).
         metrics: the metric columns to keep, in order, or None for all the evaluator returns.
-        design: "grid" | "lhs" | "random"; samples, seed: lhs/random only (None, 0 for a grid).
+        design: "grid" | "lhs" | "random", or "points" (given point by point, from the Python API
+            only: :func:`sweep` with ``samples`` a list of dicts); samples, seed: lhs/random only
+            (None, 0 for a grid).
         workers: the default number of worker processes (None: 1).
         source: the sweep file ("" when parsed from a dict).
+        points: the explicit points of a "points" design (a tuple of {axis key: value}).
     """
 
     name: str
@@ -96,6 +102,7 @@ class Sweep:
     seed: int = 0
     workers: int | None = None
     source: str = ""
+    points: tuple | None = None
 
     @property
     def keys(self) -> tuple:
@@ -107,6 +114,8 @@ class Sweep:
         """The number of design points."""
         if self.design == "grid":
             return math.prod(len(a.values) for a in self.axes)
+        if self.design == "points":
+            return len(self.points)
         return int(self.samples)
 
 
@@ -305,6 +314,8 @@ def design_points(sweep: Sweep) -> list[dict]:
     categorical choice (lhs: as evenly as the strata allow). Seeded by ``seed``: reproducible.
     """
     keys = sweep.keys
+    if sweep.design == "points":
+        return [dict(p) for p in sweep.points]
     if sweep.design == "grid":
         return [dict(zip(keys, combo)) for combo in itertools.product(*(a.values for a in sweep.axes))]
     import numpy as np
@@ -669,8 +680,152 @@ def _positive_workers(workers) -> int:
     return workers
 
 
+def _positive(name: str, v) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        raise InputError(f"--{name}: must be a positive integer, got {v!r}")
+    return v
+
+
+def batched_module(system: str):
+    """The module of ``system``'s batched evaluator, or None: the evaluator function's ``batched``
+    attribute names it (``evaluate_rod.batched = "prb_swim.batch"``). The module provides
+    ``plan(base, values_list) -> (groups, errors, built)`` and ``evaluate(base, values_list, *,
+    chunk, backend, built=None) -> [(metrics or None, error or None, wall time [s])]``."""
+    name = getattr(resolve_system(system), "batched", None)
+    if not isinstance(name, str):
+        return None
+    try:
+        return importlib.import_module(name)
+    except ImportError as exc:
+        raise SpecError("sweep.system", f"cannot load the batched evaluator {name}: {exc}") from None
+
+
+def _run_batch_task(module: str, base: str, values_list: list, chunk: int, backend: str):
+    """One batch of points in a worker process (the models are rebuilt there)."""
+    return importlib.import_module(module).evaluate(base, values_list, chunk=chunk, backend=backend)
+
+
+def _pool(workers: int):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _run_process(sweep, base, points, todo, workers, done) -> None:
+    """Every point of ``todo`` in this process (workers = 1) or on a pool of spawned processes."""
+    if workers == 1 or len(todo) < 2:
+        for i in todo:
+            done(i, *_run_point(sweep.system, base, point_values(sweep, points[i])))
+        return
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    ex = _pool(min(workers, len(todo)))
+    try:
+        futures = {ex.submit(_run_point, sweep.system, base, point_values(sweep, points[i])): i for i in todo}
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(finished, key=futures.get):
+                done(futures[fut], *fut.result())
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, batch_size) -> None:
+    """The batch executor: points of one model structure in batches, the rest on the process pool."""
+    mod = batched_module(sweep.system)
+    if mod is None:
+        bar.message(f"sweep {sweep.name}: note: system {sweep.system!r} has no batched evaluator; running its "
+                    "points on the process pool")
+        return _run_process(sweep, base, points, todo, workers, done)
+    values = [point_values(sweep, points[i]) for i in todo]
+    groups, errors, built = mod.plan(base, values)
+    for j in sorted(errors):
+        done(todo[j], None, errors[j], 0.0)
+    singles = sorted(todo[g[0]] for g in groups if len(g) == 1)
+    batches = []
+    for g in (g for g in groups if len(g) > 1):
+        size = batch_size or max(2, math.ceil(len(g) / workers))
+        batches += [g[a:a + size] for a in range(0, len(g), size)]
+    batches.sort(key=lambda b: b[0])
+    nb = sum(len(b) for b in batches)
+    if batches:
+        bar.message(f"sweep {sweep.name}: batch: {nb} points in {len(batches)} batch(es) of one model structure "
+                    f"(chunk {chunk})" + (f", {min(workers, len(batches))} workers" if workers > 1 else ""))
+    if singles:
+        bar.message(f"sweep {sweep.name}: note: {len(singles)} point(s) share their model structure with no other "
+                    "point (the axes change it, or rk4): running them on the process pool")
+    if workers == 1 or len(batches) < 2:
+        for b in batches:
+            res = mod.evaluate(base, [values[j] for j in b], chunk=chunk, backend=backend,
+                               built=[built.get(j) for j in b])
+            for j, r in zip(b, res):
+                done(todo[j], *r)
+    else:
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        built.clear()
+        ex = _pool(min(workers, len(batches)))
+        try:
+            futures = {ex.submit(_run_batch_task, mod.__name__, base, [values[j] for j in b], chunk, backend): b
+                       for b in batches}
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in sorted(finished, key=lambda f: futures[f][0]):
+                    for j, r in zip(futures[fut], fut.result()):
+                        done(todo[j], *r)
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
+    built.clear()
+    _run_process(sweep, base, points, singles, workers, done)
+
+
+def _run_dask(sweep, base, points, todo, workers, scheduler, done, bar) -> None:
+    """The dask executor: every point a task on a dask.distributed cluster (a LocalCluster of
+    ``workers`` processes, one thread each, or the scheduler at ``scheduler``)."""
+    import logging
+
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise InputError("--executor dask: needs dask.distributed (pip install \"dask[distributed]\")") from None
+    cluster = client = None
+    futures = {}
+    try:
+        if scheduler:
+            try:
+                client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise InputError(f"--scheduler: cannot connect to {scheduler}: {' '.join(str(exc).split())}") from None
+            nw = len(client.scheduler_info().get("workers", {}))
+            bar.message(f"sweep {sweep.name}: dask: scheduler {scheduler} ({nw} workers)")
+        else:
+            # loopback only; no dashboard, and the scheduler's health/metrics HTTP server on a free
+            # port (its default, 8787, may be another cluster's)
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None, silence_logs=logging.ERROR,
+                                   scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
+            client = Client(cluster)
+            bar.message(f"sweep {sweep.name}: dask: local cluster of {workers} worker process(es)")
+        futures = {client.submit(_run_point, sweep.system, base, point_values(sweep, points[i]), pure=False): i
+                   for i in todo}
+        for fut in as_completed(futures):
+            done(futures[fut], *fut.result())
+    finally:
+        if client is not None:
+            for fut in futures:
+                if not fut.done():
+                    fut.cancel()
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def run_sweep(sweep, out_csv, *, workers: int | None = None, progress: bool = True,
-              retry_failed: bool = False, executor: str = "process") -> list[dict]:
+              retry_failed: bool = False, executor: str = "process", scheduler: str | None = None,
+              chunk: int = 1, backend: str = "auto", batch_size: int | None = None) -> list[dict]:
     """Run (or resume) ``sweep`` (a :class:`Sweep` or a sweep-file path) into ``out_csv``.
 
     Args:
@@ -679,21 +834,38 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress: bool = Tr
             the evaluator afresh, whatever MuJoCo callbacks or threads this process holds).
         progress: show a progress bar on stderr.
         retry_failed: rerun the points an existing ``out_csv`` records as failed.
-        executor: where points run; only "process" (local processes) for now.
+        executor: where points run:
+
+            - "process": one at a time here (``workers`` 1) or on a pool of ``workers`` processes;
+            - "batch": points whose models share one structure (they differ only in values:
+              stiffness, damping, friction, fluid coefficients, the motor's amplitude and
+              frequency...) are stepped together, :mod:`prb_swim.batch` (``system = "rod"``, or an
+              evaluator with a ``batched`` module); ``workers`` > 1 runs the batches on a process
+              pool. Points whose structure no other point shares, and systems without a batched
+              evaluator, run as "process" (with a note);
+            - "dask": every point a task on dask.distributed: a LocalCluster of ``workers``
+              processes (one thread each), or the cluster whose scheduler is ``scheduler``.
+        scheduler: "tcp://HOST:PORT" of a running dask scheduler (executor "dask" only).
+        chunk: "batch": steps a fluid force is held for (1: the callback path up to round-off).
+        backend: "batch": "auto", "batch" (mujoco.batch) or "rollout" (mujoco.rollout).
+        batch_size: "batch": at most this many points a batch (default: a structure's points,
+            shared out over the workers).
 
     ``out_csv`` gets the columns ``point`` (0-based, design order), the axis keys, the metrics,
-    ``error`` ("" on success) and ``wall_time`` [s], and is rewritten atomically after every
-    completed point, rows sorted by point. If it exists, its rows that match the design (point
-    index and axis values) are kept and not rerun (failed ones too, unless ``retry_failed``); rows
-    that no longer match are dropped (with a note on stderr).
+    ``error`` ("" on success) and ``wall_time`` [s] (a batch's wall time shared equally among its
+    points), and is rewritten atomically after every completed point (a batch's points complete
+    together), rows sorted by point. If it exists, its rows that match the design (point index and
+    axis values) are kept and not rerun (failed ones too, unless ``retry_failed``); rows that no
+    longer match are dropped (with a note on stderr). Every executor has these semantics.
 
     Returns:
         The rows in point order: dicts of ``point``, the axis values, the metrics (float, None when
         the point failed), ``error`` and ``wall_time``.
 
     Raises:
-        InputError: a bad ``workers``/``executor``, a missing output directory, or an existing
-            ``out_csv`` whose columns are not this sweep's (the file is left untouched).
+        InputError: a bad ``workers``/``executor``/``scheduler``/``chunk``, a missing output
+            directory, an unreachable scheduler, or an existing ``out_csv`` whose columns are not
+            this sweep's (the file is left untouched).
         SpecError: a bad sweep file or an evaluator that cannot be imported.
         Whatever non-prb_swim exception an evaluator raises (a bug), after the points done so far
         have been written.
@@ -704,6 +876,13 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress: bool = Tr
         sweep = load_sweep(sweep)
     if executor not in EXECUTORS:
         raise InputError(f"--executor: must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if scheduler is not None and executor != "dask":
+        raise InputError("--scheduler: only with --executor dask")
+    if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
+        raise InputError(f"--scheduler: must be an address like tcp://HOST:PORT, got {scheduler!r}")
+    chunk = _positive("chunk", chunk)
+    if batch_size is not None:
+        _positive("batch-size", batch_size)
     workers = _positive_workers((sweep.workers or 1) if workers is None else workers)
     out_csv = os.fspath(out_csv)
     check_output_dirs(out_csv)
@@ -719,9 +898,10 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress: bool = Tr
                   "design", file=sys.stderr)
     todo = [i for i in range(len(points)) if i not in res.rows or (retry_failed and res.rows[i][1])]
     bar = Progress(sweep.name, len(points), len(points) - len(todo), enabled=progress)
+    pool = executor == "dask" or (workers > 1 and len(todo) > 1)
     bar.message(f"sweep {sweep.name}: {len(points)} points ({sweep.design}, {sweep.system})"
                 + (f", {bar.done} already in {out_csv}" if bar.done else "")
-                + (f", {min(workers, len(todo))} workers" if workers > 1 and len(todo) > 1 else ""))
+                + (f", {min(workers, len(todo))} workers" if pool and executor == "process" else ""))
     res.write()
     base = os.path.abspath(sweep.base)
 
@@ -729,36 +909,193 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress: bool = Tr
         res.record(i, raw, error, wall)
         bar.update(failed=bool(res.rows[i][1]))
 
-    if workers == 1 or len(todo) < 2:
-        for i in todo:
-            done(i, *_run_point(sweep.system, base, point_values(sweep, points[i])))
-    else:
-        import multiprocessing
-        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-        ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)),
-                                 mp_context=multiprocessing.get_context("spawn"))
-        try:
-            futures = {ex.submit(_run_point, sweep.system, base, point_values(sweep, points[i])): i for i in todo}
-            pending = set(futures)
-            while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in sorted(finished, key=futures.get):
-                    done(futures[fut], *fut.result())
-        finally:
-            ex.shutdown(wait=True, cancel_futures=True)
+    if todo:
+        if executor == "dask":
+            _run_dask(sweep, base, points, todo, workers, scheduler, done, bar)
+        elif executor == "batch":
+            _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, batch_size)
+        else:
+            _run_process(sweep, base, points, todo, workers, done)
     bar.finish()
     return res.dicts()
 
 
+# ------------------------------------------------------------------------------- the Python API
+class SweepTable:
+    """The results of :func:`sweep`: one row per design point, in point order.
+
+    Attributes:
+        columns: the column names: ``point``, the axis keys, the metrics, ``error``, ``wall_time``.
+        rows: a list of dicts (column -> value; a failed point's metrics are None).
+        inputs, metrics: the axis keys and the metric names.
+        path: the results CSV (None when the sweep ran into a temporary file).
+
+    ``table["thrust"]`` is a column as a NumPy array (float, NaN where a point failed; object
+    arrays for non-numeric axes), ``table[3]`` a row, ``len(table)`` the number of points;
+    ``table.failed`` the failed rows.
+    """
+
+    def __init__(self, columns, rows, inputs, metrics, path=None):
+        self.columns, self.rows = list(columns), list(rows)
+        self.inputs, self.metrics, self.path = tuple(inputs), tuple(metrics), path
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __iter__(self):
+        return iter(self.rows)
+
+    def __getitem__(self, key):
+        if isinstance(key, str):
+            return self.column(key)
+        return self.rows[key]
+
+    def column(self, name: str):
+        import numpy as np
+
+        if name not in self.columns:
+            raise KeyError(f"no column {name!r} (columns: {', '.join(self.columns)})")
+        vals = [r[name] for r in self.rows]
+        if all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in vals):
+            return np.array([math.nan if v is None else v for v in vals], float)
+        return np.array(vals, dtype=object)
+
+    @property
+    def failed(self) -> list:
+        return [r for r in self.rows if r["error"]]
+
+    def __repr__(self) -> str:
+        return (f"SweepTable({len(self.rows)} points, inputs {list(self.inputs)}, metrics {list(self.metrics)}, "
+                f"{len(self.failed)} failed)")
+
+
+def _range_value(key: str, v):
+    """An API axis value: a list (values), a (low, high) tuple or a range dict -> the file's form."""
+    if isinstance(v, tuple):
+        if len(v) != 2:
+            raise SpecError(f"sweep.axes.{key}", f"a range is (low, high), got {v!r}")
+        return {"low": v[0], "high": v[1]}
+    if isinstance(v, Mapping):
+        return dict(v)
+    if isinstance(v, (list, range)) or (hasattr(v, "tolist") and not isinstance(v, (str, bytes))):
+        vals = v.tolist() if hasattr(v, "tolist") else list(v)
+        return [x.item() if hasattr(x, "item") else x for x in vals]
+    raise SpecError(f"sweep.axes.{key}", f"must be a list of values or a (low, high) range, got {v!r}")
+
+
+def sweep(spec, grid=None, metrics=None, *, samples=None, design: str | None = None, seed: int = 0,
+          system: str = "rod", fixed: dict | None = None, executor: str = "process", workers: int | None = None,
+          scheduler: str | None = None, out=None, progress: bool = False, retry_failed: bool = False,
+          name: str | None = None, chunk: int = 1, backend: str = "auto",
+          batch_size: int | None = None) -> SweepTable:
+    """Evaluate ``spec`` over a design and return the table of inputs and metrics.
+
+    ``prb_swim.sweep`` (the module) is callable: ``prb_swim.sweep(spec, grid, metrics, ...)`` is
+    this function. Examples::
+
+        prb_swim.sweep("models/flapping_strip.toml", {"motor.frequency": [1.0, 2.0, 4.0]}, ["thrust"])
+        prb_swim.sweep(spec, {"rod.joint_damping": (1e-4, 1e-3)}, samples=16)          # a Latin hypercube
+        prb_swim.sweep(spec, samples=[{"motor.frequency": 1.5, "rod.joint_damping": 2e-4}, ...])
+
+    Args:
+        spec: the base spec file (a path; the evaluator reads it, in worker processes too).
+        grid: dotted spec key -> a list of values (the full factorial, last key fastest), or, with
+            ``samples`` an integer, -> a list (categorical) or a range ``(low, high)`` /
+            ``{"low": .., "high": .., "log": bool, "integer": bool}``.
+        metrics: the metric columns to keep, in order (default: all the evaluator returns).
+        samples: an integer (that many points of a Latin hypercube, or of a random design with
+            ``design="random"``, over ``grid``), or a list of point dicts (the design itself;
+            ``grid`` must then be None).
+        design, seed: "lhs" (default with ``samples``) or "random", and its seed.
+        system: the evaluator ("rod", "microswimmer" or "module:function"; see :data:`SYSTEMS`).
+        fixed: dotted key -> value applied to every point.
+        executor, workers, scheduler, retry_failed, chunk, backend, batch_size: as :func:`run_sweep`.
+        out: a results CSV to write (and resume from); default: a temporary file, removed after.
+        progress: show the progress bar on stderr.
+        name: the sweep's name (default "sweep").
+
+    Returns:
+        :class:`SweepTable`.
+
+    Raises:
+        SpecError naming ``sweep.<key>`` for a bad design; the errors of :func:`run_sweep`.
+    """
+    import tempfile
+
+    t: dict = {"system": system, "base": os.fspath(spec), "name": name or "sweep"}
+    if metrics is not None:
+        t["metrics"] = list(metrics)
+    if fixed:
+        t["fixed"] = dict(fixed)
+    explicit = None
+    if samples is not None and not isinstance(samples, int):
+        if grid is not None:
+            raise SpecError("sweep.samples", "give either a list of points or grid with a number of samples")
+        explicit = [dict(p) for p in samples]
+        if not explicit or not all(explicit):
+            raise SpecError("sweep.samples", "must be a non-empty list of non-empty point dicts")
+        keys = list(dict.fromkeys(k for p in explicit for k in p))
+        missing = [(i, k) for i, p in enumerate(explicit) for k in keys if k not in p]
+        if missing:
+            raise SpecError("sweep.samples", f"point {missing[0][0]} has no value for {missing[0][1]!r} "
+                                             "(every point gives every key)")
+        axes = {}
+        for k in keys:
+            vals = []
+            for p in explicit:
+                if not any(_cell(p[k]) == _cell(x) for x in vals):
+                    vals.append(p[k])
+            axes[k] = vals
+        t["axes"] = axes
+    else:
+        if not isinstance(grid, Mapping) or not grid:
+            raise SpecError("sweep.axes", "give grid (dotted key -> values or ranges) or samples (a list of points)")
+        t["axes"] = {k: _range_value(k, v) for k, v in grid.items()}
+        if samples is not None:
+            t["design"] = design or "lhs"
+            t["samples"] = samples
+            t["seed"] = seed
+        elif design not in (None, "grid"):
+            raise SpecError("sweep.samples", f"design {design!r} needs samples (the number of points)")
+    sw = parse_sweep({"sweep": t})
+    if explicit is not None:
+        from dataclasses import replace
+
+        sw = replace(sw, design="points", points=tuple({k: p[k] for k in sw.keys} for p in explicit))
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="prb-swim-sweep-") as tmp:
+            rows = run_sweep(sw, os.path.join(tmp, "results.csv"), workers=workers, progress=progress,
+                             retry_failed=retry_failed, executor=executor, scheduler=scheduler, chunk=chunk,
+                             backend=backend, batch_size=batch_size)
+        path = None
+    else:
+        path = os.fspath(out)
+        rows = run_sweep(sw, path, workers=workers, progress=progress, retry_failed=retry_failed,
+                         executor=executor, scheduler=scheduler, chunk=chunk, backend=backend,
+                         batch_size=batch_size)
+    ms = [c for c in (rows[0] if rows else {}) if c not in (POINT_COLUMN, *sw.keys, *TAIL_COLUMNS)]
+    return SweepTable([POINT_COLUMN, *sw.keys, *ms, *TAIL_COLUMNS], rows, sw.keys, ms, path)
+
+
 # -------------------------------------------------------------------------------------------- CLI
 def add_sweep_arguments(parser) -> None:
-    """Arguments of ``prb-swim sweep SWEEP.toml --out RESULTS.csv [--workers N] [--retry-failed] [--quiet]``."""
+    """Arguments of ``prb-swim sweep SWEEP.toml --out RESULTS.csv [--workers N] [--executor
+    batch|process|dask] [--scheduler ADDRESS] [--chunk N] [--retry-failed] [--quiet]``."""
     parser.add_argument("sweep", help="sweep file (TOML, a [sweep] table; see README, \"Design sweeps\")")
     parser.add_argument("--out", required=True,
                         help="results CSV (resumed if it exists; rewritten atomically after every point)")
     parser.add_argument("--workers", type=int, default=None,
                         help="parallel worker processes (default: the file's sweep.workers, else 1)")
+    parser.add_argument("--executor", choices=EXECUTORS, default="process",
+                        help="process: one point at a time, or a process pool with --workers; batch: step the "
+                             "points that share one model structure together (rod systems); dask: a "
+                             "dask.distributed cluster (default: process)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="with --executor dask: the scheduler of a running cluster, tcp://HOST:PORT "
+                             "(default: a local cluster of --workers processes)")
+    parser.add_argument("--chunk", type=int, default=1, metavar="N",
+                        help="with --executor batch: steps a fluid force is held for (default 1: the "
+                             "single-simulation result up to round-off)")
     parser.add_argument("--retry-failed", action="store_true",
                         help="rerun the points the results file records as failed")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -769,10 +1106,17 @@ def run_cli(args) -> int:
     InputError/SpecError (exit 2)."""
     if args.workers is not None:
         _positive_workers(args.workers)
+    executor = getattr(args, "executor", None) or "process"
+    scheduler = getattr(args, "scheduler", None)
+    chunk = getattr(args, "chunk", None)
+    chunk = 1 if chunk is None else _positive("chunk", chunk)
+    if scheduler is not None and executor != "dask":
+        raise InputError("--scheduler: only with --executor dask")
     t0 = time.monotonic()
     sweep = load_sweep(args.sweep)
     rows = run_sweep(sweep, args.out, workers=args.workers, progress=not args.quiet,
-                     retry_failed=bool(getattr(args, "retry_failed", False)))
+                     retry_failed=bool(getattr(args, "retry_failed", False)), executor=executor,
+                     scheduler=scheduler, chunk=chunk)
     failed = sum(1 for r in rows if r["error"])
     hint = " (rerun with --retry-failed to retry them)" if failed else ""
     print(f"sweep {sweep.name}: {len(rows)} points, {failed} failed{hint}, wall time "
@@ -781,8 +1125,7 @@ def run_cli(args) -> int:
 
 
 def main(argv=None) -> int:
-    """``python -m prb_swim.sweep SWEEP.toml --out RESULTS.csv``, until the ``prb-swim sweep`` command
-    is wired: exit 2 with one line on bad input."""
+    """``python -m prb_swim.sweep SWEEP.toml --out RESULTS.csv``: exit 2 with one line on bad input."""
     import argparse
 
     p = argparse.ArgumentParser(prog="prb-swim sweep", description="Run a design sweep (see README).")
@@ -797,6 +1140,17 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("prb-swim: interrupted", file=sys.stderr)
         return 130
+
+
+class _CallableModule(types.ModuleType):
+    """``prb_swim.sweep`` is both this module and, called, :func:`sweep` (so the package can export
+    the function under the module's name without shadowing the module)."""
+
+    def __call__(self, *args, **kwargs):
+        return sweep(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -40,6 +40,10 @@ def fake_eval(base: str, values: dict) -> dict:
         raise Crash("killed")
     CALLS.append(dict(values))
     x = values["geom.x"]
+    if x == "crash" and os.path.exists(os.path.join(os.path.dirname(base), "CRASH")):
+        raise Crash("killed")          # (a marker file reaches worker processes; the counter does not)
+    if x == "crash":
+        raise InputError("geom.x: crash")
     if x == "bad":
         raise InputError("geom.x: not a size\n(second line)")
     if x == "nan":
@@ -415,3 +419,181 @@ def test_evaluate_rod_metrics_and_errors():
         sw.evaluate_rod(base, {"simulation.duration": 0.2, "rod.links": 3, "motor.frequency": 2.0})
     with pytest.raises(SpecError, match="rod.links"):
         sw.evaluate_rod(base, {"rod.links": "many"})
+
+
+# ------------------------------------------------------------------------------- the executors
+ROD_SWEEP = """
+    [sweep]
+    system = "rod"
+    base = "{base}"
+    metrics = ["thrust", "power", "tip_amplitude"]
+    [sweep.axes]
+    "motor.frequency" = [8.0, 0.5, 10.0]
+    "rod.joint_damping" = [4.5e-4, 1e-3]
+    [sweep.fixed]
+    "rod.links" = 3
+    "simulation.duration" = 0.25
+    "simulation.sample_rate" = 400.0
+    """
+
+
+def rod_sweep(tmp_path, name="rod.toml") -> str:
+    base = os.path.join(ROOT, "models", "flapping_strip.toml")
+    return write_sweep(tmp_path, ROD_SWEEP.format(base=base), name, base=False)
+
+
+def without_wall(text: str) -> list:
+    return [ln.rsplit(",", 1)[0] for ln in text.splitlines()]
+
+
+def test_executors_give_the_same_results_on_a_rod_sweep(tmp_path, capsys):
+    """Serial, a process pool and the batched path (dask: tests/test_dask.py) on one small sweep:
+    the same rows, the same failure (0.5 Hz: no whole cycle in the second half of 0.25 s)."""
+    path = rod_sweep(tmp_path)
+    serial = sw.run_sweep(path, tmp_path / "serial.csv", progress=False)
+    pooled = sw.run_sweep(path, tmp_path / "pool.csv", workers=2, progress=False)
+    batched = sw.run_sweep(path, tmp_path / "batch.csv", executor="batch")
+    err = capsys.readouterr().err
+    assert "batch: 6 points in 1 batch(es) of one model structure" in err
+    assert without_wall(read(tmp_path / "serial.csv")) == without_wall(read(tmp_path / "pool.csv"))
+    assert [r["error"] for r in serial] == [""] * 2 + ["InputError: t: less than one whole cycle of 0.5 Hz "
+                                                        "after t = 0.125 s"] * 2 + [""] * 2
+    for a, b, c in zip(serial, pooled, batched):
+        assert a["error"] == b["error"] == c["error"]
+        for m in ("thrust", "power", "tip_amplitude"):
+            assert a[m] == b[m]
+            if a[m] is None:
+                assert c[m] is None
+            else:
+                assert c[m] == pytest.approx(a[m], rel=1e-9, abs=1e-15)
+    assert serial[0]["power"] > 0 and serial[0]["thrust"] != serial[1]["thrust"]
+
+
+def test_batch_executor_resumes_after_a_crash(tmp_path, monkeypatch):
+    from prb_swim import batch
+
+    steady_clock(monkeypatch)
+    path = rod_sweep(tmp_path)
+    ref = tmp_path / "ref.csv"
+    ref_rows = sw.run_sweep(path, ref, executor="batch", batch_size=2, progress=False)
+    real = batch.evaluate
+    calls = []
+
+    def crash_on_second(*args, **kw):
+        calls.append(len(args[1]))
+        if len(calls) == 2:
+            raise Crash("killed")
+        return real(*args, **kw)
+
+    monkeypatch.setattr(batch, "evaluate", crash_on_second)
+    out = tmp_path / "out.csv"
+    with pytest.raises(Crash):
+        sw.run_sweep(path, out, executor="batch", batch_size=2, progress=False)
+    assert len(read(out).splitlines()) == 1 + 2                  # the first batch of two is in the file
+    calls.clear()
+    monkeypatch.setattr(batch, "evaluate", real)
+    rows = sw.run_sweep(path, out, executor="batch", batch_size=2, progress=False)
+    assert read(out) == read(ref) and rows == ref_rows
+
+
+def test_process_pool_resumes_after_a_crash(tmp_path):
+    path = fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0, "crash", 9.0, 16.0, "bad"]')
+    ref = tmp_path / "ref.csv"
+    sw.run_sweep(path, ref, workers=2, progress=False)          # no marker: "crash" is a plain bad value
+    (tmp_path / "CRASH").write_text("")
+    out = tmp_path / "out.csv"
+    with pytest.raises(Crash):
+        sw.run_sweep(path, out, workers=2, progress=False)
+    done = len(read(out).splitlines()) - 1
+    assert done < 6
+    os.remove(tmp_path / "CRASH")
+    sw.run_sweep(path, out, workers=2, progress=False)
+    assert without_wall(read(out)) == without_wall(read(ref))
+
+
+def test_batch_executor_falls_back_to_the_process_pool(tmp_path, capsys):
+    path = fake_sweep(tmp_path, '"geom.x" = [1.0, "bad", 4.0]')
+    rows = sw.run_sweep(path, tmp_path / "b.csv", executor="batch")
+    assert "has no batched evaluator; running its points on the process pool" in capsys.readouterr().err
+    ref = sw.run_sweep(path, tmp_path / "p.csv", progress=False)
+    assert without_wall(read(tmp_path / "b.csv")) == without_wall(read(tmp_path / "p.csv"))
+    assert [r["error"] == "" for r in rows] == [True, False, True] and rows[2]["b"] == ref[2]["b"]
+
+
+def test_batch_executor_runs_lone_structures_on_the_process_pool(tmp_path, capsys):
+    base = os.path.join(ROOT, "models", "flapping_strip.toml")
+    path = write_sweep(tmp_path, f"""
+        [sweep]
+        base = "{base}"
+        metrics = ["power"]
+        [sweep.axes]
+        "rod.links" = [2, 3]
+        "motor.frequency" = [8.0, 9.0]
+        "simulation.integrator" = ["implicitfast", "rk4"]
+        [sweep.fixed]
+        "simulation.duration" = 0.25
+        """, base=False)
+    rows = sw.run_sweep(path, tmp_path / "r.csv", executor="batch")
+    err = capsys.readouterr().err
+    assert "4 points in 2 batch(es)" in err and "4 point(s) share their model structure with no other" in err
+    ref = sw.run_sweep(path, tmp_path / "s.csv", progress=False)
+    for a, b in zip(ref, rows):
+        assert b["power"] == pytest.approx(a["power"], rel=1e-9) and a["error"] == b["error"] == ""
+
+
+# ------------------------------------------------------------------------------ the Python API
+def test_sweep_function_grid_lhs_and_points(tmp_path):
+    import prb_swim
+
+    (tmp_path / "base.toml").write_text("name = \"base\"\n")
+    base = str(tmp_path / "base.toml")
+    tab = sw.sweep(base, {"geom.x": [1.0, 4.0], "geom.y": [0.5, 2.0]}, ["a"], system=FAKE, fixed={"fixed.k": 2.0})
+    assert tab.columns == ["point", "geom.x", "geom.y", "a", "error", "wall_time"] and len(tab) == 4
+    assert tab.inputs == ("geom.x", "geom.y") and tab.metrics == ("a",) and tab.path is None
+    assert list(tab["a"]) == [x / 7.0 - y for x in (1.0, 4.0) for y in (0.5, 2.0)]
+    assert tab[1]["geom.y"] == 2.0 and tab.failed == [] and "4 points" in repr(tab)
+    # the module is callable: prb_swim.sweep(...) is this function
+    assert callable(prb_swim.sweep) and prb_swim.sweep is sw
+    assert list(sw(base, {"geom.x": [9.0]}, system=FAKE)["b"]) == [1.0]
+    # a Latin hypercube over a range, written to a results file (resumed by a second call)
+    out = tmp_path / "lhs.csv"
+    lhs = sw.sweep(base, {"geom.x": (1.0, 3.0)}, samples=8, seed=2, system=FAKE, out=out)
+    x = lhs["geom.x"]
+    assert len(lhs) == 8 and sorted(np.floor((x - 1.0) / 2.0 * 8).astype(int)) == list(range(8))
+    CALLS.clear()
+    again = sw.sweep(base, {"geom.x": (1.0, 3.0)}, samples=8, seed=2, system=FAKE, out=out)
+    assert CALLS == [] and again.rows == lhs.rows and again.path == str(out)
+    # explicit points, in the order given, failures recorded
+    pts = sw.sweep(base, samples=[{"geom.x": 4.0, "geom.y": 1.0}, {"geom.x": "bad", "geom.y": 1.0},
+                                  {"geom.x": 1.0, "geom.y": 0.0}], system=FAKE)
+    assert [r["geom.x"] for r in pts] == [4.0, "bad", 1.0]
+    assert pts["b"][0] == pytest.approx(2.0 / 3.0 + 1.0) and math.isnan(pts["b"][1]) and len(pts.failed) == 1
+    assert pts["geom.x"].dtype == object
+
+
+@pytest.mark.parametrize("kwargs,key", [
+    ({}, "sweep.axes"),
+    ({"grid": {"geom.x": [1.0]}, "samples": [{"geom.x": 1.0}]}, "sweep.samples"),
+    ({"samples": [{"geom.x": 1.0}, {"geom.y": 2.0}]}, "sweep.samples"),
+    ({"grid": {"geom.x": (1.0, 2.0, 3.0)}, "samples": 4}, "sweep.axes.geom.x"),
+    ({"grid": {"geom.x": (2.0, 1.0)}, "samples": 4}, "sweep.axes.geom.x"),
+    ({"grid": {"geom.x": [1.0]}, "design": "lhs"}, "sweep.samples"),
+])
+def test_sweep_function_bad_designs_name_the_key(tmp_path, kwargs, key):
+    (tmp_path / "base.toml").write_text("name = \"base\"\n")
+    with pytest.raises(SpecError) as e:
+        sw.sweep(str(tmp_path / "base.toml"), system=FAKE, **kwargs)
+    assert e.value.key == key
+
+
+def test_cli_executor_options(tmp_path, capsys):
+    path = fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0]')
+    out = tmp_path / "r.csv"
+    assert sw.run_cli(_args([path, "--out", str(out), "--quiet", "--executor", "batch"])) == 0
+    assert capsys.readouterr().out.startswith("sweep study: 2 points, 0 failed")
+    with pytest.raises(InputError, match="--scheduler: only with --executor dask"):
+        sw.run_cli(_args([path, "--out", str(out), "--scheduler", "tcp://127.0.0.1:1"]))
+    with pytest.raises(InputError, match="--chunk"):
+        sw.run_cli(_args([path, "--out", str(out), "--executor", "batch", "--chunk", "0"]))
+    with pytest.raises(SystemExit):
+        _args([path, "--out", str(out), "--executor", "slurm"])
