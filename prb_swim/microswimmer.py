@@ -522,7 +522,7 @@ def indices(sw: SwimmerSpec, clamped: Run | None, slide: Run | None) -> dict:
     """002's performance indices (SI) from the clamped run (thrust) and the slide run (speed, power),
     averaged over the whole cycles after ``settle_cycles``; also the powers, the motor's tracking and
     the steady-state check ``vx_drift`` (relative change of vx between the window's halves)."""
-    from .metrics import cycle_mean, mean_speed
+    from .metrics import cycle_mean
 
     out = {}
     f = sw.frequency
@@ -559,7 +559,6 @@ def indices(sw: SwimmerSpec, clamped: Run | None, slide: Run | None) -> dict:
         tip = tr.tip_pos * UL
         tsel = tr.t >= t0
         out["tip_amplitude"] = float(0.5 * np.ptp(tip[tsel, 2]))
-        _ = mean_speed
     for k, v in out.items():
         if isinstance(v, float) and math.isnan(v):
             raise SimulationDiverged(t1, f"index {k} is NaN", "try a smaller simulation.timestep")
