@@ -23,7 +23,8 @@ from .errors import InputError, PrbSwimError, SimulationDiverged, SpecError  # n
 from .metrics import cycle_mean, mean_power, mean_speed  # noqa: E402
 from .simulate import Trajectory, simulate  # noqa: E402
 from .spec import Spec, load_spec  # noqa: E402
+from . import sweep  # noqa: E402  (callable: prb_swim.sweep(spec, grid, metrics, executor=...))
 
 __all__ = ["RodModel", "Spec", "Trajectory", "build", "simulate", "load_spec", "mean_speed",
-           "cycle_mean", "mean_power", "SpecError", "InputError", "PrbSwimError", "SimulationDiverged"]
+           "cycle_mean", "mean_power", "SpecError", "InputError", "PrbSwimError", "SimulationDiverged", "sweep"]
 __version__ = "0.1.0"

@@ -14,8 +14,8 @@ the kernel's own projection of the element forces). No Python callback runs insi
   design, sampled as :func:`prb_swim.simulate.simulate` samples.
 - :func:`structure_key`: designs with equal keys can share a batch.
 - :func:`plan`, :func:`evaluate`: the sweep's batched ``rod`` evaluator (``executor="batch"``).
-- :func:`release_many`, :func:`deflection_evaluator`: the deflection fit's simulations of several
-  (k, c, u0) at once (one ``mujoco.rollout`` call over per-design models, or a process pool), the
+- :func:`release_many`, :class:`DeflectionEvaluator`: the deflection fit's simulations of several
+  (k, c, u0) at once (one ``mujoco.rollout`` call over per-job models, on MuJoCo's threads), the
   ``evaluate_many`` hook of :func:`prb_swim.fitting.fit`.
 
 Backends (``backend=``): ``"batch"`` is ``mujoco.batch.Batch`` (persistent: one MjData per design,

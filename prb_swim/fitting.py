@@ -400,7 +400,10 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                     batch = None          # find which start failed: one at a time
             for i in order[1:]:
                 try:
-                    r0 = batch[i] if batch is not None else fun(zs[i])
+                    if batch is not None:
+                        r0 = batch[i]
+                    else:
+                        r0 = fun(zs[i]) if many is None else evaluate([zs[i]])[0]
                     screened[i] = 0.5 * float(r0 @ r0)
                 except tuple(skip_errors):
                     screened[i] = math.inf
@@ -433,7 +436,8 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                                        status=-1, message=str(exc), failed=type(exc).__name__)
                 continue
             found[i] = StartResult(x0=dict(v0), values=values_of(res.x), cost=float(res.cost),
-                                   nfev=nfev[0] - n0 + (i in screened), status=int(res.status), message=str(res.message))
+                                   nfev=nfev[0] - n0 + (i in screened), status=int(res.status),
+                                   message=str(res.message))
             if merge_radius is not None:
                 cov_i, _, _ = covariance(np.asarray(res.jac, float), res.fun)
                 sd = np.sqrt(np.abs(np.diag(cov_i)))

@@ -2,10 +2,21 @@
 
 A sweep file (TOML, one ``[sweep]`` table; see README, "Design sweeps") names a base spec, the
 *system* that evaluates a point, the axes (dotted spec keys and their values or ranges) and fixed
-overrides. :func:`run_sweep` evaluates every point (in-process or on a process pool) and keeps a
-results CSV that is rewritten atomically after every completed point, so an interrupted sweep
-resumes where it stopped and the finished file is the same, byte for byte, as an uninterrupted run's.
+overrides. :func:`run_sweep` evaluates every point and keeps a results CSV that is rewritten
+atomically after every completed point, so an interrupted sweep resumes where it stopped and the
+finished file is the same, byte for byte, as an uninterrupted run's. Points run on an *executor*:
 
+- ``"process"``: in this process, or on a pool of ``workers`` spawned processes;
+- ``"batch"``: the points whose models share one structure (they differ in values only) are
+  stepped together by :mod:`prb_swim.batch` (``system = "rod"``); the others, and systems without
+  a batched evaluator, run as "process" (with a note);
+- ``"dask"``: one task per point on dask.distributed, a LocalCluster or the cluster at
+  ``scheduler`` (a shared filesystem: the workers read the base spec at its absolute path).
+
+Every executor has the same resume and error semantics.
+
+- :func:`sweep`: the Python API, ``prb_swim.sweep(spec, grid, metrics, ...)`` (this module is
+  callable) -> a :class:`SweepTable` of inputs and metrics.
 - :func:`load_sweep` / :func:`parse_sweep`: the file -> a validated :class:`Sweep` (errors name the key).
 - :func:`design_points`: the design's points (axis key -> value), in design order.
 - :func:`run_sweep`: run (and resume) a sweep into a CSV; returns the rows in point order.
@@ -13,15 +24,19 @@ resumes where it stopped and the finished file is the same, byte for byte, as an
   file may also name a ``"module:function"`` directly). An evaluator is
   ``evaluate(base: str, values: dict) -> dict[str, float]``: ``base`` the absolute base-spec path,
   ``values`` the dotted keys (fixed, then the point's axes) -> Python values; it returns named metrics.
-- :func:`evaluate_rod`: the evaluator of a generic rod spec (``system = "rod"``).
-- :func:`run_cli`, :func:`add_sweep_arguments`: ``prb-swim sweep SWEEP.toml --out RESULTS.csv``.
+  Its ``batched`` attribute may name a module with a batched evaluator (:func:`batched_module`).
+- :func:`evaluate_rod`, :func:`rod_metrics`: the evaluator of a generic rod spec (``system = "rod"``).
+- :func:`run_cli`, :func:`add_sweep_arguments`: ``prb-swim sweep SWEEP.toml --out RESULTS.csv
+  [--workers N] [--executor batch|process|dask] [--scheduler ADDRESS] [--chunk N]``.
 
 A point whose evaluator raises a :class:`~prb_swim.errors.PrbSwimError` (a diverged simulation, a bad
 value) or returns a NaN metric is recorded with a one-line ``error`` and blank metrics, and the
-sweep goes on (an infinite metric is kept: ``inf`` in the CSV); any other exception is a bug and propagates (the CSV keeps every point done before).
+sweep goes on (an infinite metric is kept: ``inf`` in the CSV); any other exception is a bug and
+propagates (the CSV keeps every point done before).
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib
 import io
@@ -700,9 +715,10 @@ def batched_module(system: str):
         raise SpecError("sweep.system", f"cannot load the batched evaluator {name}: {exc}") from None
 
 
-def _run_batch_task(module: str, base: str, values_list: list, chunk: int, backend: str):
+def _run_batch_task(module: str, base: str, values_list: list, chunk: int, backend: str, threads: int):
     """One batch of points in a worker process (the models are rebuilt there)."""
-    return importlib.import_module(module).evaluate(base, values_list, chunk=chunk, backend=backend)
+    return importlib.import_module(module).evaluate(base, values_list, chunk=chunk, backend=backend,
+                                                    threads=threads)
 
 
 def _pool(workers: int):
@@ -732,7 +748,7 @@ def _run_process(sweep, base, points, todo, workers, done) -> None:
         ex.shutdown(wait=True, cancel_futures=True)
 
 
-def _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, batch_size) -> None:
+def _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, batch_size, threads) -> None:
     """The batch executor: points of one model structure in batches, the rest on the process pool."""
     mod = batched_module(sweep.system)
     if mod is None:
@@ -759,7 +775,7 @@ def _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, ba
     if workers == 1 or len(batches) < 2:
         for b in batches:
             res = mod.evaluate(base, [values[j] for j in b], chunk=chunk, backend=backend,
-                               built=[built.get(j) for j in b])
+                               built=[built.get(j) for j in b], threads=threads)
             for j, r in zip(b, res):
                 done(todo[j], *r)
     else:
@@ -768,8 +784,8 @@ def _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, ba
         built.clear()
         ex = _pool(min(workers, len(batches)))
         try:
-            futures = {ex.submit(_run_batch_task, mod.__name__, base, [values[j] for j in b], chunk, backend): b
-                       for b in batches}
+            futures = {ex.submit(_run_batch_task, mod.__name__, base, [values[j] for j in b], chunk, backend,
+                                 threads): b for b in batches}
             pending = set(futures)
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -782,17 +798,18 @@ def _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, ba
     _run_process(sweep, base, points, singles, workers, done)
 
 
-def _run_dask(sweep, base, points, todo, workers, scheduler, done, bar) -> None:
-    """The dask executor: every point a task on a dask.distributed cluster (a LocalCluster of
-    ``workers`` processes, one thread each, or the scheduler at ``scheduler``)."""
+@contextlib.contextmanager
+def _dask_client(scheduler, workers: int):
+    """A dask.distributed Client: of the cluster whose scheduler is at ``scheduler``, or of a
+    LocalCluster of ``workers`` processes (one thread each) started here and closed on exit.
+    Yields (client, description)."""
     import logging
 
     try:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, LocalCluster
     except ImportError:
         raise InputError("--executor dask: needs dask.distributed (pip install \"dask[distributed]\")") from None
     cluster = client = None
-    futures = {}
     try:
         if scheduler:
             try:
@@ -800,7 +817,7 @@ def _run_dask(sweep, base, points, todo, workers, scheduler, done, bar) -> None:
             except (OSError, TimeoutError, ValueError) as exc:
                 raise InputError(f"--scheduler: cannot connect to {scheduler}: {' '.join(str(exc).split())}") from None
             nw = len(client.scheduler_info().get("workers", {}))
-            bar.message(f"sweep {sweep.name}: dask: scheduler {scheduler} ({nw} workers)")
+            what = f"scheduler {scheduler} ({nw} workers)"
         else:
             # loopback only; no dashboard, and the scheduler's health/metrics HTTP server on a free
             # port (its default, 8787, may be another cluster's)
@@ -808,24 +825,33 @@ def _run_dask(sweep, base, points, todo, workers, scheduler, done, bar) -> None:
                                    dashboard_address=None, silence_logs=logging.ERROR,
                                    scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
             client = Client(cluster)
-            bar.message(f"sweep {sweep.name}: dask: local cluster of {workers} worker process(es)")
-        futures = {client.submit(_run_point, sweep.system, base, point_values(sweep, points[i]), pure=False): i
-                   for i in todo}
-        for fut in as_completed(futures):
-            done(futures[fut], *fut.result())
+            what = f"local cluster of {workers} worker process(es)"
+        yield client, what
     finally:
         if client is not None:
-            for fut in futures:
-                if not fut.done():
-                    fut.cancel()
             client.close()
         if cluster is not None:
             cluster.close()
 
 
+def _run_dask(sweep, base, points, todo, client, done) -> None:
+    """The dask executor: every point a task (``_run_point``) on ``client``'s cluster; results are
+    recorded as they complete; a bug's exception cancels the rest and propagates."""
+    from distributed import as_completed
+
+    futures = {client.submit(_run_point, sweep.system, base, point_values(sweep, points[i]), pure=False): i
+               for i in todo}
+    try:
+        for fut in as_completed(futures):
+            done(futures[fut], *fut.result())
+    finally:
+        client.cancel([f for f in futures if not f.done()])
+
+
 def run_sweep(sweep, out_csv, *, workers: int | None = None, progress: bool = True,
               retry_failed: bool = False, executor: str = "process", scheduler: str | None = None,
-              chunk: int = 1, backend: str = "auto", batch_size: int | None = None) -> list[dict]:
+              chunk: int = 1, backend: str = "auto", batch_size: int | None = None,
+              threads: int = 1) -> list[dict]:
     """Run (or resume) ``sweep`` (a :class:`Sweep` or a sweep-file path) into ``out_csv``.
 
     Args:
@@ -850,6 +876,7 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress: bool = Tr
         backend: "batch": "auto", "batch" (mujoco.batch) or "rollout" (mujoco.rollout).
         batch_size: "batch": at most this many points a batch (default: a structure's points,
             shared out over the workers).
+        threads: "batch": MuJoCo threads stepping each batch (within one process).
 
     ``out_csv`` gets the columns ``point`` (0-based, design order), the axis keys, the metrics,
     ``error`` ("" on success) and ``wall_time`` [s] (a batch's wall time shared equally among its
@@ -881,6 +908,7 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress: bool = Tr
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
         raise InputError(f"--scheduler: must be an address like tcp://HOST:PORT, got {scheduler!r}")
     chunk = _positive("chunk", chunk)
+    threads = _positive("threads", threads)
     if batch_size is not None:
         _positive("batch-size", batch_size)
     workers = _positive_workers((sweep.workers or 1) if workers is None else workers)
@@ -897,25 +925,30 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress: bool = Tr
             print(f"sweep {sweep.name}: note: dropping {dropped} row(s) of {out_csv} that do not match the "
                   "design", file=sys.stderr)
     todo = [i for i in range(len(points)) if i not in res.rows or (retry_failed and res.rows[i][1])]
-    bar = Progress(sweep.name, len(points), len(points) - len(todo), enabled=progress)
-    pool = executor == "dask" or (workers > 1 and len(todo) > 1)
-    bar.message(f"sweep {sweep.name}: {len(points)} points ({sweep.design}, {sweep.system})"
-                + (f", {bar.done} already in {out_csv}" if bar.done else "")
-                + (f", {min(workers, len(todo))} workers" if pool and executor == "process" else ""))
-    res.write()
-    base = os.path.abspath(sweep.base)
+    with contextlib.ExitStack() as stack:
+        # connect (or start the cluster) before the results file is touched: a bad address writes nothing
+        client, what = stack.enter_context(_dask_client(scheduler, workers)) if executor == "dask" and todo \
+            else (None, "")
+        bar = Progress(sweep.name, len(points), len(points) - len(todo), enabled=progress)
+        pool = workers > 1 and len(todo) > 1 and executor == "process"
+        bar.message(f"sweep {sweep.name}: {len(points)} points ({sweep.design}, {sweep.system})"
+                    + (f", {bar.done} already in {out_csv}" if bar.done else "")
+                    + (f", {min(workers, len(todo))} workers" if pool else "")
+                    + (f"; dask: {what}" if client is not None else ""))
+        res.write()
+        base = os.path.abspath(sweep.base)
 
-    def done(i, raw, error, wall):
-        res.record(i, raw, error, wall)
-        bar.update(failed=bool(res.rows[i][1]))
+        def done(i, raw, error, wall):
+            res.record(i, raw, error, wall)
+            bar.update(failed=bool(res.rows[i][1]))
 
-    if todo:
-        if executor == "dask":
-            _run_dask(sweep, base, points, todo, workers, scheduler, done, bar)
-        elif executor == "batch":
-            _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, batch_size)
-        else:
-            _run_process(sweep, base, points, todo, workers, done)
+        if todo:
+            if executor == "dask":
+                _run_dask(sweep, base, points, todo, client, done)
+            elif executor == "batch":
+                _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, batch_size, threads)
+            else:
+                _run_process(sweep, base, points, todo, workers, done)
     bar.finish()
     return res.dicts()
 
@@ -987,7 +1020,7 @@ def sweep(spec, grid=None, metrics=None, *, samples=None, design: str | None = N
           system: str = "rod", fixed: dict | None = None, executor: str = "process", workers: int | None = None,
           scheduler: str | None = None, out=None, progress: bool = False, retry_failed: bool = False,
           name: str | None = None, chunk: int = 1, backend: str = "auto",
-          batch_size: int | None = None) -> SweepTable:
+          batch_size: int | None = None, threads: int = 1) -> SweepTable:
     """Evaluate ``spec`` over a design and return the table of inputs and metrics.
 
     ``prb_swim.sweep`` (the module) is callable: ``prb_swim.sweep(spec, grid, metrics, ...)`` is
@@ -1009,7 +1042,8 @@ def sweep(spec, grid=None, metrics=None, *, samples=None, design: str | None = N
         design, seed: "lhs" (default with ``samples``) or "random", and its seed.
         system: the evaluator ("rod", "microswimmer" or "module:function"; see :data:`SYSTEMS`).
         fixed: dotted key -> value applied to every point.
-        executor, workers, scheduler, retry_failed, chunk, backend, batch_size: as :func:`run_sweep`.
+        executor, workers, scheduler, retry_failed, chunk, backend, batch_size, threads: as
+            :func:`run_sweep`.
         out: a results CSV to write (and resume from); default: a temporary file, removed after.
         progress: show the progress bar on stderr.
         name: the sweep's name (default "sweep").
@@ -1066,13 +1100,13 @@ def sweep(spec, grid=None, metrics=None, *, samples=None, design: str | None = N
         with tempfile.TemporaryDirectory(prefix="prb-swim-sweep-") as tmp:
             rows = run_sweep(sw, os.path.join(tmp, "results.csv"), workers=workers, progress=progress,
                              retry_failed=retry_failed, executor=executor, scheduler=scheduler, chunk=chunk,
-                             backend=backend, batch_size=batch_size)
+                             backend=backend, batch_size=batch_size, threads=threads)
         path = None
     else:
         path = os.fspath(out)
         rows = run_sweep(sw, path, workers=workers, progress=progress, retry_failed=retry_failed,
                          executor=executor, scheduler=scheduler, chunk=chunk, backend=backend,
-                         batch_size=batch_size)
+                         batch_size=batch_size, threads=threads)
     ms = [c for c in (rows[0] if rows else {}) if c not in (POINT_COLUMN, *sw.keys, *TAIL_COLUMNS)]
     return SweepTable([POINT_COLUMN, *sw.keys, *ms, *TAIL_COLUMNS], rows, sw.keys, ms, path)
 
@@ -1099,6 +1133,8 @@ def add_sweep_arguments(parser) -> None:
     parser.add_argument("--retry-failed", action="store_true",
                         help="rerun the points the results file records as failed")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--plot", help="PNG of the first metric over the axes (a line for one axis, a heat map "
+                                       "for two, faceted by a third)")
 
 
 def run_cli(args) -> int:
@@ -1113,6 +1149,10 @@ def run_cli(args) -> int:
     if scheduler is not None and executor != "dask":
         raise InputError("--scheduler: only with --executor dask")
     t0 = time.monotonic()
+    plot_path = getattr(args, "plot", None)
+    from .io import check_output_dirs
+
+    check_output_dirs(args.out, plot_path)
     sweep = load_sweep(args.sweep)
     rows = run_sweep(sweep, args.out, workers=args.workers, progress=not args.quiet,
                      retry_failed=bool(getattr(args, "retry_failed", False)), executor=executor,
@@ -1121,6 +1161,17 @@ def run_cli(args) -> int:
     hint = " (rerun with --retry-failed to retry them)" if failed else ""
     print(f"sweep {sweep.name}: {len(rows)} points, {failed} failed{hint}, wall time "
           f"{time.monotonic() - t0:.1f} s; wrote {args.out}")
+    if plot_path:
+        from . import plot
+
+        reserved = ("point", *sweep.keys, "error", "wall_time")
+        metrics = list(sweep.metrics or []) or [k for k in (rows[0] if rows else {}) if k not in reserved]
+        if metrics and failed < len(rows):
+            axes = list(sweep.keys)[:3]
+            plot.sweep_plot(rows, axes, metrics[0], plot_path)
+            print(f"wrote {plot_path}")
+        else:
+            print(f"no plot: no successful point", file=sys.stderr)
     return 0
 
 
