@@ -728,6 +728,19 @@ def _pool(workers: int):
     return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
 
 
+def _abandon(ex) -> None:
+    """Stop a process pool at once (Ctrl-C, a kill signal turned KeyboardInterrupt, or a bug): cancel what
+    has not started and terminate the workers. A plain shutdown(wait=True) after an interrupt can hang:
+    the interrupt may have hit the pool's own bookkeeping, and it waits for every queued task."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(timeout=5)
+
+
 def _run_process(sweep, base, points, todo, workers, done) -> None:
     """Every point of ``todo`` in this process (workers = 1) or on a pool of spawned processes."""
     if workers == 1 or len(todo) < 2:
@@ -744,8 +757,10 @@ def _run_process(sweep, base, points, todo, workers, done) -> None:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in sorted(finished, key=futures.get):
                 done(futures[fut], *fut.result())
-    finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+    except BaseException:
+        _abandon(ex)
+        raise
+    ex.shutdown(wait=True)
 
 
 def _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, batch_size, threads) -> None:
@@ -792,8 +807,10 @@ def _run_batch(sweep, base, points, todo, workers, done, bar, chunk, backend, ba
                 for fut in sorted(finished, key=lambda f: futures[f][0]):
                     for j, r in zip(futures[fut], fut.result()):
                         done(todo[j], *r)
-        finally:
-            ex.shutdown(wait=True, cancel_futures=True)
+        except BaseException:
+            _abandon(ex)
+            raise
+        ex.shutdown(wait=True)
     built.clear()
     _run_process(sweep, base, points, singles, workers, done)
 
