@@ -67,6 +67,9 @@ def _parser() -> argparse.ArgumentParser:
     fd.add_argument("--truncate", type=float, default=0.8,
                     help="fit until the oscillation amplitude has fallen to this fraction (default 0.8)")
     fd.add_argument("--starts", type=int, default=4, help="multistart count (default 4)")
+    fd.add_argument("--threads", type=int, default=None,
+                    help="evaluate each residual with its Jacobian points in one batched rollout on N threads "
+                         "(same fit, faster; default: one simulation at a time)")
     add_set(fd)
     fg = fsub.add_parser("gantry", help="gantry friction from measured mean speeds at several constraint lengths")
     fg.add_argument("speeds", help="CSV: constraint_length [m], speed [m/s] (one row per run)")

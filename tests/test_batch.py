@@ -282,3 +282,13 @@ def test_deflection_evaluator_gives_the_serial_residuals():
     for v, r in zip(pts, got):
         assert np.array_equal(serial.residual(v), r)
     assert math.isfinite(float(np.sum(got[0] ** 2)))
+
+
+def test_fit_deflection_with_threads_is_the_serial_fit():
+    """`prb-swim fit deflection --threads N`: the batched, speculative fit returns the serial k and c."""
+    from prb_swim.deflection import fit_deflection
+
+    a = fit_deflection("models/data/deflection_trace.csv", "models/deflection_strip.toml")
+    b = fit_deflection("models/data/deflection_trace.csv", "models/deflection_strip.toml", threads=2)
+    assert b.values["stiffness"] == pytest.approx(a.values["stiffness"], rel=1e-9)
+    assert b.values["damping"] == pytest.approx(a.values["damping"], rel=1e-9)
