@@ -60,7 +60,7 @@ import numpy as np
 from . import hydro
 from .build import RodModel, build
 from .errors import InputError, PrbSwimError, SimulationDiverged
-from .simulate import _hint
+from .simulate import RodIds, _hint
 
 BACKENDS = ("auto", "batch", "rollout")
 _MAX_SPEED = 1e5                       # [m/s or rad/s], as prb_swim.simulate
@@ -217,32 +217,12 @@ def _prepare(model, timestep=None) -> _Design:
     return _Design(spec=spec, rm=rt, forces=forces, ini=ini)
 
 
-class _Layout:
+class _Layout(RodIds):
     """Ids and addresses shared by every design of a batch (equal by :func:`structure_key`)."""
 
     def __init__(self, rm: RodModel):
+        super().__init__(rm)
         m = rm.model
-        self.bodies = np.array([rm.body_id(n) for n in rm.body_names])
-        self.base = rm.body_id("rod_base")
-        carrier = "head" if rm.spec.head is not None else "carriage"
-        cid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, carrier)
-        self.carrier = cid if cid >= 0 else self.base
-        self.tip = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "site_tip")
-        self.site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "site_base")
-        self.fadr = int(m.sensor("base_force").adr[0])
-        self.tadr = int(m.sensor("base_torque").adr[0])
-        sub = [self.base]
-        for b in range(self.base + 1, m.nbody):
-            if m.body_parentid[b] in sub:
-                sub.append(b)
-        self.subtree = np.array(sub)
-        self.root = int(m.body_rootid[self.base])
-        self.qadr = rm.joint_qpos()
-        self.has_motor = rm.spec.motor is not None
-        self.mq = self.mv = -1
-        if self.has_motor:
-            j = m.joint("motor")
-            self.mq, self.mv = int(j.qposadr[0]), int(j.dofadr[0])
         self.nq, self.nv, self.nu, self.nb = m.nq, m.nv, m.nu, m.nbody
 
 
@@ -733,13 +713,8 @@ def release_many(model, jobs, duration: float, *, threads: int = 1) -> list:
     models, states, meta = [], [], []
     d = model._roll_data
     for k, c, u0 in jobs:
-        theta_r, tip_r, e_u, e_w = model.rest(k)
-        theta0 = model.initial_angles(k, u0)
-        model._set(k, c)
+        theta0, nstep, dt, tip_r, e_u, e_w = model.prepare_release(k, c, u0, duration)
         m = model.model
-        dt = model.timestep(k)
-        m.opt.timestep = dt
-        nstep = int(math.ceil(duration / dt)) + 2
         mujoco.mj_resetData(m, d)
         d.qpos[model.qadr] = theta0
         st = np.zeros(mujoco.mj_stateSize(m, _FULL))

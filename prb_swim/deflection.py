@@ -232,18 +232,25 @@ class StripModel:
                 "decay_rate": sigma, "lambda1": lam1}
 
     # -- release -----------------------------------------------------------------------------
+    def prepare_release(self, k: float, c: float, u0: float, duration: float):
+        """Set the model to (k, c) and its release step; return (theta0 (N,) [rad] the released joint
+        angles, nstep, dt [s], tip_r (3,) [m] the rest tip, e_u, e_w (3,) the transverse and axial
+        directions). Shared by :meth:`release` and the batched releases of :mod:`prb_swim.batch`."""
+        _theta_r, tip_r, e_u, e_w = self.rest(k)
+        theta0 = self.initial_angles(k, u0)
+        self._set(k, c)
+        dt = self.timestep(k)
+        self.model.opt.timestep = dt
+        nstep = int(math.ceil(duration / dt)) + 2
+        return theta0, nstep, dt, tip_r, e_u, e_w
+
     def release(self, k: float, c: float, u0: float, duration: float):
         """Release the strip from ``u0`` and return (t (S,), u (S,), w (S,)) [s, m] at every step.
 
         u, w: transverse / axial tip displacement from the rest position at stiffness k.
         """
-        theta_r, tip_r, e_u, e_w = self.rest(k)
-        theta0 = self.initial_angles(k, u0)
-        self._set(k, c)
+        theta0, nstep, dt, tip_r, e_u, e_w = self.prepare_release(k, c, u0, duration)
         m = self.model
-        dt = self.timestep(k)
-        m.opt.timestep = dt
-        nstep = int(math.ceil(duration / dt)) + 2
         self.simulations += 1
         if self.callback:
             from .simulate import simulate

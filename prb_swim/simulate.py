@@ -143,12 +143,14 @@ def _cross(a, b) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-class _Probe:
-    """Reads what a Trajectory needs from an MjData (the state MuJoCo's sensors saw)."""
+class RodIds:
+    """The ids and addresses a trajectory is read with, resolved once per model: rod bodies, the
+    carrier (head or carriage, else ``rod_base``), the tip and base sites, the base force/torque
+    sensor addresses, the rod subtree (``rod_base`` and every descendant) and its root, the rod's
+    joint qpos addresses and the motor's qpos/dof addresses (-1 without a motor)."""
 
-    def __init__(self, rm: RodModel, forces: hydro.FluidForces | None):
+    def __init__(self, rm: RodModel):
         m = rm.model
-        self.rm, self.m, self.forces = rm, m, forces
         self.qadr = rm.joint_qpos()
         self.bodies = np.array([rm.body_id(n) for n in rm.body_names])
         self.base = rm.body_id("rod_base")
@@ -157,21 +159,30 @@ class _Probe:
         self.carrier = cid if cid >= 0 else self.base
         self.tip = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "site_tip")
         self.site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "site_base")
-        self.fadr = m.sensor("base_force").adr[0]
-        self.tadr = m.sensor("base_torque").adr[0]
-        # The rod subtree: rod_base and every descendant.
+        self.fadr = int(m.sensor("base_force").adr[0])
+        self.tadr = int(m.sensor("base_torque").adr[0])
         sub = [self.base]
         for b in range(self.base + 1, m.nbody):
             if m.body_parentid[b] in sub:
                 sub.append(b)
         self.subtree = np.array(sub)
-        self.gc = m.body_gravcomp[self.subtree] * m.body_mass[self.subtree]
-        self.any_gc = bool(np.any(self.gc))
         self.root = int(m.body_rootid[self.base])
         self.has_motor = rm.spec.motor is not None
+        self.mq = self.mv = -1
         if self.has_motor:
             j = m.joint("motor")
-            self.mq, self.mv = j.qposadr[0], j.dofadr[0]
+            self.mq, self.mv = int(j.qposadr[0]), int(j.dofadr[0])
+
+
+class _Probe(RodIds):
+    """Reads what a Trajectory needs from an MjData (the state MuJoCo's sensors saw)."""
+
+    def __init__(self, rm: RodModel, forces: hydro.FluidForces | None):
+        super().__init__(rm)
+        m = rm.model
+        self.rm, self.m, self.forces = rm, m, forces
+        self.gc = m.body_gravcomp[self.subtree] * m.body_mass[self.subtree]
+        self.any_gc = bool(np.any(self.gc))
 
     def wrench(self, d):
         """(force, torque about site_base) the rod exerts on its holder, world frame."""
