@@ -422,7 +422,7 @@ class FluidForces:
     def _bind(self, d: mujoco.MjData, qfrc):
         """Kernel arguments for ``d``. MjData arrays are fixed buffers, so the views are cached per
         MjData (binding them costs more than the kernel itself)."""
-        fe, m = self.fe, self.model
+        fe = self.fe
         return (d.xpos, d.xmat, d.cvel, d.subtree_com, d.cdof, self._rootid, self._parentid,
                 self._dofadr, self._dofnum, self._gravity, fe.body, fe.pos, fe.quad, fe.lin,
                 fe.rquad, fe.rlin, fe.couple_body, fe.couple_arm, fe.couple_mass,

@@ -63,7 +63,7 @@ import copy
 import functools
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -210,7 +210,9 @@ def load_swimmer(path_or_data=None, overrides=()) -> SwimmerSpec:
     """A swimmer spec from a TOML path, a dict or None (the defaults), with ``KEY=VALUE`` overrides
     (strings) or a {dotted key: value} dict applied."""
     if isinstance(overrides, dict):
-        overrides = _as_override_strings(overrides)
+        from .sweep import overrides_for
+
+        overrides = overrides_for(overrides)
     if path_or_data is None:
         data, source = {}, ""
     elif isinstance(path_or_data, dict):
@@ -219,22 +221,6 @@ def load_swimmer(path_or_data=None, overrides=()) -> SwimmerSpec:
         source = os.fspath(path_or_data)
         data = read_toml(source)
     return parse_swimmer(apply_overrides(data, overrides), source=source)
-
-
-def _toml_literal(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (int, float, np.integer, np.floating)):
-        return repr(float(v)) if isinstance(v, (float, np.floating)) else str(int(v))
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_literal(x) for x in v) + "]"
-    raise SpecError("", f"cannot express {v!r} as a TOML value")
-
-
-def _as_override_strings(values: dict) -> list:
-    return [f"{k}={_toml_literal(v)}" for k, v in values.items()]
 
 
 # --------------------------------------------------------------------------------------------------

@@ -1188,7 +1188,7 @@ def run_cli(args) -> int:
             plot.sweep_plot(rows, axes, metrics[0], plot_path)
             print(f"wrote {plot_path}")
         else:
-            print(f"no plot: no successful point", file=sys.stderr)
+            print("no plot: no successful point", file=sys.stderr)
     return 0
 
 
