@@ -95,6 +95,9 @@ UT = UM * UL * UL       # torque / energy unit [N m]
 #: times the tail's inertia and would turn 99.9 % of the electrical power into copper losses spent
 #: swinging itself, which would make efficiency and CoT measure the rotor, not the tail.
 MOTOR_DEFAULTS = {"rotor_inertia": 1e-12, "viscous_friction": 5e-12}
+#: The compensator's design targets (above 002's minimum of 45 deg and a bandwidth covering 90 Hz;
+#: see :func:`prb_swim.dcmotor.default_design`).
+COMPENSATOR_DEFAULTS = {"kind": "lead", "bandwidth_hz": 500.0, "phase_margin_deg": 60.0}
 STUDY = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models",
                      "microswimmer_study.toml")
 
@@ -130,7 +133,7 @@ class SwimmerSpec:
     timestep: float = 1e-5                   # [s]
     samples_per_cycle: int = 100
     motor: dict = field(default_factory=lambda: dict(MOTOR_DEFAULTS))  # DCMotor fields (SI)
-    compensator: dict = field(default_factory=dict)   # design_compensator targets
+    compensator: dict = field(default_factory=lambda: dict(COMPENSATOR_DEFAULTS))  # design targets
 
     @property
     def tail_length(self) -> float:
@@ -191,9 +194,10 @@ def parse_swimmer(data: dict, *, source: str = "") -> SwimmerSpec:
             raise SpecError(mt.key(k), f"unknown key (DCMotor fields: {', '.join(sorted(motor_fields))})")
         mot[k] = mt.number(k)
     ct = top.table("compensator")
-    comp = dict(kind=ct.choice("kind", ("lead", "pid"), "lead"),
-                bandwidth_hz=ct.number("bandwidth_hz", 500.0, positive=True),
-                phase_margin_deg=ct.number("phase_margin_deg", 60.0, positive=True))
+    cd = COMPENSATOR_DEFAULTS
+    comp = dict(kind=ct.choice("kind", ("lead", "pid"), cd["kind"]),
+                bandwidth_hz=ct.number("bandwidth_hz", cd["bandwidth_hz"], positive=True),
+                phase_margin_deg=ct.number("phase_margin_deg", cd["phase_margin_deg"], positive=True))
     for t in (sw, tail, head, fl, sim, mt, ct):
         t.finish()
     top.finish()
@@ -380,7 +384,7 @@ def _design(motor_items: tuple, comp_items: tuple, tail_mass: float, length: flo
 
 def design(sw: SwimmerSpec):
     """(motor, tail load, compensator) for ``sw`` (cached: the design is deterministic)."""
-    comp = {"kind": "lead", "bandwidth_hz": 500.0, "phase_margin_deg": 60.0, **sw.compensator}
+    comp = {**COMPENSATOR_DEFAULTS, **sw.compensator}
     return _design(tuple(sorted(sw.motor.items())), tuple(sorted(comp.items())), sw.tail_mass,
                    sw.tail_length, sw.viscosity)
 
@@ -433,7 +437,7 @@ class Run:
     traj: object
     log: dict
     window: tuple            # (t0, t1) [s] the whole cycles averaged over
-    fluid_x: np.ndarray | None = None   # (T,) x force of the fluid on the tail [model units]
+    fluid_x: np.ndarray | None = None   # (T,) x force of the fluid on the tail [model units] (clamped runs)
 
 
 def run_point(sw: SwimmerSpec, mount: str = "slider") -> Run:
@@ -454,7 +458,8 @@ def run_point(sw: SwimmerSpec, mount: str = "slider") -> Run:
     log = hook.arrays()
     t0 = sw.settle_cycles / sw.frequency
     t1 = sw.cycles / sw.frequency
-    return Run(mount=mount, traj=traj, log=log, window=(t0, t1), fluid_x=tail_fluid_force_x(rm, traj))
+    fluid_x = tail_fluid_force_x(rm, traj) if mount == "clamped" else None   # the thrust's source
+    return Run(mount=mount, traj=traj, log=log, window=(t0, t1), fluid_x=fluid_x)
 
 
 def tail_fluid_force_x(rm, traj) -> np.ndarray:
@@ -515,8 +520,7 @@ def indices(sw: SwimmerSpec, clamped: Run | None, slide: Run | None) -> dict:
     if clamped is not None:
         tr = clamped.traj
         t0, t1 = clamped.window
-        src = clamped.fluid_x if clamped.fluid_x is not None else tr.base_force[:, 0]
-        fx_model = cycle_mean(tr.t, -src, f, start=t0)
+        fx_model = cycle_mean(tr.t, -clamped.fluid_x, f, start=t0)
         out["fx"] = float(fx_model) * UF
         lg = clamped.log
         out["p_elec_clamped"] = _window_mean(lg["t"], lg["electrical"], t0, t1, sw.timestep)

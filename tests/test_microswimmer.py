@@ -149,8 +149,9 @@ def test_compensator_meets_its_margin_and_tracks_in_the_run():
 
 
 def test_motor_power_balance_in_a_run():
-    """Electrical = mechanical + copper (+ rotor friction) over whole cycles, and the mechanical power
-    is the work MuJoCo's joint receives: torque x the angle increments."""
+    """Electrical = mechanical + copper (+ rotor friction) over whole cycles (the hook's bookkeeping);
+    the mechanical power is the work MuJoCo's joint receives (torque x the angle increments); and,
+    independently, that work is what the fluid and the joint dampers dissipate, to first order in dt."""
     sw = swimmer()
     run = ms.run_point(sw, "clamped")
     lg, (t0, t1) = run.log, run.window
@@ -168,6 +169,36 @@ def test_motor_power_balance_in_a_run():
     work_q = np.sum(lg["torque"][:-1] * np.diff(th))
     work_p = np.sum(ms.shaft_power(lg)[:-1]) * sw.timestep
     assert work_p == pytest.approx(work_q, rel=1e-9)
+    # Energy balance on MuJoCo's side, independent of the motor's bookkeeping: see below.
+    gap1 = _shaft_minus_dissipation(sw, run)
+    gap2 = _shaft_minus_dissipation(swimmer(**{"simulation.timestep": sw.timestep / 2}))
+    assert 0 < gap1 < 0.035                         # 2.9 % at 90 Hz and dt = 10 us ...
+    assert gap2 / gap1 == pytest.approx(0.5, abs=0.03)   # ... first order in dt: it is the integrator's
+
+
+def _shaft_minus_dissipation(sw, run=None) -> float:
+    """(mean shaft power - mean dissipation) / dissipation over whole cycles of a clamped run. The
+    dissipation is evaluated from the sampled states with the fluid law (every dof) plus the tail's
+    joint dampers; with the stored energy periodic, the two powers must agree as dt -> 0."""
+    import mujoco
+
+    from prb_swim.hydro import FluidForces
+
+    run = run or ms.run_point(sw, "clamped")
+    lg, (t0, t1) = run.log, run.window
+    sel = (lg["t"] >= t0 - 1e-12) & (lg["t"] < t1 - 1e-12)
+    shaft = float(np.mean(ms.shaft_power(lg)[sel]))
+    rm = build(ms.rod_spec(sw, "clamped"))
+    m, tr = rm.model, run.traj
+    ff, d = FluidForces(rm), mujoco.MjData(m)
+    tail = [m.joint(n).dofadr[0] for n in rm.joint_names]
+    diss = np.empty(len(tr.t))
+    for k in range(len(tr.t)):
+        d.qpos[:], d.qvel[:] = tr.qpos[k], tr.qvel[k]
+        mujoco.mj_forward(m, d)
+        diss[k] = -ff.generalized(d) @ d.qvel + np.sum(m.dof_damping[tail] * d.qvel[tail] ** 2)
+    dissipated = float(cycle_mean(tr.t, diss, sw.frequency, start=t0)) * ms.UT
+    return shaft / dissipated - 1
 
 
 # --- performance indices on cases with known answers -----------------------------------------
@@ -179,7 +210,6 @@ def _fake_runs(sw, speed=2e-3, force=1e-6, p_el=3e-6, p_mech=1e-6):
     ripple = np.sin(2 * math.pi * f * t)
     traj = types.SimpleNamespace(
         t=t, head_pos=np.column_stack([-(speed * t + 1e-5 * ripple) / ms.UL, 0 * t, 0 * t]),
-        base_force=np.column_stack([-(force + 5e-6 * ripple) / ms.UF, 0 * t, 0 * t]),
         tip_pos=np.column_stack([0 * t, 0 * t, 1e-4 * ripple / ms.UL]))
     ts = np.arange(0, sw.cycles / f, dt)
     om = np.full_like(ts, 2.0)
@@ -187,7 +217,8 @@ def _fake_runs(sw, speed=2e-3, force=1e-6, p_el=3e-6, p_mech=1e-6):
                torque=np.full_like(ts, p_mech / 2.0), omega=om, theta=np.sin(2 * math.pi * f * ts),
                theta_ref=np.sin(2 * math.pi * f * ts))
     window = (sw.settle_cycles / f, sw.cycles / f)
-    return ms.Run("clamped", traj, log, window), ms.Run("slider", traj, log, window)
+    fluid_x = -(force + 5e-6 * ripple) / ms.UF          # the fluid pushes the tail forward (-x)
+    return ms.Run("clamped", traj, log, window, fluid_x=fluid_x), ms.Run("slider", traj, log, window)
 
 
 def test_indices_on_a_synthetic_case():
