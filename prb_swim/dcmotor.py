@@ -624,6 +624,28 @@ class MotorController:
             self._x = nx
         return v
 
+    def drive_torque(self, v: float) -> float:
+        """N kt V / R [N m]: the quasi-static armature's torque at standstill for the held voltage
+        ``v`` [V]; the rest, -N^2 (kt ke / R + b) omega, is :attr:`DCMotor.back_emf_damping`."""
+        return self._ktau * v / self._r
+
+    def settle_quasi_static(self, v: float, omega: float) -> tuple[float, float]:
+        """Close a step of the quasi-static armature (L -> 0) held at ``v`` [V], now that the speed it
+        moved the shaft with, ``omega`` [rad/s], is known: returns (current [A], shaft torque [N m]) and
+        books the step's powers, so electrical = copper + mechanical + friction exactly."""
+        i = (v - self._keps * omega) / self._r
+        tau = self._ktau * i - self._bf * omega
+        p = self.last
+        p.electrical, p.copper, p.magnetic = v * i, self._r * i * i, 0.0
+        p.conversion, p.friction, p.mechanical, p.load = (self._keps * omega * i, self._bf * omega * omega,
+                                                          tau * omega, math.nan)
+        en, dt = self.energy, self.dt
+        for k in ("electrical", "copper", "conversion", "friction", "mechanical"):
+            en[k] += getattr(p, k) * dt
+        self.current = i
+        self.steps += 1
+        return i, tau
+
     def _circuit(self, v: float, omega: float, load_torque):
         i0 = self.current
         iss = (v - self._keps * omega) / self._r
@@ -730,6 +752,9 @@ class _ExternalHook:
         v, i, tau = self.controller.step(ref, theta, omega)
         d.ctrl[aid] = tau * self.torque_scale
         self._torque, self._t_last = tau, t
+        self._record(t, ref, theta, omega, v, i, tau)
+
+    def _record(self, t, ref, theta, omega, v, i, tau) -> None:
         lg, p = self.log, self.controller.last
         for k, val in (("t", t), ("theta_ref", ref), ("theta", theta), ("omega", omega), ("voltage", v),
                        ("current", i), ("torque", tau), ("electrical", p.electrical), ("copper", p.copper),
@@ -745,31 +770,16 @@ class _ExternalHook:
             self._settle(omega)
         c = self.controller
         v = c.compensate(ref, theta)
-        drive = c._ktau * v / c._r
+        drive = c.drive_torque(v)
         d.ctrl[aid] = drive * self.torque_scale
         self._torque, self._t_last = drive, t
-        self._pending = (t, ref, theta, omega, v)
+        self._pending = (t, ref, theta, v)
 
     def _settle(self, omega_next: float) -> None:
-        t, ref, theta, omega, v = self._pending
+        t, ref, theta, v = self._pending
         self._pending = None
-        c = self.controller
-        w = omega_next
-        i = (v - c._keps * w) / c._r
-        tau = c._ktau * i - c._bf * w
-        p = c.last
-        p.electrical, p.copper, p.magnetic = v * i, c._r * i * i, 0.0
-        p.conversion, p.friction, p.mechanical, p.load = c._keps * w * i, c._bf * w * w, tau * w, math.nan
-        en, dt = c.energy, c.dt
-        for k in ("electrical", "copper", "conversion", "friction", "mechanical"):
-            en[k] += getattr(p, k) * dt
-        c.current = i
-        c.steps += 1
-        lg = self.log
-        for k, val in (("t", t), ("theta_ref", ref), ("theta", theta), ("omega", w), ("voltage", v),
-                       ("current", i), ("torque", tau), ("electrical", p.electrical), ("copper", p.copper),
-                       ("mechanical", p.mechanical)):
-            lg[k].append(val)
+        i, tau = self.controller.settle_quasi_static(v, omega_next)
+        self._record(t, ref, theta, omega_next, v, i, tau)
 
     def arrays(self) -> dict:
         """The per-step log as (S,) arrays: t [s], theta_ref/theta [rad], omega [rad/s], voltage [V],
