@@ -760,17 +760,12 @@ class DeflectionEvaluator:
         self.batches = []               # the number of new simulations of each call
 
     def __call__(self, values_list) -> list:
-        from .deflection import _spline
-
         prob = self.problem
         vals = [{**prob.fixed, **v} for v in values_list]
-        keys = list(dict.fromkeys((v["stiffness"], v["damping"], v["initial_deflection"]) for v in vals))
-        keys = [key for key in keys if key not in prob._cache]
+        keys = prob.missing((v["stiffness"], v["damping"], v["initial_deflection"]) for v in vals)
         self.batches.append(len(keys))
         if keys:
-            duration = prob.tau[-1] + prob.t0_bound + 1e-3 * prob.defl.period
-            if len(prob._cache) + len(keys) > 256:
-                prob._cache.clear()
-            for key, (t, u, w) in zip(keys, release_many(prob.model, keys, duration, threads=self.threads)):
-                prob._cache[key] = _spline(t, u, w)
+            runs = release_many(prob.model, keys, prob.release_duration, threads=self.threads)
+            for key, (t, u, w) in zip(keys, runs):
+                prob.store(key, t, u, w)
         return [prob.residual(v) for v in values_list]

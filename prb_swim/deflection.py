@@ -326,18 +326,35 @@ class DeflectionProblem:
         self.t0_bound = 0.1 * defl.period
         self._cache: dict = {}
 
-    def _sim(self, k, c, u0) -> _Sim:
-        key = (k, c, u0)
-        hit = self._cache.get(key)
-        if hit is not None:
-            return hit
-        duration = self.tau[-1] + self.t0_bound + 1e-3 * self.defl.period
-        t, u, w = self.model.release(k, c, u0, duration)
+    @property
+    def release_duration(self) -> float:
+        """[s] how long each release is simulated: the fitted window plus the release-time bound."""
+        return self.tau[-1] + self.t0_bound + 1e-3 * self.defl.period
+
+    def missing(self, keys) -> list:
+        """The (k, c, u0) of ``keys`` not simulated yet (first occurrence order, no repeats). If the
+        cache could not also hold them, it starts afresh, so a batch stored next is kept whole."""
+        keys = list(dict.fromkeys(keys))
+        todo = [key for key in keys if key not in self._cache]
+        if len(self._cache) + len(todo) > 256:
+            self._cache.clear()
+            todo = keys
+        return todo
+
+    def store(self, key, t, u, w) -> _Sim:
+        """Keep release ``key`` = (k, c, u0) with its (t, u, w) series (the cache holds at most 257)."""
         sim = _spline(t, u, w)
         if len(self._cache) > 256:
             self._cache.clear()
         self._cache[key] = sim
         return sim
+
+    def _sim(self, k, c, u0) -> _Sim:
+        key = (k, c, u0)
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        return self.store(key, *self.model.release(k, c, u0, self.release_duration))
 
     @staticmethod
     def _eval(sim: _Sim, tau, t0) -> np.ndarray:
