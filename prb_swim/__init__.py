@@ -18,13 +18,13 @@ if "MUJOCO_GL" not in _os.environ:
     elif _cu.find_library("OSMesa"):
         _os.environ["MUJOCO_GL"] = "osmesa"
 
-from .build import RodModel, build  # noqa: E402
-from .errors import InputError, PrbSwimError, SimulationDiverged, SpecError  # noqa: E402
-from .metrics import cycle_mean, mean_power, mean_speed  # noqa: E402
-from .simulate import Trajectory, simulate  # noqa: E402
-from .spec import Spec, load_spec  # noqa: E402
-from . import sweep  # noqa: E402  (callable: prb_swim.sweep(spec, grid, metrics, executor=...))
+from prb_swim.engine.build import RodModel, build  # noqa: E402
+from prb_swim.core.errors import InputError, PrbSwimError, SimulationDiverged, SpecError  # noqa: E402
+from prb_swim.engine.metrics import cycle_mean, mean_power, mean_speed  # noqa: E402
+from prb_swim.engine.simulate import Trajectory, simulate  # noqa: E402
+from prb_swim.engine.spec import Spec, load_spec  # noqa: E402
+from prb_swim.scale.sweep import sweep  # noqa: E402  (prb_swim.sweep(spec, grid, metrics, executor=...))
 
 __all__ = ["RodModel", "Spec", "Trajectory", "build", "simulate", "load_spec", "mean_speed",
            "cycle_mean", "mean_power", "SpecError", "InputError", "PrbSwimError", "SimulationDiverged", "sweep"]
-__version__ = "0.1.0"
+from prb_swim.core.version import __version__  # noqa: E402

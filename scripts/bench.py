@@ -14,7 +14,7 @@ and prints, per path, the wall time per simulated second and microseconds per st
 over ``--repeats`` timed runs of ``--seconds`` simulated seconds each, time.perf_counter), then the
 ratios callback / native-ellipsoid and callback / none. Two loops are timed: ``step`` is the bare
 ``d.ctrl = target; mj_step`` loop (what the force path costs), ``simulate`` is
-:func:`prb_swim.simulate.simulate` end to end (divergence checks and sampling at 1 kHz included).
+:func:`prb_swim.engine.simulate.simulate` end to end (divergence checks and sampling at 1 kHz included).
 
 Everything runs on one core: the process is pinned to one CPU and the thread pools of NumPy and
 numba are limited to one thread before they are imported. Every path is warmed up first (numba JIT
@@ -41,9 +41,9 @@ import time  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from prb_swim import hydro  # noqa: E402
-from prb_swim.build import build  # noqa: E402
-from prb_swim.simulate import simulate  # noqa: E402
+from prb_swim.engine import hydro  # noqa: E402
+from prb_swim.engine.build import build  # noqa: E402
+from prb_swim.engine.simulate import simulate  # noqa: E402
 
 TIMESTEP = 1e-4
 PATHS = ("none", "native-inertia", "native-ellipsoid", "callback")

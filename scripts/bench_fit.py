@@ -3,7 +3,7 @@
 
 The fit of ``prb-swim fit deflection`` on the shipped synthetic trace (models/data/deflection_trace.csv,
 models/deflection_strip.toml: 10 links, no fluid; truth k = 0.80 N m/rad, c = 3.0e-4 N m s/rad),
-4 starts, the same options as :func:`prb_swim.deflection.fit_deflection`, run four ways:
+4 starts, the same options as :func:`prb_swim.fitting.deflection.fit_deflection`, run four ways:
 
     serial        fit_deflection itself: SciPy's finite differences, one simulation at a time
     batched       fitting.fit(..., evaluate_many=batch.DeflectionEvaluator(prob)): the Jacobian's
@@ -48,7 +48,7 @@ OVERRIDES = ["mount.pos=[0.0, 0.0, 0.05]"]
 
 
 def serial(defl, starts, overrides, truncate):
-    from prb_swim.deflection import fit_deflection
+    from prb_swim.fitting.deflection import fit_deflection
 
     t0 = time.perf_counter()
     res = fit_deflection(defl, SPEC, starts=starts, overrides=overrides, truncate=truncate)
@@ -57,10 +57,10 @@ def serial(defl, starts, overrides, truncate):
 
 def batched(defl, starts, threads, overrides, truncate, speculative=False):
     """fit_deflection's fit, with the batch hook (the same problem, parameters, starts and options)."""
-    from prb_swim import deflection as dfl
-    from prb_swim.batch import DeflectionEvaluator
-    from prb_swim.errors import SimulationDiverged
-    from prb_swim.fitting import fit
+    from prb_swim.fitting import deflection as dfl
+    from prb_swim.engine.batch import DeflectionEvaluator
+    from prb_swim.core.errors import SimulationDiverged
+    from prb_swim.fitting.fitter import fit
 
     t0 = time.perf_counter()
     model = dfl.StripModel(SPEC, overrides)
@@ -104,7 +104,7 @@ def main(argv=None) -> int:
     overrides = OVERRIDES + ([f"rod.links={args.links}"] if args.links else [])
     import mujoco
 
-    from prb_swim.traces import deflection_signal, read_trace
+    from prb_swim.fitting.traces import deflection_signal, read_trace
 
     defl = deflection_signal(read_trace(TRACE))
     print(f"trace: models/data/deflection_trace.csv (synthetic; truth k = {TRUE['stiffness']}, "

@@ -8,7 +8,7 @@ servo in water, quadratic drag, added mass and buoyancy through the callback, dt
 (10-30 deg), the joint damping (1e-4..1e-3 N m s/rad, log) and the drag coefficient (0.9-1.5); each
 point simulates ``--duration`` (1 s) and reduces the second half to the rod evaluator's metrics.
 
-Executors (each writes its own results CSV through prb_swim.sweep.run_sweep):
+Executors (each writes its own results CSV through prb_swim.scale.sweep.run_sweep):
 
     serial      executor "process", 1 worker: every point in this process
     process-2   executor "process", a pool of 2 spawned processes
@@ -43,7 +43,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from prb_swim import sweep as sw  # noqa: E402
+from prb_swim.scale import sweep as sw  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 BASE = os.path.join(ROOT, "models", "flapping_strip.toml")

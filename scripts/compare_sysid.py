@@ -39,7 +39,7 @@ OVERRIDES = ["mount.pos=[0.0, 0.0, 0.05]"]
 
 
 def ours(defl, starts, restricted=False):
-    from prb_swim.deflection import fit_deflection
+    from prb_swim.fitting.deflection import fit_deflection
 
     kw = dict(fit_initial_deflection=False, fit_release_time=False, fit_offset=False) if restricted else {}
     t0 = time.perf_counter()
@@ -174,7 +174,7 @@ def main(argv=None):
     ap.add_argument("--draws", type=int, default=10,
                     help="also compare over this many fresh synthetic traces like the example (0: skip)")
     args = ap.parse_args(argv)
-    from prb_swim.traces import deflection_signal, read_trace
+    from prb_swim.fitting.traces import deflection_signal, read_trace
 
     import mujoco
 
@@ -209,8 +209,8 @@ def main(argv=None):
           "rolled out, finite-difference columns included)")
 
     if args.draws > 0:
-        from prb_swim.deflection import synthesize
-        from prb_swim.traces import deflection_signal as signal
+        from prb_swim.fitting.deflection import synthesize
+        from prb_swim.fitting.traces import deflection_signal as signal
 
         for title, between in (("release uniformly within the first frame (as in a real recording)", True),
                                ("release exactly at the first row (sysid's assumption holds)", False)):

@@ -13,8 +13,8 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from prb_swim.deflection import synthesize  # noqa: E402
-from prb_swim.traces import write_trace  # noqa: E402
+from prb_swim.fitting.deflection import synthesize  # noqa: E402
+from prb_swim.fitting.traces import write_trace  # noqa: E402
 
 TRUE = {"stiffness": 0.80, "damping": 3.0e-4, "initial_deflection": 0.015, "release_time": 0.0008}
 NOISE, SEED, ANGLE, OFFSET, DURATION, RATE = 0.01, 3, 20.0, (0.30, 0.10), 1.5, 360.0

@@ -24,8 +24,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import numpy as np  # noqa: E402
 
-from prb_swim.flagellum import OMEGA_MAX  # noqa: E402
-from prb_swim.shape_fit import synthesize, write_markers  # noqa: E402
+from prb_swim.systems.flagellum.module import OMEGA_MAX  # noqa: E402
+from prb_swim.systems.flagellum.drag_lift import synthesize, write_markers  # noqa: E402
 
 SPEC = "models/flagellum_smooth_sil_940.toml"
 TRUE = {"cd": 0.85, "cl": -0.20, "azimuth": 0.15}

@@ -1,4 +1,4 @@
-"""Merry-go-round runs behind the README's figures (001 Sec. V-A; prb_swim.merry_go_round).
+"""Merry-go-round runs behind the README's figures (001 Sec. V-A; prb_swim.systems.flagellum.merry_go_round).
 
     python scripts/merry_go_round_runs.py synthetic [--out models/data/flagellum_mgr_speeds_synthetic.csv]
         The 16 Table IV cases simulated with a KNOWN rig (canister drag coefficient and arm damping
@@ -21,8 +21,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from prb_swim import flagellum  # noqa: E402
-from prb_swim import merry_go_round as mg  # noqa: E402
+from prb_swim.systems.flagellum import module as flagellum  # noqa: E402
+from prb_swim.systems.flagellum import merry_go_round as mg  # noqa: E402
 
 SYNTHETIC = os.path.join("models", "data", "flagellum_mgr_speeds_synthetic.csv")
 TRUTH = {"canister_cd": 2.0, "arm_damping": 0.05}

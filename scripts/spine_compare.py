@@ -8,7 +8,7 @@ Defaults: models/bistable_spine.toml and models/data/spine_speeds.csv. About 6 m
 import os
 import sys
 
-from prb_swim import spine
+from prb_swim.systems.spine import spine
 
 
 def main(spec=None, data=None):

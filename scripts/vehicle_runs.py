@@ -1,4 +1,4 @@
-"""Measure the four-flagella vehicle of 001 Sec. VI (prb_swim.vehicle): straight speed and steering.
+"""Measure the four-flagella vehicle of 001 Sec. VI (prb_swim.systems.flagellum.vehicle): straight speed and steering.
 
 Runs one simulation at a time in this process (the default 16-link modules: ~0.45 ms per step, so a
 20 s run takes ~1.5 min of wall time) and prints each run's metrics and wall time.
@@ -23,8 +23,8 @@ import time
 
 import numpy as np
 
-from prb_swim import flagellum as fl
-from prb_swim import vehicle as V
+from prb_swim.systems.flagellum import module as fl
+from prb_swim.systems.flagellum import vehicle as V
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "flagellum_vehicle.toml")

@@ -15,9 +15,9 @@ import pytest
 from scipy.integrate import cumulative_trapezoid
 from scipy.optimize import minimize_scalar
 
-from prb_swim.build import build
-from prb_swim.simulate import simulate
-from prb_swim.stability import stable_timestep
+from prb_swim.engine.build import build
+from prb_swim.engine.simulate import simulate
+from prb_swim.engine.stability import stable_timestep
 
 G = 9.81
 

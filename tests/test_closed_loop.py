@@ -6,12 +6,12 @@ their projections) and the fitter must give the known parameters back.
    k and c, 250 fps, 320 x 240, top view of the bending plane; three red markers on the strip's
    upper edge. Tracked positions are compared with the projected marker centres; the tip is turned
    into metres with the camera's scale in the markers' plane (from the projection) and fitted with
-   ``prb_swim.deflection.fit_deflection``; k and c must come back within the tolerances the
+   ``prb_swim.fitting.deflection.fit_deflection``; k and c must come back within the tolerances the
    fitter's own tests state for 1 % noise (k 1 %, c 12.5 %) and inside the fit's 95 % intervals.
 2. Flagellum static test (slow): the 2-link Smooth-Sil 940 module at omega_max with known C_D, C_L,
    six markers at the default arc lengths, two views at 100 fps (side and front), each calibrated
    from a virtual 3-D target (its points projected: a DLT camera), tracked, triangulated and fitted
-   with ``prb_swim.shape_fit.fit_drag_lift``; C_D and C_L must come back within the tolerances of
+   with ``prb_swim.systems.flagellum.drag_lift.fit_drag_lift``; C_D and C_L must come back within the tolerances of
    ``tests/test_shape_fit.py`` (0.05 and 0.02).
 """
 from __future__ import annotations
@@ -22,9 +22,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from prb_swim import render, track
-from prb_swim.build import build
-from prb_swim.simulate import simulate
+from prb_swim.media import render
+from prb_swim.media import track
+from prb_swim.engine.build import build
+from prb_swim.engine.simulate import simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STRIP = os.path.join(ROOT, "models", "deflection_strip.toml")
@@ -37,8 +38,8 @@ def _rms(a, b):
 
 
 def test_deflection_closed_loop(tmp_path):
-    from prb_swim.deflection import StripModel, fit_deflection
-    from prb_swim.traces import read_trace
+    from prb_swim.fitting.deflection import StripModel, fit_deflection
+    from prb_swim.fitting.traces import read_trace
 
     k, c, u0 = 0.4, 6.0e-5, 0.015                 # N m/rad, N m s/rad, m (not the spec's values)
     fps, W, H = 250, 320, 240                     # 250 fps: a sample every 160 steps of 2.5e-5 s
@@ -108,7 +109,7 @@ def _virtual_target():
 @pytest.mark.slow
 def test_flagellum_static_closed_loop(tmp_path):
     """~15 s: simulation 1 s, two 117-frame videos, tracking, an 8 s fit."""
-    from prb_swim import shape_fit
+    from prb_swim.systems.flagellum import drag_lift as shape_fit
 
     links, fraction, cd, cl = 2, 1.0, 0.7, -0.3
     fps, W, H = 100, 320, 240

@@ -1,4 +1,4 @@
-"""The dask.distributed executor of prb_swim.sweep, against a real LocalCluster on loopback.
+"""The dask.distributed executor of prb_swim.scale.sweep, against a real LocalCluster on loopback.
 
 One cluster of two worker processes (one thread each, no dashboard) serves the module through its
 scheduler address (the ``--scheduler`` path); one test lets run_sweep start and stop its own
@@ -14,8 +14,8 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 import test_sweep as ts  # noqa: E402  (the fake evaluator and helpers; workers import it by name)
-from prb_swim import sweep as sw  # noqa: E402
-from prb_swim.errors import InputError  # noqa: E402
+from prb_swim.scale import sweep as sw  # noqa: E402
+from prb_swim.core.errors import InputError  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

@@ -1,4 +1,4 @@
-"""The DC motor of 002 and its compensator (prb_swim.dcmotor).
+"""The DC motor of 002 and its compensator (prb_swim.engine.dcmotor).
 
 Independent references: margins and bandwidth re-measured by a brute-force dense sweep of the loop
 gain evaluated with numpy.polyval (no scipy, no interpolation) and closed-loop stability from the
@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from prb_swim.dcmotor import (DCMotor, MotorController, default_design, design_compensator, loop_margins,
+from prb_swim.engine.dcmotor import (DCMotor, MotorController, default_design, design_compensator, loop_margins,
                               mujoco_external, plant, plant_tf, rigid_tail_load)
-from prb_swim.errors import InputError
+from prb_swim.core.errors import InputError
 
 A_REF = 0.35  # reference amplitude [rad] (002 gives none; 20 deg)
 

@@ -18,12 +18,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from prb_swim.build import build
-from prb_swim.deflection import SAFETY, StripModel, fit_deflection, synthesize
-from prb_swim.errors import InputError, SpecError
-from prb_swim.records import FitRecord, Param, load_record, provenance, save_record
-from prb_swim.stability import stable_timestep
-from prb_swim.traces import Trace, deflection_signal, read_trace, write_trace
+from prb_swim.engine.build import build
+from prb_swim.fitting.deflection import SAFETY, StripModel, fit_deflection, synthesize
+from prb_swim.core.errors import InputError, SpecError
+from prb_swim.core.records import FitRecord, Param, load_record, provenance, save_record
+from prb_swim.engine.stability import stable_timestep
+from prb_swim.fitting.traces import Trace, deflection_signal, read_trace, write_trace
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "deflection_strip.toml")

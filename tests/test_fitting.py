@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from prb_swim.errors import InputError
-from prb_swim.fitting import Parameter, covariance, fit, latin_hypercube
-from prb_swim.records import SCHEMA, FitRecord, Param, load_record, provenance, save_record
+from prb_swim.core.errors import InputError
+from prb_swim.fitting.fitter import Parameter, covariance, fit, latin_hypercube
+from prb_swim.core.records import SCHEMA, FitRecord, Param, load_record, provenance, save_record
 
 
 # ---------------------------------------------------------------------------------------------

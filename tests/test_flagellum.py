@@ -14,10 +14,10 @@ import tomllib
 import numpy as np
 import pytest
 
-from prb_swim import flagellum as fl
-from prb_swim.build import build
-from prb_swim.cli import main
-from prb_swim.errors import InputError
+from prb_swim.systems.flagellum import module as fl
+from prb_swim.engine.build import build
+from prb_swim.cli.main import main
+from prb_swim.core.errors import InputError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = os.path.join(ROOT, "models")
@@ -130,7 +130,7 @@ def test_module_specs_match_the_tables(material):
 def test_prepare_picks_a_stable_step_for_a_stiff_filament():
     ov = fl.module_overrides(DS, material="ABS", links=16)
     rm = fl.prepare(DS, ov)
-    from prb_swim.stability import stable_timestep
+    from prb_swim.engine.stability import stable_timestep
 
     assert rm.model.opt.timestep <= 0.5 * stable_timestep(rm.model, 1.0) + 1e-15
     assert fl.prepare(DS).model.opt.timestep == 1e-4        # a stable spec is left alone

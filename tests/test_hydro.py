@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from prb_swim import hydro
-from prb_swim.build import build
-from prb_swim.simulate import simulate
-from prb_swim.stability import stable_timestep
+from prb_swim.engine import hydro
+from prb_swim.engine.build import build
+from prb_swim.engine.simulate import simulate
+from prb_swim.engine.stability import stable_timestep
 
 RHO = 1000.0          # fluid density [kg/m^3]
 G = 9.81              # [m/s^2]

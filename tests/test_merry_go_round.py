@@ -1,4 +1,4 @@
-"""The merry-go-round rig of 001 Sec. V-A (prb_swim.merry_go_round).
+"""The merry-go-round rig of 001 Sec. V-A (prb_swim.systems.flagellum.merry_go_round).
 
 Independent references: the towed rig's closed-form terminal speed (a known torque against the
 canister's quadratic drag and the arm's linear damping), the independence of the steady speed from
@@ -16,11 +16,11 @@ import os
 import numpy as np
 import pytest
 
-from prb_swim import flagellum
-from prb_swim import merry_go_round as mg
-from prb_swim.errors import InputError
-from prb_swim.records import load_record, save_record
-from prb_swim.spec import load_spec
+from prb_swim.systems.flagellum import module as flagellum
+from prb_swim.systems.flagellum import merry_go_round as mg
+from prb_swim.core.errors import InputError
+from prb_swim.core.records import load_record, save_record
+from prb_swim.engine.spec import load_spec
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "flagellum_merry_go_round.toml")

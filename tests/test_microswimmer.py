@@ -9,12 +9,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from prb_swim import dcmotor
-from prb_swim import microswimmer as ms
-from prb_swim.build import build
-from prb_swim.errors import SpecError
-from prb_swim.metrics import cycle_mean
-from prb_swim.simulate import simulate
+from prb_swim.engine import dcmotor
+from prb_swim.systems.microswimmer import swimmer as ms
+from prb_swim.engine.build import build
+from prb_swim.core.errors import SpecError
+from prb_swim.engine.metrics import cycle_mean
+from prb_swim.engine.simulate import simulate
 
 FAST = {"swimmer.frequency": 90.0, "simulation.cycles": 5, "simulation.settle_cycles": 3}
 
@@ -182,7 +182,7 @@ def _shaft_minus_dissipation(sw, run=None) -> float:
     joint dampers; with the stored energy periodic, the two powers must agree as dt -> 0."""
     import mujoco
 
-    from prb_swim.hydro import FluidForces
+    from prb_swim.engine.hydro import FluidForces
 
     run = run or ms.run_point(sw, "clamped")
     lg, (t0, t1) = run.log, run.window
@@ -301,7 +301,7 @@ def test_sweep_and_guidelines_through_the_cli(tmp_path, capsys):
     """A 2 x 2 microswimmer sweep through `prb-swim sweep`, then the guideline report on it."""
     import os
 
-    from prb_swim.cli import main
+    from prb_swim.cli.main import main
 
     base = os.path.abspath("models/microswimmer.toml")
     sweep_file = tmp_path / "small.toml"
@@ -335,7 +335,7 @@ def test_run_cli_writes_json_and_plot(tmp_path, capsys):
 
     import matplotlib.image as mpimg
 
-    from prb_swim.cli import main
+    from prb_swim.cli.main import main
 
     js, png = tmp_path / "p.json", tmp_path / "p.png"
     args = ["microswimmer", "run"]

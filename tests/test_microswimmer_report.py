@@ -1,4 +1,4 @@
-"""The reporting layer of the microswimmer study of 002 (prb_swim.microswimmer_report).
+"""The reporting layer of the microswimmer study of 002 (prb_swim.systems.microswimmer.report).
 
 Every expectation comes from synthetic results built with a known answer: each point's indices are
 made from a "quality" per (geometry, distribution) and a power of the frequency,
@@ -21,8 +21,8 @@ import types
 import numpy as np
 import pytest
 
-from prb_swim import microswimmer_report as mr
-from prb_swim.errors import InputError
+from prb_swim.systems.microswimmer import report as mr
+from prb_swim.core.errors import InputError
 
 FREQS = (30.0, 50.0, 70.0, 90.0)
 GEOS = ("cylindrical", "conical", "conical_with_sphere", "flat")
@@ -421,7 +421,7 @@ def test_cli_with_results(tmp_path, capsys, monkeypatch):
     def boom():
         raise AssertionError("the sweep must not run when --results is given")
 
-    monkeypatch.setitem(sys.modules, "prb_swim.microswimmer", types.SimpleNamespace(default_results=boom))
+    monkeypatch.setitem(sys.modules, "prb_swim.systems.microswimmer.swimmer", types.SimpleNamespace(default_results=boom))
     res = write_csv(tmp_path / "r.csv", make_rows(*table3_design()))
     out, table, plot = tmp_path / "rep.md", tmp_path / "t3.csv", tmp_path / "f8.png"
     rc = mr.run_reproduce_cli(_args(["--results", res, "--out", str(out), "--csv", str(table), "--plot", str(plot)]))
@@ -439,7 +439,7 @@ def test_cli_with_results(tmp_path, capsys, monkeypatch):
 def test_cli_runs_the_study_without_results(tmp_path, capsys, monkeypatch):
     res = write_csv(tmp_path / "r.csv", make_rows(*table3_design()))
     calls = []
-    monkeypatch.setitem(sys.modules, "prb_swim.microswimmer",
+    monkeypatch.setitem(sys.modules, "prb_swim.systems.microswimmer.swimmer",
                         types.SimpleNamespace(default_results=lambda: calls.append(1) or res))
     assert mr.run_reproduce_cli(_args([])) == 0
     assert calls == [1] and "## Table 3" in capsys.readouterr().out

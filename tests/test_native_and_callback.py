@@ -47,11 +47,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from prb_swim import hydro
-from prb_swim.build import build
-from prb_swim.errors import SimulationDiverged, SpecError
-from prb_swim.simulate import simulate
-from prb_swim.stability import stable_timestep
+from prb_swim.engine import hydro
+from prb_swim.engine.build import build
+from prb_swim.core.errors import SimulationDiverged, SpecError
+from prb_swim.engine.simulate import simulate
+from prb_swim.engine.stability import stable_timestep
 
 L, W, T = 0.2, 0.02, 0.001          # strip length, width (local y), thickness (local z) [m]
 RHO_S, RHO_W, MU = 1850.0, 1000.0, 0.0009

@@ -1,4 +1,4 @@
-"""Plots (prb_swim.plot and the --plot of the spine commands): every function writes a non-blank PNG
+"""Plots (prb_swim.media.plot and the --plot of the spine commands): every function writes a non-blank PNG
 atomically; what is drawn is checked against independent expectations (hand-built tables, analytic
 means, the inputs themselves) by inspecting the figure before it is saved."""
 from __future__ import annotations
@@ -11,9 +11,10 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from prb_swim import plot, spine
-from prb_swim import sweep as sw
-from prb_swim.errors import InputError
+from prb_swim.media import plot
+from prb_swim.systems.spine import spine
+from prb_swim.scale import sweep as sw
+from prb_swim.core.errors import InputError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = os.path.join(ROOT, "models")
@@ -371,8 +372,8 @@ def plot_args(argv):
 
 def test_plot_commands_on_a_simulate_run(tmp_path, capsys):
     """`prb-swim simulate --plot` (plot_run), then `plot wrench` and `plot path` on its CSV."""
-    from prb_swim import cli
-    from prb_swim.simulate import read_csv
+    from prb_swim.cli import main as cli
+    from prb_swim.engine.simulate import read_csv
 
     run, png = tmp_path / "run.csv", tmp_path / "run.png"
     assert cli.main(["simulate", os.path.join(MODELS, "flapping_strip.toml"), "--out", str(run), "--plot", str(png),

@@ -1,4 +1,4 @@
-"""Offscreen rendering (prb_swim.render): the projection against MuJoCo's own pixels and against a
+"""Offscreen rendering (prb_swim.media.render): the projection against MuJoCo's own pixels and against a
 pinhole camera from first principles, marker geoms that leave the physics alone, replay of runs
 (including a CSV of a moving mount), overlays landing on the projected site, non-blank frames,
 the side-by-side mode, trace registration, the GL fallback and the CLI's bad-input contract."""
@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 import scipy.ndimage
 
-from prb_swim import render
-from prb_swim.build import build
-from prb_swim.errors import InputError
-from prb_swim.simulate import curvature_angles, simulate
+from prb_swim.media import render
+from prb_swim.engine.build import build
+from prb_swim.core.errors import InputError
+from prb_swim.engine.simulate import curvature_angles, simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STRIP = os.path.join(ROOT, "models", "deflection_strip.toml")
@@ -182,7 +182,7 @@ def test_frames_are_not_blank_and_overlays_land_on_the_site(tmp_path):
     every decoded frame shows the body, the gold trail ends at the projected site_tip (projected
     here, not taken from the renderer), and the cyan ring's centroid lies within 2 px of it (on a
     black background, the body hidden, so that blending with the body's colour cannot shift it)."""
-    from prb_swim.shape_fit import Markers, write_markers
+    from prb_swim.systems.flagellum.drag_lift import Markers, write_markers
 
     rm = build(FLAP, ["rod.links=4"])
     traj = simulate(rm, 0.5, sample_rate=40)
@@ -283,7 +283,7 @@ def test_renderer_falls_back_when_mujoco_picked_another_platform(pyopengl, expec
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     if pyopengl:
         env["PYOPENGL_PLATFORM"] = pyopengl
-    code = ("import mujoco, numpy as np; from prb_swim import render; "
+    code = ("import mujoco, numpy as np; from prb_swim.media import render; "
             "m = mujoco.MjModel.from_xml_string(\"<mujoco><worldbody><light pos='0 0 1'/>"
             "<geom size='.1' rgba='1 1 1 1'/></worldbody></mujoco>\"); d = mujoco.MjData(m); mujoco.mj_forward(m, d); "
             "r = render.make_renderer(m, 48, 64); r.update_scene(d); img = r.render(); r.close(); "
@@ -318,7 +318,7 @@ def test_render_cli_renders_a_spec_and_a_run(tmp_path, capsys):
     traj = simulate(rm, 0.2, sample_rate=50)
     run = tmp_path / "run.csv"
     traj.to_csv(str(run))
-    from prb_swim.traces import write_trace
+    from prb_swim.fitting.traces import write_trace
 
     trace = tmp_path / "trace.csv"
     write_trace(str(trace), traj.t, traj.tip_pos[:, [0, 2]] @ np.array([[0.0, -1.0], [1.0, 0.0]]) + [0.3, 0.1])

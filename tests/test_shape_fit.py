@@ -17,14 +17,14 @@ import os
 import numpy as np
 import pytest
 
-from prb_swim import flagellum as fl
-from prb_swim.errors import InputError, PrbSwimError, SpecError
-from prb_swim.records import load_record
-from prb_swim.shape_fit import (Markers, ShapeProblem, add_drag_lift_arguments, default_arc_lengths,
+from prb_swim.systems.flagellum import module as fl
+from prb_swim.core.errors import InputError, PrbSwimError, SpecError
+from prb_swim.core.records import load_record
+from prb_swim.systems.flagellum.drag_lift import (Markers, ShapeProblem, add_drag_lift_arguments, default_arc_lengths,
                                 fit_drag_lift, marker_positions, read_markers, rotate_about, run_cli,
                                 synthesize, trajectory_markers, write_markers)
-from prb_swim.simulate import simulate
-from prb_swim.spec import load_spec
+from prb_swim.engine.simulate import simulate
+from prb_swim.engine.spec import load_spec
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "flagellum_smooth_sil_940.toml")
@@ -310,7 +310,7 @@ def test_cli_bad_input_is_input_error_without_output(tmp_path):
 
 
 def _wired() -> bool:
-    from prb_swim import cli
+    from prb_swim.cli import main as cli
 
     p = cli._parser()
     for a in p._subparsers._group_actions:
@@ -322,7 +322,7 @@ def _wired() -> bool:
 
 @pytest.mark.skipif(not _wired(), reason="prb-swim fit drag-lift is not wired into cli.py yet")
 def test_main_exit_code_2_on_bad_markers(tmp_path, capsys):
-    from prb_swim.cli import main
+    from prb_swim.cli.main import main
 
     bad = _write(tmp_path, HEAD6 + "\n" + ROW + "\n")
     out = tmp_path / "fit.json"

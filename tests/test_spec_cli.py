@@ -11,11 +11,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from prb_swim import cli
-from prb_swim.build import build
-from prb_swim.errors import SpecError
-from prb_swim.simulate import read_csv, simulate
-from prb_swim.spec import load_spec
+from prb_swim.cli import main as cli
+from prb_swim.engine.build import build
+from prb_swim.core.errors import SpecError
+from prb_swim.engine.simulate import read_csv, simulate
+from prb_swim.engine.spec import load_spec
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = os.path.join(ROOT, "models")
@@ -115,8 +115,9 @@ def test_overrides_reach_the_model(tmp_path):
 @pytest.mark.parametrize("name", sorted(f for f in os.listdir(MODELS) if f.endswith(".toml")))
 def test_example_specs_build_to_named_deterministic_mjcf(tmp_path, name):
     path = os.path.join(MODELS, name)
-    from prb_swim import microswimmer, sweep
-    from prb_swim.spec import read_toml
+    from prb_swim.systems.microswimmer import swimmer as microswimmer
+    from prb_swim.scale import sweep
+    from prb_swim.engine.spec import read_toml
 
     if "sweep" in read_toml(path):               # a sweep file, not a model: it must load and expand
         assert sweep.design_points(sweep.load_sweep(path))
@@ -126,7 +127,7 @@ def test_example_specs_build_to_named_deterministic_mjcf(tmp_path, name):
     assert cli.main(["build", path, "--out", str(b)]) == 0
     assert a.read_text() == b.read_text()  # deterministic
     m = mujoco.MjModel.from_xml_path(str(a))  # loads as written, as in MuJoCo's own viewer
-    from prb_swim import vehicle
+    from prb_swim.systems.flagellum import vehicle
 
     if vehicle.is_vehicle_spec(path):
         rm = vehicle.build_vehicle(path)

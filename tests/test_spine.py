@@ -1,7 +1,7 @@
-"""The bistable spine of 003 (prb_swim.spine): mirror states, the bar, snap-through, speed, gantry fit.
+"""The bistable spine of 003 (prb_swim.systems.spine.spine): mirror states, the bar, snap-through, speed, gantry fit.
 
 Independent references: the static rest shapes and the quasi-static snap angle come from a SciPy
-energy minimisation of the planar chain (prb_swim.spine.equilibrium / static_fold: NumPy geometry,
+energy minimisation of the planar chain (prb_swim.systems.spine.spine.equilibrium / static_fold: NumPy geometry,
 no MuJoCo), the mirror image of a run, and synthetic data with a known friction.
 """
 from __future__ import annotations
@@ -13,9 +13,10 @@ import os
 import numpy as np
 import pytest
 
-from prb_swim import cli, spine
-from prb_swim.build import build
-from prb_swim.simulate import simulate
+from prb_swim.cli import main as cli
+from prb_swim.systems.spine import spine
+from prb_swim.engine.build import build
+from prb_swim.engine.simulate import simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "bistable_spine.toml")

@@ -1,4 +1,4 @@
-"""Design sweeps (prb_swim.sweep).
+"""Design sweeps (prb_swim.scale.sweep).
 
 Independent references: the full factorial written out by hand, the Latin hypercube's defining
 property (exactly one sample per stratum of every axis, in log for a log range), tomllib reading the
@@ -17,9 +17,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from prb_swim import sweep as sw
-from prb_swim.errors import InputError, PrbSwimError, SpecError
-from prb_swim.spec import parse_value
+from prb_swim.scale import sweep as sw
+from prb_swim.core.errors import InputError, PrbSwimError, SpecError
+from prb_swim.engine.spec import parse_value
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLE = os.path.join(ROOT, "models", "sweep_example.toml")
@@ -470,7 +470,7 @@ def test_executors_give_the_same_results_on_a_rod_sweep(tmp_path, capsys):
 
 
 def test_batch_executor_resumes_after_a_crash(tmp_path, monkeypatch):
-    from prb_swim import batch
+    from prb_swim.engine import batch
 
     steady_clock(monkeypatch)
     path = rod_sweep(tmp_path)
@@ -552,8 +552,8 @@ def test_sweep_function_grid_lhs_and_points(tmp_path):
     assert tab.inputs == ("geom.x", "geom.y") and tab.metrics == ("a",) and tab.path is None
     assert list(tab["a"]) == [x / 7.0 - y for x in (1.0, 4.0) for y in (0.5, 2.0)]
     assert tab[1]["geom.y"] == 2.0 and tab.failed == [] and "4 points" in repr(tab)
-    # the module is callable: prb_swim.sweep(...) is this function
-    assert callable(prb_swim.sweep) and prb_swim.sweep is sw
+    # the module is callable: prb_swim.scale.sweep(...) is this function
+    assert callable(prb_swim.scale.sweep) and prb_swim.scale.sweep is sw
     assert list(sw(base, {"geom.x": [9.0]}, system=FAKE)["b"]) == [1.0]
     # a Latin hypercube over a range, written to a results file (resumed by a second call)
     out = tmp_path / "lhs.csv"

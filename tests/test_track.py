@@ -1,4 +1,4 @@
-"""Marker tracking (prb_swim.track) on synthetic videos whose marker centres are known exactly:
+"""Marker tracking (prb_swim.media.track) on synthetic videos whose marker centres are known exactly:
 discs drawn with exact area coverage (8 x 8 supersampling) on a black background, encoded as mp4v.
 Checks: sub-pixel centroids, association through a missed frame and past a close crossing (where
 nearest-neighbour alone swaps), merged markers missed rather than misplaced, the order along the
@@ -14,10 +14,10 @@ import cv2
 import numpy as np
 import pytest
 
-from prb_swim import track
-from prb_swim.errors import InputError
-from prb_swim.shape_fit import read_markers
-from prb_swim.traces import read_trace
+from prb_swim.media import track
+from prb_swim.core.errors import InputError
+from prb_swim.systems.flagellum.drag_lift import read_markers
+from prb_swim.fitting.traces import read_trace
 
 W, H, FPS = 160, 120, 50.0
 RED = (0, 0, 255)

@@ -1,4 +1,4 @@
-"""The four-flagella vehicle of 001 Sec. VI (prb_swim.vehicle): balance, forces, symmetry, steering.
+"""The four-flagella vehicle of 001 Sec. VI (prb_swim.systems.flagellum.vehicle): balance, forces, symmetry, steering.
 
 Independent references used here:
 - MuJoCo's own gravity (qfrc_bias at rest) and gravity compensation (qfrc_gravcomp) against the
@@ -26,11 +26,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from prb_swim import flagellum as fl
-from prb_swim import hydro
-from prb_swim import vehicle as V
-from prb_swim.build import build
-from prb_swim.errors import InputError, SpecError
+from prb_swim.systems.flagellum import module as fl
+from prb_swim.engine import hydro
+from prb_swim.systems.flagellum import vehicle as V
+from prb_swim.engine.build import build
+from prb_swim.core.errors import InputError, SpecError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "flagellum_vehicle.toml")

@@ -1,0 +1,375 @@
+"""Run a model and record its trajectory.
+
+:func:`simulate` steps MuJoCo with the spec's fluid path (our callback, MuJoCo's native model, or
+none), drives the motor from the spec's waveform, checks every step for divergence, and samples a
+:class:`Trajectory` at ``sample_rate``.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from prb_swim.engine import hydro
+from prb_swim.engine.build import RodModel, build
+from prb_swim.core.errors import SimulationDiverged
+from prb_swim.core.io import write_csv_columns
+
+_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_INERTIA")
+_MAX_SPEED = 1e5  # [m/s or rad/s]: no physical swimmer gets near; beyond it the run has blown up
+
+
+@dataclass
+class Trajectory:
+    """A sampled run. T samples; N rod joints; B = N + 1 rod bodies (``rod_base`` first).
+
+    Attributes (SI):
+        t (T,) [s]; joint_names (N,); joint_angles (T, N) [rad] (0 = rest shape);
+        body_names (B,); link_pos (T, B, 3) [m] body-frame origins (the joints) in world;
+        link_quat (T, B, 4) world orientation (w, x, y, z);
+        tip_pos (T, 3), base_pos (T, 3) [m] (``site_tip``, ``site_base``);
+        head_pos (T, 3) [m], head_quat (T, 4): the head or carriage (the base when there is none);
+        base_force (T, 3) [N], base_torque (T, 3) [N m]: the wrench the rod exerts on what holds it
+            (mount or head), world frame, torque about ``site_base``; fluid and buoyancy forces on the
+            rod are included in the balance (MuJoCo's own sensor would miss them);
+        motor_angle (T,) [rad], motor_speed (T,) [rad/s], motor_torque (T,) [N m] (actuator force),
+        motor_power (T,) [W] = torque * speed (zeros without a motor);
+        qpos (T, nq), qvel (T, nv): the full state.
+    """
+
+    t: np.ndarray
+    joint_names: list
+    joint_angles: np.ndarray
+    body_names: list
+    link_pos: np.ndarray
+    link_quat: np.ndarray
+    tip_pos: np.ndarray
+    base_pos: np.ndarray
+    head_pos: np.ndarray
+    head_quat: np.ndarray
+    base_force: np.ndarray
+    base_torque: np.ndarray
+    motor_angle: np.ndarray
+    motor_speed: np.ndarray
+    motor_torque: np.ndarray
+    motor_power: np.ndarray
+    qpos: np.ndarray
+    qvel: np.ndarray
+    timestep: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    def columns(self) -> dict:
+        """The CSV columns, in order: name -> (T,) array."""
+        cols = {"t": self.t}
+        for k, ax in enumerate("xyz"):
+            cols[f"tip_{ax}"] = self.tip_pos[:, k]
+        for k, ax in enumerate("xyz"):
+            cols[f"base_{ax}"] = self.base_pos[:, k]
+        for k, ax in enumerate("xyz"):
+            cols[f"head_{ax}"] = self.head_pos[:, k]
+        for k, ax in enumerate("xyz"):
+            cols[f"base_f{ax}"] = self.base_force[:, k]
+        for k, ax in enumerate("xyz"):
+            cols[f"base_t{ax}"] = self.base_torque[:, k]
+        cols["motor_angle"] = self.motor_angle
+        cols["motor_speed"] = self.motor_speed
+        cols["motor_torque"] = self.motor_torque
+        cols["motor_power"] = self.motor_power
+        for j, name in enumerate(self.joint_names):
+            cols[name] = self.joint_angles[:, j]
+        return cols
+
+    def to_csv(self, path: str) -> None:
+        """Write the trajectory as CSV (header row, SI units, ``t`` first), atomically."""
+        cols = self.columns()
+        data = np.column_stack(list(cols.values()))
+        if not np.all(np.isfinite(data)):
+            raise SimulationDiverged(float(self.t[np.argmax(~np.all(np.isfinite(data), axis=1))]),
+                                     "non-finite values in the trajectory", "try a smaller timestep")
+        write_csv_columns(path, cols)
+
+
+def read_csv(path: str) -> dict:
+    """Read a trajectory CSV back as name -> (T,) arrays (errors name the file)."""
+    from prb_swim.core.errors import InputError
+
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    if len(rows) < 2:
+        raise InputError(f"{path}: needs a header and at least one row")
+    head = rows[0]
+    try:
+        arr = np.array([[float(x) for x in r] for r in rows[1:]])
+    except ValueError:
+        raise InputError(f"{path}: non-numeric value in the data rows") from None
+    if arr.shape[1] != len(head):
+        raise InputError(f"{path}: rows do not match the header")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{path}: contains NaN or infinite values")
+    return {h: arr[:, i] for i, h in enumerate(head)}
+
+
+def curvature_angles(rm: RodModel, kappa: float) -> np.ndarray:
+    """Rod joint angles [rad] bending ``rm``'s rod uniformly by ``kappa`` [1/m] (see
+    :func:`prb_swim.engine.build.bend_angles`)."""
+    from prb_swim.engine.build import bend_angles
+
+    return bend_angles(rm.spec, rm.geometry, rm.joint_names, kappa)
+
+
+def _hint(dt: float, model=None) -> str:
+    msg = f"try a smaller timestep, e.g. --timestep {dt / 4:.3g}"
+    if model is not None:
+        try:
+            from prb_swim.engine.stability import stable_timestep
+
+            lim = stable_timestep(model, 1.0)
+            if math.isfinite(lim):
+                msg += f" (the stiffest undamped mode needs dt < {lim:.3g} s; it shrinks as 1/links^2)"
+        except Exception:  # the hint must never mask the divergence itself
+            pass
+    return msg
+
+
+def _cross(a, b) -> np.ndarray:
+    """a x b for 3-vectors (np.cross costs ~30x more for one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+class RodIds:
+    """The ids and addresses a trajectory is read with, resolved once per model: rod bodies, the
+    carrier (head or carriage, else ``rod_base``), the tip and base sites, the base force/torque
+    sensor addresses, the rod subtree (``rod_base`` and every descendant) and its root, the rod's
+    joint qpos addresses and the motor's qpos/dof addresses (-1 without a motor)."""
+
+    def __init__(self, rm: RodModel):
+        m = rm.model
+        self.qadr = rm.joint_qpos()
+        self.bodies = np.array([rm.body_id(n) for n in rm.body_names])
+        self.base = rm.body_id("rod_base")
+        carrier = "head" if rm.spec.head is not None else "carriage"
+        cid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, carrier)
+        self.carrier = cid if cid >= 0 else self.base
+        self.tip = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "site_tip")
+        self.site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "site_base")
+        self.fadr = int(m.sensor("base_force").adr[0])
+        self.tadr = int(m.sensor("base_torque").adr[0])
+        sub = [self.base]
+        for b in range(self.base + 1, m.nbody):
+            if m.body_parentid[b] in sub:
+                sub.append(b)
+        self.subtree = np.array(sub)
+        self.root = int(m.body_rootid[self.base])
+        self.has_motor = rm.spec.motor is not None
+        self.mq = self.mv = -1
+        if self.has_motor:
+            j = m.joint("motor")
+            self.mq, self.mv = int(j.qposadr[0]), int(j.dofadr[0])
+
+
+class _Probe(RodIds):
+    """Reads what a Trajectory needs from an MjData (the state MuJoCo's sensors saw)."""
+
+    def __init__(self, rm: RodModel, forces: hydro.FluidForces | None):
+        super().__init__(rm)
+        m = rm.model
+        self.rm, self.m, self.forces = rm, m, forces
+        self.gc = m.body_gravcomp[self.subtree] * m.body_mass[self.subtree]
+        self.any_gc = bool(np.any(self.gc))
+
+    def wrench(self, d):
+        """(force, torque about site_base) the rod exerts on its holder, world frame."""
+        R = d.site_xmat[self.site].reshape(3, 3)
+        ps = d.site_xpos[self.site]
+        sd = d.sensordata
+        f_int = R @ sd[self.fadr:self.fadr + 3]
+        t_int = R @ sd[self.tadr:self.tadr + 3]
+        # MuJoCo's sensor balances the subtree without forces applied through qfrc_passive
+        # (gravity compensation, our fluid callback); take them out to get the true interaction.
+        hf = np.zeros(3)
+        ht = np.zeros(3)
+        if self.any_gc:
+            fb = -np.outer(self.gc, self.m.opt.gravity)      # (S, 3) gravcomp force on each body
+            hf += fb.sum(axis=0)
+            ht += np.cross(d.xipos[self.subtree] - ps, fb).sum(axis=0)
+        if self.forces is not None:
+            w = self.forces.wrench[self.subtree].sum(axis=0)
+            c = d.subtree_com[self.root]
+            hf += w[3:]
+            ht += w[:3] + _cross(c - ps, w[3:])
+        # Sensor = force on the rod from its parent + hidden forces; report the reaction on the parent.
+        return hf - f_int, ht - t_int
+
+
+def simulate(model, duration: float | None = None, *, timestep: float | None = None, overrides=(),
+             sample_rate: float | None = None, initial_joint_angles=None, control=None,
+             external=None) -> Trajectory:
+    """Simulate a spec (path, dict, :class:`~prb_swim.engine.spec.Spec`) or a built :class:`RodModel`.
+
+    Args:
+        duration: simulated time [s] (default: the spec's ``simulation.duration``).
+        timestep: integration step [s] (default: the spec's).
+        overrides: dotted ``KEY=VALUE`` spec overrides (only when ``model`` is not yet built).
+        sample_rate: trajectory samples per second [Hz] (default: the spec's); the first sample is t=0.
+        initial_joint_angles: (N,) rod joint angles [rad] at t = 0 (default: the spec's, else rest).
+        control: optional ``f(t) -> ctrl`` overriding the motor waveform (t in s).
+        external: optional ``f(model, data)`` called before every step (e.g. to set ``xfrc_applied``).
+
+    Raises:
+        SimulationDiverged: on NaN, a MuJoCo warning, a reset or runaway speeds, naming the time.
+    """
+    rm = model if isinstance(model, RodModel) else build(model, overrides)
+    spec = rm.spec
+    m = rm.model
+    if timestep is not None and timestep != m.opt.timestep:
+        from prb_swim.engine.build import retimed
+
+        m = retimed(m, spec, timestep)
+        rm = RodModel(**{**rm.__dict__, "model": m})
+    dt = m.opt.timestep
+    duration = spec.simulation.duration if duration is None else duration
+    sample_rate = spec.simulation.sample_rate if sample_rate is None else sample_rate
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ValueError("duration must be positive and finite [s]")
+    n_steps = int(round(duration / dt))
+    every = max(1, int(round(1.0 / (sample_rate * dt))))
+    n_samples = n_steps // every + 1
+
+    rm, forces = hydro.runtime(rm)          # gravcomp moves into our kernel when there is one
+    m = rm.model
+    d = mujoco.MjData(m)
+    qadr = rm.joint_qpos()
+    ini = initial_joint_angles if initial_joint_angles is not None else spec.simulation.initial_joint_angles
+    if ini is None and spec.simulation.initial_curvature is not None:
+        ini = curvature_angles(rm, spec.simulation.initial_curvature)
+    if ini is not None:
+        ini = np.asarray(ini, float)
+        if ini.shape != (len(qadr),):
+            raise ValueError(f"initial_joint_angles needs {len(qadr)} values")
+        d.qpos[qadr] = ini
+    probe = _Probe(rm, forces)
+    B = len(probe.bodies)
+    out = {k: np.zeros(s) for k, s in dict(
+        t=(n_samples,), ja=(n_samples, len(qadr)), lp=(n_samples, B, 3), lq=(n_samples, B, 4),
+        tip=(n_samples, 3), base=(n_samples, 3), hp=(n_samples, 3), hq=(n_samples, 4),
+        bf=(n_samples, 3), bt=(n_samples, 3), ma=(n_samples,), ms=(n_samples,), mt=(n_samples,),
+        mp=(n_samples,), qpos=(n_samples, m.nq), qvel=(n_samples, m.nv)).items()}
+
+    if control is not None:
+        ctrl_at = control
+        targets = None
+    elif spec.motor is not None:
+        targets = spec.motor.target(np.arange(n_steps + 1) * dt)
+        ctrl_at = None
+    else:
+        targets, ctrl_at = None, None
+    warn_idx = [getattr(mujoco.mjtWarning, w) for w in _WARNINGS]
+    warn0 = [d.warning[w].number for w in warn_idx]
+    # Views of MjData's fixed buffers, taken once (attribute access costs more than the copy).
+    qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+    xpos, xquat, site_xpos, act_force = d.xpos, d.xquat, d.site_xpos, d.actuator_force
+    b0, b1 = int(probe.bodies[0]), int(probe.bodies[-1]) + 1
+    contiguous = np.array_equal(probe.bodies, np.arange(b0, b1))
+    saved_q, saved_v = np.zeros(m.nq), np.zeros(m.nv)
+
+    def record(i, t_state, q, v):
+        """Sample i: time, state and the kinematics/sensors MuJoCo computed for that state."""
+        out["t"][i] = t_state
+        out["ja"][i] = q[qadr]
+        if contiguous:
+            out["lp"][i] = xpos[b0:b1]
+            out["lq"][i] = xquat[b0:b1]
+        else:
+            out["lp"][i] = xpos[probe.bodies]
+            out["lq"][i] = xquat[probe.bodies]
+        out["tip"][i] = site_xpos[probe.tip]
+        out["base"][i] = site_xpos[probe.site]
+        out["hp"][i] = xpos[probe.carrier]
+        out["hq"][i] = xquat[probe.carrier]
+        out["bf"][i], out["bt"][i] = probe.wrench(d)
+        if probe.has_motor:
+            out["ma"][i] = q[probe.mq]
+            out["ms"][i] = v[probe.mv]
+            out["mt"][i] = act_force[0]
+            out["mp"][i] = act_force[0] * v[probe.mv]
+        out["qpos"][i] = q
+        out["qvel"][i] = v
+
+    messages = []
+
+    def check(t_now):
+        bad = None
+        if len(messages):
+            for w, n0 in zip(warn_idx, warn0):
+                if d.warning[w].number > n0:
+                    bad = mujoco.mjtWarning(w).name + ": " + messages[-1].split(". The simulation")[0].strip()
+                    break
+        if bad is None and not math.isfinite(float(qpos.sum()) + float(qvel.sum())):
+            bad = "NaN in the state"
+        if bad is None and m.nv and float(np.abs(qvel).max()) > _MAX_SPEED:
+            bad = f"speed above {_MAX_SPEED:g} (energy blow-up)"
+        if bad is not None:
+            raise SimulationDiverged(t_now, bad, _hint(dt, m))
+
+    def command(step):
+        if targets is not None:
+            ctrl[0] = targets[step]
+        elif ctrl_at is not None:
+            ctrl[:] = ctrl_at(d.time)
+
+    k = 0
+    with hydro.installed(forces), _warnings_to(messages.append):
+        check(0.0)
+        for step in range(n_steps):
+            command(step)
+            if external is not None:
+                external(m, d)
+            sample = step % every == 0 and k < n_samples
+            if sample:
+                t_state = d.time
+                saved_q[:] = qpos
+                saved_v[:] = qvel
+            t_before = d.time
+            mujoco.mj_step(m, d)
+            if d.time < t_before:  # MuJoCo reset the state after a failure
+                check(t_before)
+                raise SimulationDiverged(t_before, "MuJoCo reset the simulation", _hint(dt, m))
+            if sample:
+                # mj_step computed kinematics, sensors and our wrench for the state it started
+                # from, then integrated: record that snapshot with the saved state and time.
+                check(d.time)
+                record(k, t_state, saved_q, saved_v)
+                k += 1
+        if n_steps % every == 0 and k < n_samples:
+            command(n_steps)
+            if external is not None:
+                external(m, d)
+            mujoco.mj_forward(m, d)
+            check(d.time)
+            record(k, d.time, qpos, qvel)
+            k += 1
+    return Trajectory(t=out["t"][:k], joint_names=list(rm.joint_names), joint_angles=out["ja"][:k],
+                      body_names=list(rm.body_names), link_pos=out["lp"][:k], link_quat=out["lq"][:k],
+                      tip_pos=out["tip"][:k], base_pos=out["base"][:k], head_pos=out["hp"][:k],
+                      head_quat=out["hq"][:k], base_force=out["bf"][:k], base_torque=out["bt"][:k],
+                      motor_angle=out["ma"][:k], motor_speed=out["ms"][:k], motor_torque=out["mt"][:k],
+                      motor_power=out["mp"][:k], qpos=out["qpos"][:k], qvel=out["qvel"][:k], timestep=dt,
+                      meta={"spec": spec.name, "links": spec.n_links, "fluid": spec.fluid.model})
+
+
+@contextlib.contextmanager
+def _warnings_to(sink):
+    """Route MuJoCo's warning text to ``sink`` (instead of stderr) while a run is stepping."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(sink)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)

@@ -1,0 +1,538 @@
+"""Generic bounded nonlinear least squares with multistart and confidence intervals.
+
+Every identification in prb_swim (joint stiffness and damping from a deflection trace, gantry
+friction, drag coefficients...) is the same problem: parameters with units and bounds, a residual
+vector, and the values that minimise its sum of squares, with their uncertainty. A new fit names
+its parameters and writes a residual; this module does the rest::
+
+    from prb_swim.fitting.fitter import Parameter, fit
+
+    params = [Parameter("a", "m", 0.0, 1.0, x0=0.5),
+              Parameter("b", "1/s", 1e-3, 1e3, x0=1.0, log=True)]
+    res = fit(lambda v: v["a"] * np.exp(-v["b"] * t) - y, params, starts=4, seed=0)
+    res.values["b"], res.ci95["b"], res.rmse
+    record = res.to_record("decay", provenance(...))
+
+Method
+------
+* ``scipy.optimize.least_squares`` (trust-region reflective, bounds, ``x_scale``), on internal
+  coordinates z: z = ln(value) for ``log=True`` parameters (positive, scale-free; bounds must be
+  positive), z = value otherwise. Linear parameters are scaled by their bound span.
+* Several deterministic starts: start 0 is each parameter's ``x0``; the others are a seeded Latin
+  hypercube inside the bounds (in z), for the parameters with ``scatter=True``. The start with the
+  lowest cost wins; all are reported.
+* Confidence intervals from the Jacobian J (in z) at the optimum: cov_z = s^2 (J^T J)^-1 with
+  s^2 = sum(r^2) / (m - n), the 95 % interval z +- t_{0.975, m-n} sqrt(cov_z), mapped back
+  (exp for log parameters, which makes those intervals asymmetric and always positive). The
+  standard error of a log parameter is the delta-method value * sd(z). A rank-deficient J gives
+  None for the parameters it cannot determine.
+
+Batched evaluations
+-------------------
+The forward-difference Jacobian needs n residuals at once (one per parameter), and the screening
+of starts (``refine``) one per start. Given an ``evaluate_many(list of values) -> list of residual
+arrays`` hook (``fit(..., evaluate_many=f)``, or a residual that has an ``evaluate_many``
+attribute, or a bound method whose object has one), or ``workers=N`` (a process pool mapping a
+picklable residual), those points are evaluated in one call instead of one at a time: SciPy's own
+finite-difference rule builds the points (``least_squares(workers=...)``, SciPy >= 1.16), so the
+Jacobian, the iterates and the result are the serial fit's. With ``speculative=True`` every
+residual evaluation also evaluates the Jacobian points at that point in the same call (one round
+instead of two when the workers outnumber the parameters; the points of a rejected step are wasted
+and counted in ``nfev``).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from prb_swim.core.records import FitRecord, Param
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A parameter to identify.
+
+    Attributes:
+        name: key in the values dict passed to the residual. unit: SI unit string (for records).
+        lower, upper: bounds (``-inf``/``inf`` allowed for linear parameters; log parameters need
+            0 < lower < upper < inf).
+        x0: the first start.
+        log: fit ln(value) instead of value (for positive, scale-like quantities).
+        scatter: include this parameter in the multistart Latin hypercube (False: every start
+            uses ``x0``; for nuisance parameters whose start is known well).
+    """
+
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    x0: float
+    log: bool = False
+    scatter: bool = True
+
+    def __post_init__(self):
+        if not self.lower < self.upper:
+            raise ValueError(f"parameter {self.name}: lower bound {self.lower} must be below upper {self.upper}")
+        if self.log and not (self.lower > 0 and math.isfinite(self.upper)):
+            raise ValueError(f"parameter {self.name}: a log parameter needs 0 < lower < upper < inf")
+        if not self.lower <= self.x0 <= self.upper:
+            raise ValueError(f"parameter {self.name}: x0 = {self.x0} lies outside [{self.lower}, {self.upper}]")
+
+    def to_internal(self, v: float) -> float:
+        return math.log(v) if self.log else float(v)
+
+    def from_internal(self, z: float) -> float:
+        return math.exp(z) if self.log else float(z)
+
+    @property
+    def internal_bounds(self) -> tuple:
+        if self.log:
+            return math.log(self.lower), math.log(self.upper)
+        return float(self.lower), float(self.upper)
+
+
+@dataclass
+class StartResult:
+    """One local solve of the multistart: where it began and ended."""
+
+    x0: dict
+    values: dict
+    cost: float
+    nfev: int
+    status: int
+    message: str
+    failed: str = ""
+
+
+@dataclass
+class FitResult:
+    """The outcome of :func:`fit`.
+
+    Attributes:
+        params: the :class:`Parameter` list. values, stderr, ci95: dicts by name (stderr and ci95
+            entries are None where the Jacobian cannot determine a parameter).
+        cost: 0.5 * sum(r^2) at the optimum. rmse: sqrt(mean(r^2)). n_data: len(r). dof: m - n.
+        nfev: residual evaluations over all starts. status, message: the best start's scipy result.
+        residuals: r at the optimum. jac: J (m, n) in internal coordinates. cov: cov_z (n, n).
+        corr: correlation matrix of the internal coordinates. starts: every start's StartResult.
+        best_start: its index. at_bound: names of parameters ending on a bound. wall_time [s].
+        extra: free-form details a caller attaches (e.g. simulations used).
+    """
+
+    params: list
+    values: dict
+    stderr: dict
+    ci95: dict
+    cost: float
+    rmse: float
+    nfev: int
+    status: int
+    message: str
+    n_data: int
+    dof: int
+    residuals: np.ndarray
+    jac: np.ndarray
+    cov: np.ndarray
+    corr: np.ndarray
+    starts: list
+    best_start: int
+    at_bound: list
+    wall_time: float
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.status > 0
+
+    def statistics(self) -> dict:
+        """The record's statistics block."""
+        names = [p.name for p in self.params]
+        return {
+            "cost": self.cost, "rmse": self.rmse, "nfev": self.nfev, "status": self.status,
+            "message": self.message, "n_data": self.n_data, "dof": self.dof,
+            "starts": len(self.starts), "best_start": self.best_start,
+            "start_costs": [s.cost for s in self.starts], "at_bound": list(self.at_bound),
+            "correlation": {"names": names, "matrix": np.round(self.corr, 12).tolist()},
+            "wall_time_s": self.wall_time,
+        }
+
+    def to_record(self, kind: str, provenance: dict, extra: dict | None = None) -> FitRecord:
+        """A :class:`~prb_swim.core.records.FitRecord` of this fit (``extra`` is merged over ``self.extra``)."""
+        params = {p.name: Param(name=p.name, value=self.values[p.name], unit=p.unit,
+                                bounds=(p.lower, p.upper), ci95=self.ci95[p.name],
+                                stderr=self.stderr[p.name]) for p in self.params}
+        return FitRecord(kind=kind, parameters=params, statistics=self.statistics(),
+                         provenance=dict(provenance), extra={**self.extra, **(extra or {})})
+
+
+def latin_hypercube(params, n: int, seed: int) -> list:
+    """``n`` starting points (dicts) in the bounds: a seeded Latin hypercube over the scattered
+    parameters (in internal coordinates; infinite bounds are replaced by x0 +- 10 |x0| or +-1)."""
+    scat = [p for p in params if p.scatter]
+    if n <= 0:
+        return []
+    pts = []
+    if scat:
+        from scipy.stats import qmc
+
+        sample = qmc.LatinHypercube(d=len(scat), seed=seed).random(n)
+    for i in range(n):
+        v = {p.name: p.x0 for p in params}
+        for j, p in enumerate(scat):
+            lo, hi = p.internal_bounds
+            z0 = p.to_internal(p.x0)
+            span = 10.0 * max(abs(z0), 1.0)
+            lo = lo if math.isfinite(lo) else z0 - span
+            hi = hi if math.isfinite(hi) else z0 + span
+            v[p.name] = p.from_internal(lo + (hi - lo) * sample[i, j])
+        pts.append(v)
+    return pts
+
+
+def _interval(params, z, cov, dof):
+    import scipy.stats
+
+    n = len(params)
+    stderr, ci = {}, {}
+    tq = float(scipy.stats.t.ppf(0.975, dof)) if dof > 0 else math.inf
+    for i, p in enumerate(params):
+        var = cov[i, i] if cov is not None else math.nan
+        if not (np.isfinite(var) and var >= 0) or not math.isfinite(tq):
+            stderr[p.name], ci[p.name] = None, None
+            continue
+        sd = math.sqrt(var)
+        val = p.from_internal(z[i])
+        if p.log:
+            stderr[p.name] = val * sd
+            ci[p.name] = (math.exp(z[i] - tq * sd), math.exp(z[i] + tq * sd))
+        else:
+            stderr[p.name] = sd
+            ci[p.name] = (z[i] - tq * sd, z[i] + tq * sd)
+    del n
+    return stderr, ci
+
+
+def covariance(jac: np.ndarray, residuals: np.ndarray, rcond: float = 1e-12):
+    """(cov, corr, dof) from a Jacobian and residuals: s^2 (J^T J)^-1 via the SVD of J.
+
+    Directions with singular values below ``rcond`` * the largest are undetermined: any parameter
+    with a non-negligible component along them gets an infinite variance.
+    """
+    m, n = jac.shape
+    dof = m - n
+    if dof <= 0:
+        return np.full((n, n), np.inf), np.full((n, n), np.nan), dof
+    s2 = float(residuals @ residuals) / dof
+    U, sv, Vt = np.linalg.svd(jac, full_matrices=False)
+    good = sv > rcond * (sv[0] if sv.size else 0.0)
+    inv = (Vt[good].T / sv[good] ** 2) @ Vt[good]
+    cov = s2 * inv
+    bad = ~good
+    if bad.any():
+        weight = np.sum(Vt[bad] ** 2, axis=0) > 1e-12
+        cov[weight, :] = np.inf
+        cov[:, weight] = np.inf
+    d = np.sqrt(np.abs(np.diag(cov)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(d, d)
+    return cov, corr, dof
+
+
+def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed: int = 0,
+        max_nfev: int | None = None, ftol: float = 1e-10, xtol: float = 1e-10, gtol: float = 1e-10,
+        diff_step: float | None = None, loss: str = "linear", skip_errors=(),
+        start_points: list | None = None, merge_radius: float | None = 0.5,
+        refine: int | None = None, evaluate_many: Callable | None = None, workers: int | None = None,
+        speculative: bool = False) -> FitResult:
+    """Minimise 0.5 * sum(residual(values)^2) over bounded parameters from several starts.
+
+    Args:
+        residual: ``f(values: dict[name, float]) -> 1-D array`` (fixed length).
+        params: sequence of :class:`Parameter`.
+        starts: number of starts (>= 1): ``x0`` and ``starts - 1`` Latin-hypercube points.
+        seed: seeds the Latin hypercube (results are deterministic for a given seed).
+        max_nfev: per-start evaluation limit (scipy's default when None).
+        ftol, xtol, gtol, diff_step, loss: passed to ``scipy.optimize.least_squares``
+            (``loss`` other than "linear" makes the intervals approximate).
+        skip_errors: exception types that abandon a start instead of the whole fit (e.g.
+            :class:`~prb_swim.core.errors.SimulationDiverged`); if every start fails the last error is raised.
+        start_points: explicit extra starts (dicts; missing names take ``x0``), tried after x0
+            and before the Latin hypercube.
+        merge_radius: a later start is stopped as soon as it evaluates a point within this many
+            standard errors (in every internal coordinate) of an optimum already found with a lower
+            cost: it has entered that basin, and finishing it would only repeat the work (None:
+            run every start to convergence). Stopped starts are reported as merged.
+        refine: screen the starts first (one residual each) and run the local solver only from x0
+            and the ``refine - 1`` other starts with the lowest initial cost (None: from all). The
+            others are reported as screened out.
+        evaluate_many: ``f(list of values dicts) -> list of residual arrays`` (same order): the
+            Jacobian's columns and the screened starts are evaluated in one call (see "Batched
+            evaluations"). Default: ``residual.evaluate_many`` or, for a bound method, its object's
+            ``evaluate_many`` if there is one; else, with ``workers``, a process pool.
+        workers: processes evaluating the points of the default ``evaluate_many`` (the residual
+            must pickle: a module-level function or a picklable object). None or 1: no pool.
+        speculative: also evaluate the Jacobian's points with every residual (needs a hook).
+
+    Returns:
+        :class:`FitResult` (the best start; ``starts`` lists all of them).
+    """
+    import scipy.optimize  # here, not at import: the CLI rejects bad input without loading SciPy
+
+    params = list(params)
+    names = [p.name for p in params]
+    if len(set(names)) != len(names):
+        raise ValueError("parameter names must be unique")
+    if starts < 1:
+        raise ValueError("starts must be at least 1")
+    lo = np.array([p.internal_bounds[0] for p in params])
+    hi = np.array([p.internal_bounds[1] for p in params])
+    scale = np.array([1.0 if p.log else
+                      ((p.upper - p.lower) / 10.0 if math.isfinite(p.upper - p.lower)
+                       else max(abs(p.x0), 1.0)) for p in params])
+    nfev = [0]
+    optima = []   # (z, sd_z, cost, start index) of converged starts
+
+    class _Merged(Exception):
+        def __init__(self, into):
+            self.into = into
+
+    def values_of(z):
+        return {p.name: p.from_internal(zi) for p, zi in zip(params, z)}
+
+    def checked(z, r):
+        r = np.asarray(r, float).ravel()
+        if not np.all(np.isfinite(r)):
+            raise FloatingPointError("the residual returned NaN or inf")
+        if merge_radius is not None and optima:
+            c = 0.5 * float(r @ r)
+            for zo, sdo, co, io in optima:
+                if c >= co and np.all(np.abs(z - zo) <= merge_radius * sdo):
+                    raise _Merged(io)
+        return r
+
+    many = _evaluate_many_of(residual, evaluate_many, workers)
+    if speculative and many is None:
+        raise ValueError("speculative needs evaluate_many (or workers)")
+    ahead: dict = {}          # z.tobytes() -> residual evaluated ahead (speculative Jacobian points)
+
+    def evaluate(zs):
+        """Residuals at the internal points ``zs`` in order, in one batch (cached ones reused)."""
+        need = list({z.tobytes(): z for z in zs if z.tobytes() not in ahead}.values())
+        if need:
+            got = list(many([values_of(z) for z in need]))
+            if len(got) != len(need):
+                raise ValueError(f"evaluate_many returned {len(got)} residuals for {len(need)} points")
+            nfev[0] += len(need)
+            for z, r in zip(need, got):
+                ahead[z.tobytes()] = r
+        out = [checked(z, ahead[z.tobytes()]) for z in zs]
+        for z in zs:
+            ahead.pop(z.tobytes(), None)
+        return out
+
+    def fun(z):
+        if many is None:
+            nfev[0] += 1
+            return checked(z, residual(values_of(z)))
+        if not speculative:
+            return evaluate([np.asarray(z, float)])[0]
+        pts = [np.asarray(z, float)] + _fd_points(z, diff_step, lo, hi)
+        fresh = list({p.tobytes(): p for p in pts if p.tobytes() not in ahead}.values())
+        if fresh:
+            got = list(many([values_of(p) for p in fresh]))
+            if len(got) != len(fresh):
+                raise ValueError(f"evaluate_many returned {len(got)} residuals for {len(fresh)} points")
+            nfev[0] += len(fresh)
+            for p, r in zip(fresh, got):
+                ahead[p.tobytes()] = r
+        return checked(pts[0], ahead.pop(pts[0].tobytes()))
+
+    solver_kw = {}
+    if many is not None:
+        if _least_squares_has_workers():
+            solver_kw["workers"] = lambda f, xs: evaluate([np.asarray(x, float) for x in xs])
+        else:  # SciPy < 1.16: the same forward differences, evaluated in one batch
+            def jac(z):
+                f0 = last.get(z.tobytes())
+                if f0 is None:
+                    f0 = fun(z)
+                pts = _fd_points(z, diff_step, lo, hi)
+                rs = evaluate(pts)
+                return np.column_stack([(r - f0) / (p[i] - z[i]) for i, (p, r) in enumerate(zip(pts, rs))])
+
+            last: dict = {}
+            plain_fun = fun
+
+            def fun(z):  # noqa: F811 (keeps the last residual for jac)
+                r = plain_fun(z)
+                last.clear()
+                last[np.asarray(z, float).tobytes()] = r
+                return r
+
+            solver_kw["jac"] = jac
+
+    points = [{p.name: p.x0 for p in params}]
+    for sp in start_points or ():
+        v = {p.name: p.x0 for p in params}
+        v.update({k: float(x) for k, x in sp.items() if k in v})
+        points.append(v)
+    points += latin_hypercube(params, max(0, starts - len(points)), seed)
+    points = points[:max(starts, 1 + len(start_points or ()))]
+
+    try:
+        t_start = time.perf_counter()
+        found, best, best_res = {}, None, None
+        last_error = None
+        order = list(range(len(points)))
+        screened = {}
+        refined = set(order)
+        if refine is not None and refine < len(points):
+            zs = {i: np.clip(np.array([p.to_internal(points[i][p.name]) for p in params]), lo, hi) for i in order[1:]}
+            batch = None
+            if many is not None and len(zs) > 1:
+                try:
+                    batch = dict(zip(zs, evaluate(list(zs.values()))))
+                except tuple(skip_errors):
+                    batch = None          # find which start failed: one at a time
+            for i in order[1:]:
+                try:
+                    if batch is not None:
+                        r0 = batch[i]
+                    else:
+                        r0 = fun(zs[i]) if many is None else evaluate([zs[i]])[0]
+                    screened[i] = 0.5 * float(r0 @ r0)
+                except tuple(skip_errors):
+                    screened[i] = math.inf
+            keep = [0] + sorted(order[1:], key=lambda i: screened[i])[:max(refine, 1) - 1]
+            refined = set(keep)
+            order = sorted(keep) + [i for i in order if i not in keep]
+        for i in order:
+            v0 = points[i]
+            if i not in refined:
+                found[i] = StartResult(x0=dict(v0), values=dict(v0), cost=screened[i], nfev=1, status=0,
+                                       message="screened out (initial cost above the refined starts')",
+                                       failed="screened")
+                continue
+            z0 = np.clip(np.array([p.to_internal(v0[p.name]) for p in params]), lo, hi)
+            n0 = nfev[0]
+            ahead.clear()
+            try:
+                res = scipy.optimize.least_squares(fun, z0, bounds=(lo, hi), x_scale=scale, method="trf",
+                                                   ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev,
+                                                   diff_step=diff_step, loss=loss, **solver_kw)
+            except _Merged as mg:
+                zo, _, co, io = next(o for o in optima if o[3] == mg.into)
+                found[i] = StartResult(x0=dict(v0), values=values_of(zo), cost=co, nfev=nfev[0] - n0 + (i in screened),
+                                       status=0, message=f"merged into start {io} (entered its basin)",
+                                       failed="merged")
+                continue
+            except tuple(skip_errors) as exc:  # a start that wandered into trouble
+                last_error = exc
+                found[i] = StartResult(x0=dict(v0), values={}, cost=math.inf, nfev=nfev[0] - n0 + (i in screened),
+                                       status=-1, message=str(exc), failed=type(exc).__name__)
+                continue
+            found[i] = StartResult(x0=dict(v0), values=values_of(res.x), cost=float(res.cost),
+                                   nfev=nfev[0] - n0 + (i in screened), status=int(res.status),
+                                   message=str(res.message))
+            if merge_radius is not None:
+                cov_i, _, _ = covariance(np.asarray(res.jac, float), res.fun)
+                sd = np.sqrt(np.abs(np.diag(cov_i)))
+                if np.all(np.isfinite(sd)) and np.all(sd > 0):
+                    optima.append((res.x.copy(), sd, float(res.cost), i))
+            if best is None or res.cost < best_res.cost:
+                best, best_res = i, res
+        results = [found[i] for i in range(len(points))]
+        if best_res is None:
+            raise last_error
+        z = best_res.x
+        r = best_res.fun
+        J = np.asarray(best_res.jac, float)
+        cov, corr, dof = covariance(J, r)
+        stderr, ci = _interval(params, z, cov, dof)
+        at_bound = [p.name for p, zi, a, b in zip(params, z, lo, hi)
+                    if abs(zi - a) <= 1e-6 * max(1.0, abs(a)) or abs(zi - b) <= 1e-6 * max(1.0, abs(b))]
+        m = r.size
+        return FitResult(params=params, values=values_of(z), stderr=stderr, ci95=ci, cost=float(best_res.cost),
+                         rmse=float(math.sqrt(float(r @ r) / m)), nfev=nfev[0], status=int(best_res.status),
+                         message=str(best_res.message), n_data=int(m), dof=int(dof), residuals=r, jac=J, cov=cov,
+                         corr=corr, starts=results, best_start=int(best), at_bound=at_bound,
+                         wall_time=time.perf_counter() - t_start)
+
+    finally:
+        close = getattr(many, "close", None)
+        if close is not None and many is not evaluate_many:
+            close()
+
+
+def _least_squares_has_workers() -> bool:
+    import inspect
+
+    import scipy.optimize
+
+    return "workers" in inspect.signature(scipy.optimize.least_squares).parameters
+
+
+def _fd_points(z, diff_step, lo, hi) -> list:
+    """The forward-difference points of ``least_squares``' 2-point Jacobian at ``z`` (SciPy's rule:
+    the relative step ``diff_step``, else sqrt(eps), times max(1, |z|) or |z|, turned back at a
+    bound), bit for bit as SciPy builds them, so the points evaluated ahead are the ones it asks for."""
+    z = np.asarray(z, float)
+    try:
+        from scipy.optimize._numdiff import _adjust_scheme_to_bounds, _compute_absolute_step
+
+        h = _compute_absolute_step(diff_step, z, z, "2-point")
+        h, _ = _adjust_scheme_to_bounds(z, h, 1, "1-sided", lo, hi)
+    except (ImportError, TypeError):  # pragma: no cover (a SciPy without these helpers: the same rule, by hand)
+        sign = (z >= 0).astype(float) * 2 - 1
+        eps = np.finfo(float).eps ** 0.5
+        h = (diff_step * sign * np.abs(z)) if diff_step is not None else eps * sign * np.maximum(1.0, np.abs(z))
+        h = np.where(((z + h) - z) == 0, eps * sign * np.maximum(1.0, np.abs(z)), h)
+        h = np.where((z + h < lo) | (z + h > hi), -h, h)
+    pts = []
+    for i in range(z.size):
+        x1 = np.copy(z)
+        x1[i] = z[i] + h[i]
+        pts.append(x1)
+    return pts
+
+
+class _PoolMap:
+    """``evaluate_many`` over a process pool ("spawn") of ``workers`` processes mapping ``residual``."""
+
+    def __init__(self, residual, workers: int):
+        self.residual, self.workers, self._ex = residual, workers, None
+
+    def __call__(self, values_list):
+        if self._ex is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+        return list(self._ex.map(self.residual, values_list))
+
+    def close(self):
+        if self._ex is not None:
+            self._ex.shutdown(wait=True, cancel_futures=True)
+            self._ex = None
+
+
+def _evaluate_many_of(residual, evaluate_many, workers):
+    """The batch hook of a fit: the argument, the residual's own, its object's, a pool, or None."""
+    if evaluate_many is not None:
+        if not callable(evaluate_many):
+            raise TypeError("evaluate_many must be callable")
+        return evaluate_many
+    for owner in (residual, getattr(residual, "__self__", None)):
+        hook = getattr(owner, "evaluate_many", None)
+        if callable(hook):
+            return hook
+    if workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be a positive integer, got {workers!r}")
+        if workers > 1:
+            return _PoolMap(residual, workers)
+    return None

@@ -1,0 +1,1 @@
+"""Layer 4, media: plots, offscreen rendering, marker tracking."""

@@ -1,0 +1,735 @@
+"""Coloured-marker tracking in videos, calibrated to metres: the traces ``prb-swim fit`` reads.
+
+Detection (:func:`detect`): each frame is converted to HSV (OpenCV: H 0-179, S and V 0-255) and
+thresholded on the marker colour (a named colour or explicit ranges; red wraps round H = 0); the
+connected components (8-connected) of at least ``min_area`` pixels are the candidate markers, each
+placed at its sub-pixel centroid weighted by brightness V (an anti-aliased edge pixel is dimmer in
+proportion to how much of it the marker covers, so the weighted centroid is that of the covered
+area, not of the thresholded pixel grid).
+
+Association (:func:`associate`): the K markers are started in the first frame that shows at least
+K candidates (the K largest); afterwards each marker is predicted at constant velocity from its last
+two known positions (or held at its last one) and the markers are matched to the candidates by a
+minimum-total-distance assignment (Hungarian), refusing matches farther than ``max_jump`` pixels
+per frame since the marker was last seen. A blob that is also the nearest candidate of a marker
+left without a match, or much larger than the marker's recent size (``merge_ratio``, default 1.8),
+is two markers seen as one (overlapping in the image) and is given to neither. A marker without
+a match is NaN in that frame and is re-associated in the next one. Identity through an overlap
+rests on the constant-velocity prediction, so the frame rate must resolve the markers' relative
+motion (the flagellum closed loop needs 100 fps at omega_max; at 50 fps two markers swapped).
+
+Order along the body: by distance from a given base point [px] in the first complete frame, or
+along the principal axis of that frame's markers, directed from the marker that moves least (a
+clamped or hinged base) to the others.
+
+Calibration (:class:`Calibration`): a scale ``m_per_px`` (x = column s, y = (height - 1 - row) s, a
+right-handed frame with y up), a planar homography from four or more points (CSV ``px_x, px_y, x, y``;
+normalised DLT, least squares), or a camera matrix from six or more non-coplanar points
+(CSV ``px_x, px_y, x, y, z``; normalised DLT), for 3-D markers triangulated from two or more views.
+Lenses are taken as ideal (no distortion model).
+
+Outputs (:func:`write_deflection_trace`, :func:`write_marker_file`): the deflection trace of
+:mod:`prb_swim.fitting.traces` (``t, x, y`` of the tip, i.e. the last marker, plus ``m<i>_x, m<i>_y`` for
+every marker when there are several; rows where the tip was missed are left out, and counted in a
+comment) or the marker file of :mod:`prb_swim.systems.flagellum.drag_lift` (``t, m1_x, m1_y, m1_z, ...`` in the
+calibration's world frame, with its ``# arc_lengths`` line; rows missing any marker are left out;
+a marker whose views disagree, reprojecting more than ``max_reprojection`` px from a detection,
+counts as missing).
+Times are ``frame index / fps + time_offset`` [s].
+
+Bad input raises :class:`~prb_swim.core.errors.InputError` naming the file: missing, not a video or
+corrupt, fewer than ``min_frames`` frames, no markers found, fewer markers than asked.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from prb_swim.core.errors import InputError, require_positive
+
+MIN_FRAMES = 10
+#: a blob this much larger than a marker's recent median area is two markers seen as one
+MERGE_RATIO = 1.8
+#: a triangulated marker reprojecting farther than this from a view's detection [px] is rejected
+MAX_REPROJECTION = 2.0
+#: named colours: hue ranges (OpenCV H, 0-179) and the saturation and value floors
+COLORS = {
+    "red": ([(0, 10), (170, 179)], 100, 40),
+    "orange": ([(10, 22)], 100, 40),
+    "yellow": ([(22, 38)], 100, 40),
+    "green": ([(38, 85)], 100, 40),
+    "cyan": ([(85, 100)], 100, 40),
+    "blue": ([(100, 130)], 100, 40),
+    "magenta": ([(135, 170)], 100, 40),
+}
+
+
+# ------------------------------------------------------------------------------------------------
+# colour
+@dataclass
+class ColorRange:
+    """HSV ranges, OpenCV units: ``hue`` list of (lo, hi) in 0-179 (inclusive), ``sat`` and
+    ``val`` (lo, hi) in 0-255."""
+
+    name: str
+    hue: list
+    sat: tuple = (100, 255)
+    val: tuple = (40, 255)
+
+    def mask(self, hsv: np.ndarray) -> np.ndarray:
+        import cv2
+
+        out = None
+        for lo, hi in self.hue:
+            m = cv2.inRange(hsv, (int(lo), int(self.sat[0]), int(self.val[0])),
+                            (int(hi), int(self.sat[1]), int(self.val[1])))
+            out = m if out is None else cv2.bitwise_or(out, m)
+        return out
+
+
+def parse_color(color) -> ColorRange:
+    """A :class:`ColorRange` from a name (``red``, ``orange``, ``yellow``, ``green``, ``cyan``, ``blue``,
+    ``magenta``), a string ``"H0-H1,S0-S1,V0-V1"`` (OpenCV units; H0 > H1 wraps through 0), or a
+    ColorRange."""
+    if isinstance(color, ColorRange):
+        return color
+    text = str(color).strip().lower()
+    if text in COLORS:
+        hue, s0, v0 = COLORS[text]
+        return ColorRange(name=text, hue=list(hue), sat=(s0, 255), val=(v0, 255))
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        rng = [tuple(int(x) for x in p.split("-")) for p in parts]
+        if len(rng) != 3 or any(len(r) != 2 for r in rng):
+            raise ValueError
+    except ValueError:
+        raise InputError(f"--color: {color!r} is neither a colour name ({', '.join(COLORS)}) nor HSV ranges "
+                         f"'H0-H1,S0-S1,V0-V1' (OpenCV units: H 0-179, S and V 0-255)") from None
+    (h0, h1), (s0, s1), (v0, v1) = rng
+    if not (0 <= h0 <= 179 and 0 <= h1 <= 179 and 0 <= s0 <= s1 <= 255 and 0 <= v0 <= v1 <= 255):
+        raise InputError(f"--color: {color!r}: H must lie in 0-179, S and V in 0-255, each range low-high")
+    hue = [(h0, h1)] if h0 <= h1 else [(h0, 179), (0, h1)]
+    return ColorRange(name=text, hue=hue, sat=(s0, s1), val=(v0, v1))
+
+
+def detect(frame_bgr: np.ndarray, color: ColorRange, *, min_area: int = 4, max_area=None) -> np.ndarray:
+    """Candidate markers in one BGR frame: (M, 3) rows (column, row, area) [px, px, px^2], largest
+    first; centroids weighted by brightness V over each component (module docstring)."""
+    import cv2
+
+    hsv = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2HSV)
+    mask = color.mask(hsv)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    val = hsv[:, :, 2].astype(np.float64)
+    out = []
+    for i in range(1, n):
+        x, y, w, h, area = stats[i]
+        if area < min_area or (max_area is not None and area > max_area):
+            continue
+        lab = labels[y:y + h, x:x + w] == i
+        wgt = val[y:y + h, x:x + w] * lab
+        tot = wgt.sum()
+        if tot <= 0:
+            continue
+        rows, cols = np.mgrid[y:y + h, x:x + w]
+        out.append(((wgt * cols).sum() / tot, (wgt * rows).sum() / tot, float(area)))
+    out.sort(key=lambda r: -r[2])
+    return np.array(out, float).reshape(-1, 3)
+
+
+# ------------------------------------------------------------------------------------------------
+# association
+def associate(detections: list, markers: int, *, max_jump: float,
+              merge_ratio: float = MERGE_RATIO) -> tuple[np.ndarray, np.ndarray, int]:
+    """Marker tracks from per-frame candidates.
+
+    Args:
+        detections: F arrays (M_f, 3) of (column, row, area) (:func:`detect`).
+        markers: K, the number of markers to track.
+        max_jump: largest distance [px] a marker may move per frame from its prediction.
+        merge_ratio: a candidate larger than this times the marker's median area over its last
+            five detections is taken for two markers seen as one (overlapping in the image) and is
+            not assigned; so is a candidate that is also the nearest one of a marker left without
+            a match. Both markers are then missed in that frame rather than misplaced.
+
+    Returns:
+        (px (F, K, 2) [px] with NaN where a marker was missed, area (F, K) [px^2], f0 the first frame
+        with all K markers). Raises ValueError when no frame has K candidates.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    F, K = len(detections), int(markers)
+    px = np.full((F, K, 2), np.nan)
+    area = np.full((F, K), np.nan)
+    f0 = next((f for f, d in enumerate(detections) if len(d) >= K), None)
+    if f0 is None:
+        raise ValueError("no frame with enough markers")
+    d0 = detections[f0][:K]
+    px[f0] = d0[:, :2]
+    area[f0] = d0[:, 2]
+    last = [[(f0, d0[k, :2].copy())] for k in range(K)]        # up to two (frame, position) per marker
+    areas = [[float(d0[k, 2])] for k in range(K)]
+    for f in range(f0 + 1, F):
+        d = detections[f]
+        if len(d) == 0:
+            continue
+        pred = np.zeros((K, 2))
+        gate = np.zeros(K)
+        for k in range(K):
+            fb, pb = last[k][-1]
+            if len(last[k]) == 2:
+                fa, pa = last[k][0]
+                pred[k] = pb + (pb - pa) * (f - fb) / (fb - fa)
+            else:
+                pred[k] = pb
+            gate[k] = max_jump * (f - fb)
+        cost = np.linalg.norm(pred[:, None, :] - d[None, :, :2], axis=2)
+        big = 1e6 + cost.max()
+        rows, cols = linear_sum_assignment(np.where(cost <= gate[:, None], cost, big))
+        match = {int(k): int(j) for k, j in zip(rows, cols) if cost[k, j] <= gate[k]}
+        # a blob claimed by two markers (the nearest candidate of a marker left without one) is two
+        # markers seen as one: neither gets it
+        claimed = set()
+        for k in range(K):
+            if k not in match:
+                j = int(np.argmin(cost[k]))
+                if cost[k, j] <= gate[k]:
+                    claimed.add(j)
+        for k, j in match.items():
+            if j in claimed or d[j, 2] > merge_ratio * float(np.median(areas[k])):
+                continue
+            px[f, k] = d[j, :2]
+            area[f, k] = d[j, 2]
+            last[k] = [last[k][-1], (f, d[j, :2].copy())]
+            areas[k] = (areas[k] + [float(d[j, 2])])[-5:]
+    return px, area, f0
+
+
+def body_order(px: np.ndarray, f0: int, base=None) -> np.ndarray:
+    """Permutation ordering the K tracks base to tip (module docstring)."""
+    K = px.shape[1]
+    if K == 1:
+        return np.arange(1)
+    p0 = px[f0]
+    if base is not None:
+        return np.argsort(np.linalg.norm(p0 - np.asarray(base, float), axis=1), kind="stable")
+    c = p0 - p0.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    s = c @ vt[0]
+    motion = np.array([np.nansum(np.nanstd(px[:, k, :], axis=0)) for k in range(K)])
+    anchor = int(np.argmin(motion))
+    if s[anchor] > np.median(s):
+        s = -s
+    return np.argsort(s, kind="stable")
+
+
+# ------------------------------------------------------------------------------------------------
+# video
+@dataclass
+class TrackResult:
+    """Tracked markers of one video. F frames, K markers ordered base to tip.
+
+    path; t (F,) [s] frame times (index / fps + time offset); px (F, K, 2) [px] (column, row; pixel
+    centres at integers), NaN where missed; area (F, K) [px^2]; fps [Hz]; width, height [px];
+    candidates (F,) blobs of the colour per frame; first_frame: the first frame with all markers;
+    color; notes.
+    """
+
+    path: str
+    t: np.ndarray
+    px: np.ndarray
+    area: np.ndarray
+    fps: float
+    width: int
+    height: int
+    candidates: np.ndarray
+    first_frame: int
+    color: str
+    notes: list = field(default_factory=list)
+
+    @property
+    def n_markers(self) -> int:
+        return self.px.shape[1]
+
+    @property
+    def missed(self) -> np.ndarray:
+        """(K,) frames in which each marker was not found (from the first complete frame on)."""
+        return np.isnan(self.px[self.first_frame:, :, 0]).sum(axis=0)
+
+
+def open_video(path: str, fps=None):
+    """(cv2.VideoCapture, fps [Hz], width, height) of a readable video; InputError naming the file."""
+    import cv2
+
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such video file")
+    if os.path.isdir(path):
+        raise InputError(f"{path}: is a directory, not a video")
+    cap = cv2.VideoCapture(path)
+    if not cap.isOpened():
+        cap.release()
+        raise InputError(f"{path}: not a readable video (corrupt or unsupported format)")
+    rate = float(fps) if fps is not None else float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+    if not (rate > 0 and math.isfinite(rate)):
+        cap.release()
+        raise InputError(f"{path}: the video does not state its frame rate; give --fps")
+    w = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+    h = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    return cap, rate, w, h
+
+
+def track_video(path, *, markers: int = 1, color="red", min_area: int = 4, max_area=None, max_jump=None,
+                base=None, start: float = 0.0, end=None, fps=None, time_offset: float = 0.0,
+                min_frames: int = MIN_FRAMES) -> TrackResult:
+    """Track ``markers`` coloured markers through a video (module docstring).
+
+    Args:
+        path: the video file.
+        markers: K >= 1. color: see :func:`parse_color`. min_area, max_area: blob size limits [px^2].
+        max_jump: largest motion per frame [px] from the prediction (default 10 % of the image diagonal).
+        base: (column, row) [px] of the body's base, for the order along the body (default: from the motion).
+        start, end: video time window [s] (frames with start <= index / fps <= end).
+        fps: the video's frame rate [Hz] when the file does not state it (or to override it).
+        time_offset: added to the frame times [s] (e.g. the time of the first frame since the motor started).
+        min_frames: fewer frames in the window is an error.
+
+    Raises:
+        InputError: missing, unreadable or corrupt file, too few frames, no markers, fewer markers than asked.
+    """
+    if not (isinstance(markers, (int, np.integer)) and markers >= 1):
+        raise InputError(f"--markers: must be a whole number >= 1, got {markers}")
+    if not (isinstance(min_area, (int, np.integer)) and min_area >= 1):
+        raise InputError(f"--min-area: must be a whole number of pixels >= 1, got {min_area}")
+    require_positive("max-jump", max_jump)
+    require_positive("fps", fps)
+    if not (start >= 0 and math.isfinite(start)):
+        raise InputError(f"--start: must be >= 0 s, got {start}")
+    if end is not None and not end > start:
+        raise InputError(f"--end: must be after --start ({start:g} s), got {end}")
+    col = parse_color(color)
+    path = os.fspath(path)
+    import cv2
+
+    cap, rate, w, h = open_video(path, fps)
+    stated = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    dets, idx = [], []
+    i = -1
+    try:
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            i += 1
+            tf = i / rate
+            if tf < start - 1e-9:
+                continue
+            if end is not None and tf > end + 1e-9:
+                break
+            if frame is None or frame.ndim != 3:
+                raise InputError(f"{path}: frame {i} is not a colour image")
+            dets.append(detect(frame, col, min_area=min_area, max_area=max_area))
+            idx.append(i)
+    finally:
+        cap.release()
+    if i < 0:
+        raise InputError(f"{path}: no frame could be decoded (corrupt or not a video)")
+    if len(dets) < min_frames:
+        raise InputError(f"{path}: only {len(dets)} frames{' in the time window' if (start or end) else ''} "
+                         f"(need at least {min_frames})")
+    counts = np.array([len(d) for d in dets])
+    if counts.max() == 0:
+        raise InputError(f"{path}: no {col.name} markers found in any frame (check --color and --min-area)")
+    if counts.max() < markers:
+        raise InputError(f"{path}: at most {counts.max()} {col.name} marker(s) in any frame, {markers} asked "
+                         f"(markers merged or hidden? check --markers, --min-area)")
+    jump = float(max_jump) if max_jump is not None else 0.1 * math.hypot(w, h)
+    px, area, f0 = associate(dets, markers, max_jump=jump)
+    order = body_order(px, f0, base)
+    px, area = px[:, order], area[:, order]
+    t = np.array(idx, float) / rate + float(time_offset)
+    res = TrackResult(path=path, t=t, px=px, area=area, fps=rate, width=w, height=h, candidates=counts,
+                      first_frame=int(f0), color=col.name)
+    if end is None and stated > i + 1:
+        res.notes.append(f"the file states {stated} frames but only {i + 1} could be decoded (truncated or corrupt?)")
+    if f0 > 0:
+        res.notes.append(f"the first {f0} frame(s) show fewer than {markers} markers: tracking starts at "
+                         f"frame {idx[f0]}")
+    miss = res.missed
+    if miss.any():
+        res.notes.append("missed frames per marker (base to tip): " + ", ".join(str(int(m)) for m in miss))
+    extra = int(np.sum(np.maximum(counts[f0:] - markers, 0)))
+    if extra:
+        res.notes.append(f"{extra} extra {col.name} blob(s) ignored")
+    return res
+
+
+# ------------------------------------------------------------------------------------------------
+# calibration
+@dataclass
+class Calibration:
+    """Pixels to metres. ``kind``: "scale" or "homography" (``matrix`` (3, 3): pixel (column, row, 1)
+    -> plane (x, y, 1) [m]), or "dlt" (``matrix`` (3, 4): world (x, y, z, 1) [m] -> pixel, a camera).
+    ``rms_px``: reprojection rms of the calibration points [px] (0 for a scale); ``source``."""
+
+    kind: str
+    matrix: np.ndarray
+    source: str = ""
+    rms_px: float = 0.0
+    points: int = 0
+
+    def to_plane(self, px: np.ndarray) -> np.ndarray:
+        """(..., 2) pixels -> (..., 2) plane coordinates [m] (scale and homography only)."""
+        if self.kind == "dlt":
+            raise InputError(f"{self.source}: a 3-D (DLT) calibration maps to metres only by triangulating "
+                             f"two or more views")
+        p = np.asarray(px, float)
+        flat = p.reshape(-1, 2)
+        hom = np.column_stack([flat, np.ones(len(flat))]) @ self.matrix.T
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = hom[:, :2] / hom[:, 2:3]
+        return out.reshape(p.shape)
+
+    def project(self, xyz: np.ndarray) -> np.ndarray:
+        """(..., 3) world [m] -> (..., 2) pixels (DLT only)."""
+        p = np.asarray(xyz, float)
+        flat = p.reshape(-1, 3)
+        hom = np.column_stack([flat, np.ones(len(flat))]) @ self.matrix.T
+        return (hom[:, :2] / hom[:, 2:3]).reshape(p.shape[:-1] + (2,))
+
+    def describe(self) -> str:
+        if self.kind == "scale":
+            return f"scale {self.matrix[0, 0]:.6g} m/px"
+        what = "homography" if self.kind == "homography" else "camera matrix (DLT)"
+        return f"{what} from {self.points} points of {self.source} (reprojection rms {self.rms_px:.3g} px)"
+
+
+def scale_calibration(m_per_px: float, height: int) -> Calibration:
+    """x = column m_per_px, y = (height - 1 - row) m_per_px [m] (y up)."""
+    require_positive("scale", m_per_px)
+    s = float(m_per_px)
+    return Calibration(kind="scale", matrix=np.array([[s, 0, 0], [0, -s, (height - 1) * s], [0, 0, 1.0]]),
+                       source="--scale")
+
+
+def _read_points(path: str):
+    from prb_swim.core.io import read_text
+
+    text = read_text(path, "calibration file")
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise InputError(f"{path}: empty calibration file (needs a header px_x, px_y, x, y[, z] and points)")
+    rows = list(csv.reader(lines))
+    head = [h.strip().lower() for h in rows[0]]
+    need = ["px_x", "px_y", "x", "y"]
+    missing = [c for c in need if c not in head]
+    if missing:
+        raise InputError(f"{path}: missing column(s) {', '.join(missing)} (header px_x, px_y, x, y[, z]; x, y, z in m)")
+    cols = need + (["z"] if "z" in head else [])
+    idx = [head.index(c) for c in cols]
+    data = []
+    for n, r in enumerate(rows[1:], 1):
+        if len(r) != len(head):
+            raise InputError(f"{path}: row {n} has {len(r)} fields, the header has {len(head)}")
+        try:
+            vals = [float(r[i]) for i in idx]
+        except ValueError:
+            raise InputError(f"{path}: row {n}: non-numeric value") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise InputError(f"{path}: row {n}: NaN or infinite value")
+        data.append(vals)
+    return np.array(data, float).reshape(-1, len(cols)), cols
+
+
+def _normaliser(p: np.ndarray) -> np.ndarray:
+    """Hartley's similarity taking points (N, d) to centroid 0 and mean distance sqrt(d)."""
+    d = p.shape[1]
+    c = p.mean(axis=0)
+    s = math.sqrt(d) / max(float(np.mean(np.linalg.norm(p - c, axis=1))), 1e-300)
+    T = np.eye(d + 1)
+    T[:d, :d] *= s
+    T[:d, d] = -s * c
+    return T
+
+
+def homography_calibration(px, xy, source: str = "") -> Calibration:
+    """Planar homography px (N, 2) [px] -> xy (N, 2) [m] from N >= 4 points: the normalised DLT
+    (exact for four points, linear least squares for more), in double precision: it reproduces a
+    known homography to ~1e-16, where ``cv2.findHomography`` gave ~1e-8 relative errors."""
+    px, xy = np.asarray(px, float), np.asarray(xy, float)
+    n = len(px)
+    if n < 4:
+        raise InputError(f"{source}: a homography needs at least 4 points, got {n}")
+    Tp, Tw = _normaliser(px), _normaliser(xy)
+    a = np.column_stack([px, np.ones(n)]) @ Tp.T
+    b = np.column_stack([xy, np.ones(n)]) @ Tw.T
+    A = np.zeros((2 * n, 9))
+    A[0::2, 0:3] = a
+    A[0::2, 6:9] = -b[:, :1] * a
+    A[1::2, 3:6] = a
+    A[1::2, 6:9] = -b[:, 1:2] * a
+    _, sv, vt = np.linalg.svd(A)
+    Hn = vt[-1].reshape(3, 3)
+    if sv[-2] < 1e-9 * sv[0] or abs(np.linalg.det(Hn)) < 1e-12:
+        raise InputError(f"{source}: the points do not define a homography (three or more collinear?)")
+    Hm = np.linalg.inv(Tw) @ Hn @ Tp
+    Hm /= Hm[2, 2] if abs(Hm[2, 2]) > 1e-300 else np.linalg.norm(Hm)
+    Hi = np.linalg.inv(Hm)
+    back = np.column_stack([xy, np.ones(n)]) @ Hi.T
+    rms = float(np.sqrt(np.mean(np.sum((back[:, :2] / back[:, 2:3] - px) ** 2, axis=1))))
+    return Calibration(kind="homography", matrix=Hm, source=source, rms_px=rms, points=n)
+
+
+def dlt_calibration(px, xyz, source: str = "") -> Calibration:
+    """Camera matrix P (3, 4) from >= 6 non-coplanar points (normalised DLT): xyz (N, 3) [m] -> px (N, 2)."""
+    px, xyz = np.asarray(px, float), np.asarray(xyz, float)
+    n = len(px)
+    if n < 6:
+        raise InputError(f"{source}: a 3-D camera calibration needs at least 6 points, got {n}")
+    T2, T3 = _normaliser(px), _normaliser(xyz)
+    u = (np.column_stack([px, np.ones(n)]) @ T2.T)[:, :2]
+    X = np.column_stack([xyz, np.ones(n)]) @ T3.T
+    A = np.zeros((2 * n, 12))
+    A[0::2, 0:4] = X
+    A[0::2, 8:12] = -u[:, :1] * X
+    A[1::2, 4:8] = X
+    A[1::2, 8:12] = -u[:, 1:2] * X
+    _, sv, vt = np.linalg.svd(A)
+    if sv[-2] < 1e-9 * sv[0]:
+        raise InputError(f"{source}: the points do not determine a camera (coplanar or degenerate?)")
+    P = np.linalg.inv(T2) @ vt[-1].reshape(3, 4) @ T3
+    P /= np.linalg.norm(P[2, :3])
+    cal = Calibration(kind="dlt", matrix=P, source=source, points=n)
+    cal.rms_px = float(np.sqrt(np.mean(np.sum((cal.project(xyz) - px) ** 2, axis=1))))
+    return cal
+
+
+def read_calibration(path: str) -> Calibration:
+    """A calibration CSV (``#`` comments; header ``px_x, px_y, x, y`` for a planar homography, plus
+    ``z`` for a 3-D camera; one row per calibration point, positions in m)."""
+    path = os.fspath(path)
+    data, cols = _read_points(path)
+    if "z" in cols:
+        return dlt_calibration(data[:, :2], data[:, 2:5], source=path)
+    return homography_calibration(data[:, :2], data[:, 2:4], source=path)
+
+
+def triangulate(calibrations, px_views) -> np.ndarray:
+    """World points (..., 3) [m] from V >= 2 DLT views: ``px_views`` V arrays (..., 2) [px] of the same
+    points (linear least squares over the views that saw the point; NaN where fewer than two did)."""
+    Ps = [c.matrix for c in calibrations]
+    views = [np.asarray(p, float) for p in px_views]
+    shape = views[0].shape[:-1]
+    flat = [v.reshape(-1, 2) for v in views]
+    N = len(flat[0])
+    out = np.full((N, 3), np.nan)
+    for i in range(N):
+        rows = []
+        for P, v in zip(Ps, flat):
+            if np.all(np.isfinite(v[i])):
+                rows.append(v[i, 0] * P[2] - P[0])
+                rows.append(v[i, 1] * P[2] - P[1])
+        if len(rows) < 4:
+            continue
+        A = np.array(rows)
+        _, _, vt = np.linalg.svd(A)
+        X = vt[-1]
+        out[i] = X[:3] / X[3]
+    return out.reshape(shape + (3,))
+
+
+# ------------------------------------------------------------------------------------------------
+# outputs
+def write_deflection_trace(path: str, res: TrackResult, cal: Calibration, comments=()) -> int:
+    """Write the deflection trace (module docstring) atomically; returns the rows written."""
+    from prb_swim.core.io import atomic_write_text
+
+    xy = cal.to_plane(res.px)                          # (F, K, 2)
+    K = res.n_markers
+    keep = np.all(np.isfinite(xy[:, -1, :]), axis=1)
+    keep[: res.first_frame] = False
+    n = int(keep.sum())
+    if n == 0:
+        raise InputError(f"{res.path}: the tip marker was never found")
+    lines = [f"# {c}" for c in comments]
+    lines.append(f"# tracked from {res.path}: {len(res.t)} frames at {res.fps:.6g} fps, {K} {res.color} "
+                 f"marker(s), tip = marker {K} (the last along the body); {cal.describe()}")
+    if n < len(res.t) - res.first_frame:
+        lines.append(f"# {len(res.t) - res.first_frame - n} frame(s) without the tip left out")
+    head = ["t", "x", "y"] + ([f"m{i}_{c}" for i in range(1, K + 1) for c in "xy"] if K > 1 else [])
+    lines.append(",".join(head))
+    for f in np.flatnonzero(keep):
+        vals = [res.t[f], xy[f, -1, 0], xy[f, -1, 1]]
+        if K > 1:
+            vals += list(xy[f].ravel())
+        lines.append(",".join("nan" if not math.isfinite(v) else f"{v:.9g}" for v in vals))
+    atomic_write_text(os.fspath(path), "\n".join(lines) + "\n")
+    return n
+
+
+def marker_positions_3d(results, calibrations, *, max_reprojection: float = MAX_REPROJECTION):
+    """(t (F,), pos (F, K, 3) [m], rejected) triangulated from synchronised views (the shortest
+    video's frames).
+
+    A marker whose triangulated point reprojects farther than ``max_reprojection`` [px] from where a
+    view saw it (two markers swapped or merged in one view) is retried without its worst view while
+    two views remain, else left NaN; ``rejected`` counts those left NaN.
+    """
+    if len(results) != len(calibrations):
+        raise InputError("give one --calibrate file per video")
+    if len(results) < 2:
+        raise InputError("3-D markers need two or more views, each with a 3-D (px_x, px_y, x, y, z) calibration")
+    for r, c in zip(results, calibrations):
+        if c.kind != "dlt":
+            raise InputError(f"{c.source or '--scale'}: 3-D markers need a calibration with x, y, z "
+                             f"(at least 6 points) for {r.path}")
+    K = {r.n_markers for r in results}
+    if len(K) != 1:
+        raise InputError("every view must track the same number of markers")
+    F = min(len(r.t) for r in results)
+    views = [r.px[:F].copy() for r in results]
+    rejected = 0
+    while True:
+        pos = triangulate(calibrations, views)
+        err = np.stack([np.linalg.norm(c.project(pos) - v, axis=-1) for c, v in zip(calibrations, views)])
+        bad = np.nan_to_num(err, nan=-1.0) > max_reprojection              # (V, F, K)
+        worst = np.argmax(np.nan_to_num(err, nan=-1.0), axis=0)             # (F, K)
+        seen = np.sum(np.isfinite(np.stack([v[..., 0] for v in views])), axis=0)
+        fix = bad.any(axis=0)
+        if not fix.any():
+            break
+        for f, k in zip(*np.nonzero(fix)):
+            if seen[f, k] > 2:
+                views[worst[f, k]][f, k] = np.nan
+            else:
+                for v in views:
+                    v[f, k] = np.nan
+                rejected += 1
+    return results[0].t[:F], pos, rejected
+
+
+def write_marker_file(path: str, t, pos, arc_lengths=None, comments=()) -> int:
+    """Write the marker CSV of :mod:`prb_swim.systems.flagellum.drag_lift` (rows with a missed marker left out);
+    returns the rows written."""
+    from prb_swim.systems.flagellum.drag_lift import N_DEFAULT_MARKERS, Markers, write_markers
+
+    pos = np.asarray(pos, float)
+    K = pos.shape[1]
+    if arc_lengths is None and K != N_DEFAULT_MARKERS:
+        raise InputError(f"--arc-lengths: {K} markers need their arc lengths (without them the marker file "
+                         f"must hold the {N_DEFAULT_MARKERS} default markers)")
+    if arc_lengths is not None and len(arc_lengths) != K:
+        raise InputError(f"--arc-lengths: {len(arc_lengths)} values for {K} markers")
+    keep = np.all(np.isfinite(pos), axis=(1, 2))
+    if not keep.any():
+        raise InputError("no frame has every marker in every view")
+    md = Markers(path=os.fspath(path), t=np.asarray(t, float)[keep], pos=pos[keep],
+                 arc_lengths=None if arc_lengths is None else np.asarray(arc_lengths, float))
+    extra = list(comments)
+    if (~keep).any():
+        extra.append(f"{int((~keep).sum())} frame(s) with a missed marker left out")
+    write_markers(path, md, comments=extra)
+    return int(keep.sum())
+
+
+# ------------------------------------------------------------------------------------------------
+# CLI
+def _pair(text: str, what: str):
+    try:
+        vals = [float(v) for v in str(text).split(",")]
+        if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
+            raise ValueError
+    except ValueError:
+        raise InputError(f"--{what}: expected 'COLUMN,ROW' in pixels, got {text!r}") from None
+    return vals
+
+
+def add_track_arguments(parser) -> None:
+    """Arguments of ``prb-swim track`` on an argparse (sub)parser."""
+    parser.add_argument("videos", nargs="+", metavar="VIDEO", help="video file(s); several synchronised views "
+                                                                    "for 3-D markers")
+    parser.add_argument("--out", required=True, help="trace CSV to write")
+    parser.add_argument("--format", choices=("deflection", "markers"), default="deflection",
+                        help="deflection: t, x, y of the tip (prb-swim fit deflection); markers: t, m1_x, m1_y, "
+                             "m1_z, ... (prb-swim fit drag-lift; needs 3-D calibrated views)")
+    parser.add_argument("--markers", type=int, default=1, help="markers to track (default 1)")
+    parser.add_argument("--color", default="red",
+                        help=f"marker colour: {', '.join(COLORS)}, or HSV ranges 'H0-H1,S0-S1,V0-V1' "
+                             f"(OpenCV units; default red)")
+    parser.add_argument("--scale", type=float, help="calibration: metres per pixel")
+    parser.add_argument("--calibrate", action="append", default=[], metavar="POINTS.csv",
+                        help="calibration points px_x, px_y, x, y (>= 4, homography) or px_x, px_y, x, y, z "
+                             "(>= 6, camera matrix); one per video")
+    parser.add_argument("--min-area", type=int, default=4, help="smallest marker blob [px^2] (default 4)")
+    parser.add_argument("--max-area", type=int, help="largest marker blob [px^2]")
+    parser.add_argument("--max-jump", type=float, help="largest motion per frame [px] (default 10 %% of the diagonal)")
+    parser.add_argument("--base", action="append", default=[], metavar="COLUMN,ROW",
+                        help="pixel position of the body's base, for the order along the body (one per video)")
+    parser.add_argument("--start", type=float, default=0.0, help="first video time to track [s]")
+    parser.add_argument("--end", type=float, help="last video time to track [s]")
+    parser.add_argument("--fps", type=float, help="frame rate [Hz] if the video does not state it")
+    parser.add_argument("--time-offset", type=float, default=0.0,
+                        help="added to the frame times [s] (markers: time of the first frame since the motor started)")
+    parser.add_argument("--min-frames", type=int, default=MIN_FRAMES,
+                        help=f"fewer frames is an error (default {MIN_FRAMES})")
+    parser.add_argument("--arc-lengths", help="markers format: arc lengths of the markers from the rod base [m], "
+                                              "comma-separated (default: the six of prb-swim fit drag-lift)")
+
+
+def track_cli(args) -> int:
+    """``prb-swim track``: track, calibrate, write the trace, print the closing note."""
+    from prb_swim.core.io import check_output_dirs
+
+    check_output_dirs(args.out)
+    videos = list(args.videos)
+    if args.scale is not None and args.calibrate:
+        raise InputError("give --scale or --calibrate, not both")
+    if args.scale is None and not args.calibrate:
+        raise InputError("a calibration is needed: --scale M_PER_PX or --calibrate POINTS.csv")
+    if args.calibrate and len(args.calibrate) != len(videos):
+        raise InputError(f"--calibrate: one file per video ({len(videos)} videos, {len(args.calibrate)} files)")
+    if args.base and len(args.base) != len(videos):
+        raise InputError(f"--base: one per video ({len(videos)} videos, {len(args.base)} given)")
+    if args.format == "deflection" and len(videos) != 1:
+        raise InputError("--format deflection tracks one video")
+    if args.min_frames is None or args.min_frames < 1:
+        raise InputError(f"--min-frames: must be at least 1, got {args.min_frames}")
+    arcs = None
+    if args.arc_lengths:
+        try:
+            arcs = [float(v) for v in args.arc_lengths.split(",")]
+        except ValueError:
+            raise InputError(f"--arc-lengths: comma-separated numbers [m], got {args.arc_lengths!r}") from None
+    cals = [read_calibration(c) for c in args.calibrate]      # bad calibration fails before tracking
+    results = []
+    for k, v in enumerate(videos):
+        base = _pair(args.base[k], "base") if args.base else None
+        results.append(track_video(v, markers=args.markers, color=args.color, min_area=args.min_area,
+                                   max_area=args.max_area, max_jump=args.max_jump, base=base, start=args.start,
+                                   end=args.end, fps=args.fps, time_offset=args.time_offset,
+                                   min_frames=args.min_frames))
+    if args.scale is not None:
+        cals = [scale_calibration(args.scale, r.height) for r in results]
+    for r in results:
+        print(f"track: {r.path}: {len(r.t)} frames at {r.fps:.6g} fps, {r.width}x{r.height}, "
+              f"{r.n_markers} {r.color} marker(s) from frame {r.first_frame}")
+        for note in r.notes:
+            print(f"  note: {note}")
+    if args.format == "deflection":
+        n = write_deflection_trace(args.out, results[0], cals[0])
+        print(f"  calibration: {cals[0].describe()}")
+    else:
+        t, pos, rejected = marker_positions_3d(results, cals)
+        for c in cals:
+            print(f"  calibration: {c.describe()}")
+        if rejected:
+            print(f"  note: {rejected} marker position(s) whose views disagree by more than {MAX_REPROJECTION:g} px "
+                  f"left out (swapped or merged in one view)")
+        n = write_marker_file(args.out, t, pos, arcs,
+                              comments=[f"tracked by prb-swim track from {', '.join(videos)}"])
+    print(f"  wrote {args.out}: {n} rows ({args.format} format)")
+    return 0

@@ -1,0 +1,1 @@
+"""The one-point-actuated microswimmer and its design study (002)."""

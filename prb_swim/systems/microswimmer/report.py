@@ -1,0 +1,1126 @@
+"""Reporting layer of the microswimmer design study of 002 (Sec. 4-5: Fig. 8, Tables 2 and 3).
+
+The study sweeps four tail geometries x four excitation frequencies x the stiffness distributions of
+002 Sec. 4.1 (optionally under two drag laws); the sweep itself lives elsewhere and writes a results
+CSV. This module only reads that CSV and compares it with the paper:
+
+- :func:`read_results`: the results CSV, numbers parsed, names normalised;
+- :func:`guidelines`: our Table 3, by the paper's priority rule (Sec. 5.2 note 1) and by mean rank;
+- :func:`compare_guidelines`: our Table 3 beside the paper's (``prb_swim/data/microswimmer_guidelines.csv``);
+- :func:`trends`: each trend the paper states (Sec. 4.2-4.4, 5.1) as a count of agreeing cases;
+- :func:`drag_comparison`: guidelines, trends and speed rankings under two drag laws;
+- :func:`fig8`, :func:`heatmaps`: the figures; :func:`report_text`, :func:`reproduce`: the report.
+
+Results CSV (``#`` lines are comments): ``point``, the axis columns ``swimmer.geometry``
+(cylindrical | conical | conical_with_sphere | flat), ``swimmer.frequency`` [Hz],
+``swimmer.distribution`` (:data:`DISTRIBUTIONS`), optionally ``swimmer.drag`` (stokes | rft), the
+metrics ``vx`` [m/s] (forward speed), ``fx`` [N] (thrust), ``efficiency`` [-], ``cot_m`` [J/m] (cost of
+transport; ``inf`` when vx <= 0), possibly others, then ``error`` (empty if the point succeeded) and
+``wall_time`` [s]. Rows with an error are skipped by every analysis and listed in the report.
+
+Rankings and trends are compared with the paper, never magnitudes: its absolute figures are not
+self-consistent (:data:`CAVEAT`).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import re
+
+import numpy as np
+
+from prb_swim.core.errors import InputError
+from prb_swim.core.io import DATA_DIR
+
+GEOMETRY = "swimmer.geometry"
+FREQUENCY = "swimmer.frequency"
+DISTRIBUTION = "swimmer.distribution"
+DRAG = "swimmer.drag"
+#: the four performance indices of 002 Sec. 4.1 item 4
+INDICES = ("vx", "fx", "efficiency", "cot_m")
+#: True where a higher value is better (cot_m: the lowest positive finite value is best)
+HIGHER_IS_BETTER = {"vx": True, "fx": True, "efficiency": True, "cot_m": False}
+REQUIRED = ("point", GEOMETRY, FREQUENCY, DISTRIBUTION) + INDICES + ("error",)
+
+GEOMETRIES = ("cylindrical", "conical", "conical_with_sphere", "flat")
+#: 002 Sec. 4.1 item 3, group 1: uniform and the linear and logarithmic ramps
+GROUP_1 = ("uniform", "ascending linear", "descending linear", "ascending logarithmic", "descending logarithmic")
+#: 002 eq. 4, group 2 without its reference (uniform)
+EXPONENTIAL = ("exponential a=1", "exponential a=2", "exponential a=3")
+#: group 2: uniform (the reference) and the descending exponentials
+GROUP_2 = ("uniform",) + EXPONENTIAL
+#: the as-cast tail's own beam-theory stiffness: an extra baseline, in neither group
+BASELINE = "beam"
+DISTRIBUTIONS = GROUP_1 + EXPONENTIAL + (BASELINE,)
+#: the distributions Table 3 chooses from (group 1 + group 2)
+CANDIDATES = GROUP_1 + EXPONENTIAL
+OBJECTIVES = ("speed_and_force", "efficiency_and_cotm")
+DRAG_LAWS = ("stokes", "rft")
+#: the report lists failed points one by one up to this many, else grouped by error type
+MAX_FAILED_LISTED = 20
+PAPER_CSV = os.path.join(DATA_DIR, "microswimmer_guidelines.csv")
+
+_OBJECTIVE_TEXT = {"speed_and_force": "speed and force", "efficiency_and_cotm": "efficiency and CoT_m"}
+_INDEX_TEXT = {"vx": "v_x", "fx": "F_x", "efficiency": "efficiency", "cot_m": "CoT_m"}
+
+# The caveat's figures: 002 Table 3 (cylindrical, descending linear), Sec. 4.1 (mass, length) and the
+# silicone oil of its Sec. 3.2.
+_PAPER_FX, _PAPER_VX, _TAIL_MASS, _TAIL_LENGTH, _OIL_VISCOSITY = 0.64, 28.83e-3, 0.202e-3, 4.3e-3, 0.0964
+_STOKES = 6.0 * math.pi * _OIL_VISCOSITY * _TAIL_LENGTH * _PAPER_VX   # N: a sphere of radius = the tail
+CAVEAT = (
+    "**Caveat.** The paper's absolute figures are not self-consistent, so this report compares "
+    "rankings and trends, not magnitudes; the paper's figures are shown for reference only. Table 3 "
+    f"gives {_PAPER_FX} N of thrust from a {_TAIL_MASS * 1e3:.3g} g tail swimming at "
+    f"{_PAPER_VX * 1e3:.2f} mm/s, yet the Stokes drag 6 pi mu R v of a sphere as large as the whole "
+    f"{_TAIL_LENGTH * 1e3:.1f} mm tail in the paper's silicone oil (mu = {_OIL_VISCOSITY} Pa s) at that "
+    f"speed is {_STOKES * 1e3:.2f} mN, about {round(_PAPER_FX / _STOKES, -2):,.0f} times less (and "
+    f"{_PAPER_FX} N is some {round(_PAPER_FX / (_TAIL_MASS * 9.81), -1):.0f} times the tail's weight). "
+    "Its efficiencies of 2.47 to 15.03 exceed 1 for a ratio of mechanical to electrical power, CoTm is "
+    "printed in W/m for an energy per distance (ours is in J/m), and Table 3's CoTm of 0.64 (cylindrical, "
+    "exponential a = 3) is below the 1.82 that Table 2 gives as the best of either group.")
+
+
+# ------------------------------------------------------------------------------------------ names
+def normalise_distribution(name) -> str:
+    """The canonical label (one of :data:`DISTRIBUTIONS`) of a stiffness distribution name as the
+    paper or a sweep may spell it: "Logarithmic descending" -> "descending logarithmic",
+    "Exponential with a = 3" -> "exponential a=3", "k uniform" -> "uniform", "descending_linear".
+    InputError naming ``swimmer.distribution`` for an unknown name."""
+    s = re.sub(r"[\s_\-]+", " ", str(name).strip().lower())
+    s = re.sub(r"^k\s+", "", s)
+    label = None
+    if s.startswith("exp"):
+        m = re.search(r"a\s*=?\s*(\d+(?:\.\d*)?)", s) or re.search(r"(\d+(?:\.\d*)?)", s)
+        if m:
+            label = f"exponential a={float(m.group(1)):g}"
+    else:
+        words = set(s.split())
+        direction = ("ascending" if words & {"ascending", "increasing"} else
+                     "descending" if words & {"descending", "decreasing"} else None)
+        kind = ("linear" if "linear" in words else
+                "logarithmic" if words & {"logarithmic", "log"} else None)
+        if direction and kind:
+            label = f"{direction} {kind}"
+        elif words & {"uniform", "constant"}:
+            label = "uniform"
+        elif "beam" in words or s in ("as cast", "as-cast"):
+            label = "beam"
+    if label not in DISTRIBUTIONS:
+        raise InputError(f"{DISTRIBUTION}: unknown distribution {str(name)!r} (one of {', '.join(DISTRIBUTIONS)})")
+    return label
+
+
+def normalise_geometry(name) -> str:
+    """The canonical label (one of :data:`GEOMETRIES`) of a tail geometry: "Conical with spherical
+    mass" -> "conical_with_sphere", "planar" -> "flat". InputError naming ``swimmer.geometry``."""
+    s = re.sub(r"[\s\-]+", "_", str(name).strip().lower())
+    words = set(s.split("_"))
+    label = None
+    if words & {"conical", "cone"}:
+        label = "conical_with_sphere" if words & {"sphere", "spherical", "ball", "mass"} else "conical"
+    elif words & {"cylindrical", "cylinder"}:
+        label = "cylindrical"
+    elif words & {"flat", "planar", "plane", "rectangular"}:
+        label = "flat"
+    if label is None:
+        raise InputError(f"{GEOMETRY}: unknown geometry {str(name)!r} (one of {', '.join(GEOMETRIES)})")
+    return label
+
+
+# ------------------------------------------------------------------------------------------ input
+def _number(raw: str) -> float:
+    return float(raw.strip())
+
+
+def read_results(path, drag=None) -> list[dict]:
+    """Read the sweep's results CSV.
+
+    Returns one dict per data row, keyed by the CSV's column names: ``point`` (int where it is one),
+    ``swimmer.geometry`` and ``swimmer.distribution`` normalised (:func:`normalise_geometry`,
+    :func:`normalise_distribution`), ``swimmer.frequency`` [Hz] float, ``swimmer.drag`` lower-case
+    or None, the metrics float (``inf``/``nan`` allowed; None where a failed row left them empty),
+    ``error`` str ("" if the point succeeded), ``wall_time`` [s] float or None; other columns float
+    where they parse, else their text. ``drag``: the drag law of a file without a ``swimmer.drag``
+    column (a sweep writes its fixed values as no column), set on every row; a file whose own column
+    names another law is refused.
+
+    Raises InputError naming the file (and line) for a missing or empty file, a missing column, an
+    unknown geometry or distribution, a bad frequency, or a successful row whose metric is not a number.
+    """
+    from prb_swim.core.io import read_text
+
+    path = os.fspath(path)
+    text = read_text(path, "results file")
+    reader = csv.reader(io.StringIO(text))
+    header = None
+    rows = []
+    for rec in reader:
+        if not rec or not any(c.strip() for c in rec) or rec[0].lstrip().startswith("#"):
+            continue
+        n = reader.line_num
+        if header is None:
+            header = [h.strip() for h in rec]
+            missing = [c for c in REQUIRED if c not in header]
+            if missing:
+                raise InputError(f"{path}: missing column{'s' if len(missing) > 1 else ''} "
+                                 f"{', '.join(missing)} (header: {', '.join(header)})")
+            twice = sorted({h for h in header if header.count(h) > 1})
+            if twice:
+                raise InputError(f"{path}: column {', '.join(twice)} appears twice")
+            continue
+        if len(rec) != len(header):
+            raise InputError(f"{path}, line {n}: {len(rec)} fields, the header has {len(header)}")
+        raw = {h: v.strip() for h, v in zip(header, rec)}
+        failed = bool(raw["error"])
+        row = {}
+        try:
+            for col, v in raw.items():
+                row[col] = _parse_field(col, v, failed)
+        except InputError as exc:
+            raise InputError(f"{path}, line {n}: {exc}") from None
+        if drag is not None:
+            law = str(drag).strip().lower()
+            if row.get(DRAG) not in (None, law):
+                raise InputError(f"{path}, line {n}: {DRAG} is {row[DRAG]!r}, not {law!r}")
+            row[DRAG] = law
+        rows.append(row)
+    if header is None:
+        raise InputError(f"{path}: empty results file (needs a header with {', '.join(REQUIRED)})")
+    if not rows:
+        raise InputError(f"{path}: no result rows")
+    return rows
+
+
+def _parse_field(col: str, v: str, failed: bool):
+    if col == "point":
+        return int(v) if re.fullmatch(r"[+-]?\d+", v) else v
+    if col == GEOMETRY:
+        return normalise_geometry(v)
+    if col == DISTRIBUTION:
+        return normalise_distribution(v)
+    if col == FREQUENCY:
+        try:
+            f = _number(v)
+        except ValueError:
+            raise InputError(f"{FREQUENCY}: not a number: {v!r}") from None
+        if not (math.isfinite(f) and f > 0):
+            raise InputError(f"{FREQUENCY}: must be a positive frequency [Hz], got {v!r}")
+        return f
+    if col == DRAG:
+        return v.lower() or None
+    if col == "error":
+        return v
+    if col in INDICES or col == "wall_time":
+        if not v and (failed or col == "wall_time"):
+            return None
+        try:
+            return _number(v)
+        except ValueError:
+            if failed:
+                return None
+            raise InputError(f"{col}: not a number: {v!r}") from None
+    if not v:
+        return None
+    try:
+        return _number(v)
+    except ValueError:
+        return v
+
+
+def failed_points(rows) -> list[dict]:
+    """The rows whose ``error`` is non-empty (the sweep's failed points), in file order."""
+    return [r for r in rows if r.get("error")]
+
+
+def paper_guidelines(paper_csv=PAPER_CSV) -> dict:
+    """002 Table 3 from ``paper_csv``: {(geometry, objective): {"distribution", "vx_mm_s", "fx_n",
+    "efficiency", "cotm_w_m"}} (figures as printed, None where the table gives none)."""
+    from prb_swim.core.io import read_text
+
+    paper_csv = os.fspath(paper_csv)
+    text = read_text(paper_csv, "guidelines file")
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    recs = list(csv.DictReader(lines))
+    need = ("geometry", "objective", "recommended_distribution")
+    if not recs or any(c not in recs[0] for c in need):
+        raise InputError(f"{paper_csv}: needs columns {', '.join(need)}")
+    out = {}
+    for i, r in enumerate(recs, 1):
+        try:
+            key = (normalise_geometry(r["geometry"]), r["objective"].strip())
+            entry = {"distribution": normalise_distribution(r["recommended_distribution"])}
+            for c in ("vx_mm_s", "fx_n", "efficiency", "cotm_w_m"):
+                v = (r.get(c) or "").strip()
+                entry[c] = float(v) if v else None
+        except (InputError, ValueError) as exc:
+            raise InputError(f"{paper_csv}: data row {i}: {exc}") from None
+        if key[1] not in OBJECTIVES:
+            raise InputError(f"{paper_csv}: data row {i}: unknown objective {key[1]!r} "
+                             f"(one of {', '.join(OBJECTIVES)})")
+        out[key] = entry
+    return out
+
+
+# ------------------------------------------------------------------------------------------ table
+def _laws(rows) -> list:
+    """The drag laws of ``rows`` (None dropped), stokes and rft first."""
+    found = {r.get(DRAG) for r in rows} - {None, ""}
+    return [d for d in DRAG_LAWS if d in found] + sorted(found - set(DRAG_LAWS))
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+class _Table:
+    """The successful points of one drag law, indexed by (geometry, distribution, frequency)."""
+
+    def __init__(self, rows, drag=None):
+        ok = [r for r in rows if not r.get("error")]
+        laws = _laws(ok)
+        if drag is None:
+            if len(laws) > 1:
+                raise InputError(f"{DRAG}: the results hold several drag laws ({', '.join(laws)}); choose one")
+        else:
+            drag = str(drag).strip().lower()
+            if not laws and ok:
+                raise InputError(f"{DRAG}: the results name no drag law; leave the drag law unset")
+            ok = [r for r in ok if r.get(DRAG) == drag]
+            if not ok and laws:
+                raise InputError(f"{DRAG}: no successful points under drag law {drag!r} "
+                                 f"(the results hold {', '.join(laws)})")
+        self.drag = drag if drag is not None else (laws[0] if laws else None)
+        self.cells = {}
+        for r in ok:
+            key = (normalise_geometry(r[GEOMETRY]), normalise_distribution(r[DISTRIBUTION]), float(r[FREQUENCY]))
+            if key in self.cells:
+                raise InputError(f"point {r.get('point')}: duplicates point {self.cells[key].get('point')} "
+                                 f"({key[0]}, {key[1]}, {key[2]:g} Hz)")
+            self.cells[key] = r
+        present = {k[0] for k in self.cells}
+        self.geometries = [g for g in GEOMETRIES if g in present]
+        present = {k[1] for k in self.cells}
+        self.distributions = [d for d in DISTRIBUTIONS if d in present]
+        self.frequencies = sorted({k[2] for k in self.cells})
+
+    def row(self, g, d, f):
+        return self.cells.get((g, d, f))
+
+    def value(self, g, d, f, index):
+        """The raw value of ``index`` at a point; None if the point or the value is missing (or NaN)."""
+        r = self.cells.get((g, d, f))
+        v = None if r is None else r.get(index)
+        if not isinstance(v, (int, float)) or math.isnan(v):
+            return None
+        return float(v)
+
+    def score(self, g, d, f, index):
+        """``index`` oriented so that higher is better; None if missing. cot_m: -cot_m, and -inf where
+        cot_m is not positive and finite (the swimmer does not advance: the worst)."""
+        v = self.value(g, d, f, index)
+        if v is None or HIGHER_IS_BETTER.get(index, True):
+            return v
+        return -v if (math.isfinite(v) and v > 0) else -math.inf
+
+    def best(self, g, dists, index, f=None):
+        """The best score of ``index`` among ``dists`` at frequency ``f`` (all frequencies if None)."""
+        fs = self.frequencies if f is None else [f]
+        s = [x for d in dists for q in fs if (x := self.score(g, d, q, index)) is not None]
+        return max(s) if s else None
+
+
+# ------------------------------------------------------------------------------------- guidelines
+def _objective_key(row, objective):
+    """Sort key (larger is better) of a point for ``objective``; None if the point is not eligible."""
+    def num(v):
+        return float(v) if _finite(v) else -math.inf
+
+    if objective == "speed_and_force":
+        vx = row.get("vx")
+        return (float(vx), num(row.get("fx"))) if _finite(vx) else None
+    c = row.get("cot_m")
+    if not (_finite(c) and c > 0):
+        return None
+    return (-float(c), num(row.get("efficiency")))
+
+
+def _candidate_list(candidates) -> list:
+    out = []
+    for c in candidates:
+        d = normalise_distribution(c)
+        if d not in out:
+            out.append(d)
+    return out
+
+
+def guidelines(rows, drag=None, candidates=CANDIDATES) -> list[dict]:
+    """Our 002 Table 3: for each geometry and objective, the recommended stiffness distribution.
+
+    Priority rule (002 Sec. 5.2 note 1): ``speed_and_force`` -> the distribution of the point with the
+    highest vx [m/s] over all frequencies (tie: higher fx); ``efficiency_and_cotm`` -> the point with
+    the lowest positive finite cot_m [J/m] (tie: higher efficiency). A more robust reading is given
+    too: the distribution with the best mean rank over the frequencies (rank 1 best, ties averaged;
+    for cot_m a non-positive or infinite value ranks last). Only distributions with a result at as many
+    frequencies as the best-covered one compete there, so a failed point cannot help a distribution.
+
+    ``rows``: :func:`read_results` rows (failed ones are skipped); ``drag``: the drag law to use
+    (needed when the rows hold several); ``candidates``: the distributions to choose from
+    (default :data:`CANDIDATES`: groups 1 and 2, without "beam").
+
+    Returns one dict per (geometry, objective), geometries in :data:`GEOMETRIES` order: geometry,
+    objective, drag, distribution (None if no point is eligible), frequency [Hz], point, vx [m/s],
+    fx [N], efficiency [-], cot_m [J/m] of the winning point; runner_up (the best other distribution),
+    runner_up_frequency, margin (relative difference of the deciding index: (vx_best - vx_2)/|vx_best|
+    or (cot_2 - cot_best)/cot_best); mean_rank_distribution, mean_rank, mean_rank_frequencies;
+    candidates (how many distributions had an eligible point).
+    """
+    t = _Table(rows, drag)
+    cands = _candidate_list(candidates)
+    return [_guideline(t, g, obj, cands) for g in t.geometries for obj in OBJECTIVES]
+
+
+def _guideline(t: _Table, g: str, objective: str, cands: list) -> dict:
+    best = {}
+    for d in cands:
+        for f in t.frequencies:
+            r = t.row(g, d, f)
+            k = None if r is None else _objective_key(r, objective)
+            if k is not None and (d not in best or k > best[d][0]):
+                best[d] = (k, f, r)
+    order = sorted(best, key=lambda d: best[d][0], reverse=True)   # stable: candidate order breaks ties
+    out = {"geometry": g, "objective": objective, "drag": t.drag, "distribution": None, "frequency": None,
+           "point": None, "vx": None, "fx": None, "efficiency": None, "cot_m": None, "runner_up": None,
+           "runner_up_frequency": None, "margin": None, "candidates": len(order)}
+    if order:
+        _, f, r = best[order[0]]
+        out.update(distribution=order[0], frequency=f, point=r.get("point"),
+                   **{i: t.value(g, order[0], f, i) for i in INDICES})
+    if len(order) > 1:
+        _, f2, r2 = best[order[1]]
+        out.update(runner_up=order[1], runner_up_frequency=f2)
+        if objective == "speed_and_force":
+            a, b = out["vx"], float(r2["vx"])
+            out["margin"] = (a - b) / abs(a) if a != 0 else math.nan
+        else:
+            a, b = out["cot_m"], float(r2["cot_m"])
+            out["margin"] = (b - a) / a
+    out.update(_mean_rank(t, g, objective, cands, order))
+    return out
+
+
+def _mean_rank(t: _Table, g: str, objective: str, cands: list, priority: list) -> dict:
+    from scipy.stats import rankdata
+
+    ranks = {d: [] for d in cands}
+    for f in t.frequencies:
+        names, vals = [], []
+        for d in cands:
+            if objective == "speed_and_force":
+                v = t.value(g, d, f, "vx")
+                v = None if v is None else -v
+            else:
+                v = t.value(g, d, f, "cot_m")
+                if v is not None and not (math.isfinite(v) and v > 0):
+                    v = math.inf
+            if v is not None:
+                names.append(d)
+                vals.append(v)
+        if names:
+            for d, r in zip(names, rankdata(vals)):
+                ranks[d].append(float(r))
+    full = max((len(v) for v in ranks.values()), default=0)
+    if full == 0:
+        return {"mean_rank_distribution": None, "mean_rank": None, "mean_rank_frequencies": 0}
+    means = {d: float(np.mean(v)) for d, v in ranks.items() if len(v) == full}
+    pos = {d: i for i, d in enumerate(priority)}
+    win = min(means, key=lambda d: (means[d], pos.get(d, len(pos)), cands.index(d)))
+    return {"mean_rank_distribution": win, "mean_rank": means[win], "mean_rank_frequencies": full}
+
+
+def compare_guidelines(ours, paper_csv=PAPER_CSV) -> list[dict]:
+    """Our Table 3 (:func:`guidelines`) beside the paper's, one dict per row of ``ours``: geometry,
+    objective, drag, ours (our distribution), mean_rank (our mean-rank winner), paper (the paper's,
+    normalised), agree / mean_rank_agree (True/False; None if either side has no recommendation);
+    our figures ours_frequency [Hz], ours_vx_mm_s, ours_fx_n, ours_efficiency, ours_cot_m_j_m,
+    runner_up, margin; the paper's as printed: paper_vx_mm_s, paper_fx_n, paper_efficiency,
+    paper_cotm_w_m (its CoTm unit)."""
+    paper = paper_guidelines(paper_csv)
+    out = []
+    for o in ours:
+        p = paper.get((o["geometry"], o["objective"]), {})
+        pd = p.get("distribution")
+        mine, mr = o.get("distribution"), o.get("mean_rank_distribution")
+        vx = o.get("vx")
+        out.append({
+            "geometry": o["geometry"], "objective": o["objective"], "drag": o.get("drag"),
+            "ours": mine, "mean_rank": mr, "paper": pd,
+            "agree": None if mine is None or pd is None else mine == pd,
+            "mean_rank_agree": None if mr is None or pd is None else mr == pd,
+            "ours_frequency": o.get("frequency"), "ours_vx_mm_s": None if vx is None else vx * 1e3,
+            "ours_fx_n": o.get("fx"), "ours_efficiency": o.get("efficiency"), "ours_cot_m_j_m": o.get("cot_m"),
+            "runner_up": o.get("runner_up"), "margin": o.get("margin"),
+            "paper_vx_mm_s": p.get("vx_mm_s"), "paper_fx_n": p.get("fx_n"),
+            "paper_efficiency": p.get("efficiency"), "paper_cotm_w_m": p.get("cotm_w_m")})
+    return out
+
+
+# ----------------------------------------------------------------------------------------- trends
+def _with_count(verdict_text: str, count: str) -> str:
+    """The verdict with its k/n count, once ("partly (3/6)" already carries it)."""
+    return verdict_text if f"({count})" in verdict_text else f"{verdict_text} ({count})"
+
+
+def verdict(agreed: int, total: int) -> str:
+    """"agreed" (all cases), "not agreed" (none), "partly (k/n)", or "no data" (no case)."""
+    if total == 0:
+        return "no data"
+    if agreed == total:
+        return "agreed"
+    if agreed == 0:
+        return "not agreed"
+    return f"partly ({agreed}/{total})"
+
+
+def _trend(tid: str, statement: str, source: str, cases: list) -> dict:
+    agreed = sum(1 for _, ok in cases if ok)
+    return {"id": tid, "statement": statement, "source": source, "agreed": agreed, "total": len(cases),
+            "verdict": verdict(agreed, len(cases)),
+            "cases": [{"case": c, "agree": bool(ok)} for c, ok in cases]}
+
+
+def _monotone(seq, increasing: bool) -> bool:
+    pairs = list(zip(seq, seq[1:]))
+    return all(b > a for a, b in pairs) if increasing else all(b < a for a, b in pairs)
+
+
+def _t1(t: _Table, tid: str, index: str, better_with_f: bool, statement: str) -> dict:
+    cases = []
+    for g in t.geometries:
+        for d in t.distributions:
+            seq = [s for f in t.frequencies if (s := t.score(g, d, f, index)) is not None]
+            if len(seq) >= 2 and any(math.isfinite(s) for s in seq):
+                cases.append((f"{g}, {d}", _monotone(seq, better_with_f)))
+    return _trend(tid, statement, "Sec. 4.2, Fig. 8(a)", cases)
+
+
+def _group_extreme(t: _Table, tid, statement, source, geometries, want, worst: bool) -> dict:
+    """Cases (geometry, frequency, index): is the worst (best) group-1 score one of ``want``?"""
+    cases = []
+    for g in geometries:
+        if g not in t.geometries:
+            continue
+        for f in t.frequencies:
+            for index in INDICES:
+                s = {d: x for d in GROUP_1 if (x := t.score(g, d, f, index)) is not None}
+                mine = [x for d, x in s.items() if d in want]
+                rest = [x for d, x in s.items() if d not in want]
+                if mine and rest:
+                    ok = min(mine) <= min(rest) if worst else max(mine) >= max(rest)
+                    cases.append((f"{g}, {f:g} Hz, {index}", ok))
+    return _trend(tid, statement, source, cases)
+
+
+def trends(rows, drag=None) -> list[dict]:
+    """Each trend 002 states, as a count of agreeing cases in our results (one drag law).
+
+    - T1/T1b/T1c/T1d (Sec. 4.2): vx rises, fx rises, efficiency falls, cot_m rises (worsens) strictly
+      with frequency, over every (geometry, distribution) series;
+    - T2 (Sec. 4.3): in group 1 the worst value is an ascending distribution, per (geometry,
+      frequency, index); T3: for the cylindrical and conical tails the best group-1 value is a
+      descending one; T3b: for the conical-with-sphere and flat tails it is the uniform one;
+    - T4 (Sec. 5.1, Table 2): per geometry and index, the best exponential (group 2) value over all
+      frequencies is at least as good as the best group-1 value (Table 2's efficiencies tie);
+    - T5 (Sec. 4.3): along uniform, a=1, a=2, a=3 every index improves strictly, per (geometry,
+      frequency, index); T5b: its exception (Fig. 8(d)): at the lowest frequency an exponential has a
+      lower cot_m than uniform, at the highest uniform has the lowest cot_m of group 2 (all
+      geometries but flat);
+    - T6 (Sec. 4.4): under uniform k the flat and conical-with-sphere tails beat the other two, per
+      (frequency, index).
+
+    "Better" follows :data:`HIGHER_IS_BETTER`; a non-positive or infinite cot_m is the worst.
+    Returns dicts: id, statement, source, agreed, total, verdict (:func:`verdict`), cases
+    (list of {"case", "agree"}).
+    """
+    t = _Table(rows, drag)
+    out = [
+        _t1(t, "T1", "vx", True, "higher frequency -> more speed (v_x rises with f)"),
+        _t1(t, "T1b", "fx", True, "higher frequency -> more thrust (F_x rises with f)"),
+        _t1(t, "T1c", "efficiency", False, "higher frequency -> less efficiency"),
+        _t1(t, "T1d", "cot_m", False, "higher frequency -> worse (higher) CoT_m"),
+        _group_extreme(t, "T2", "ascending stiffness is the worst of group 1", "Sec. 4.3",
+                       GEOMETRIES, ("ascending linear", "ascending logarithmic"), worst=True),
+        _group_extreme(t, "T3", "descending stiffness is the best of group 1 for the cylindrical and conical tails",
+                       "Sec. 4.3, Fig. 8(b)", ("cylindrical", "conical"),
+                       ("descending linear", "descending logarithmic"), worst=False),
+        _group_extreme(t, "T3b", "uniform stiffness is the best of group 1 for the conical-with-sphere and flat tails",
+                       "Sec. 4.3, Fig. 8(c)", ("conical_with_sphere", "flat"), ("uniform",), worst=False),
+    ]
+    cases = []
+    for g in t.geometries:
+        for index in INDICES:
+            a, b = t.best(g, EXPONENTIAL, index), t.best(g, GROUP_1, index)
+            if a is not None and b is not None:
+                cases.append((f"{g}, {index}", a >= b))
+    out.append(_trend("T4", "group 2 (exponential) outperforms group 1", "Sec. 5.1, Table 2", cases))
+    cases = []
+    for g in t.geometries:
+        for f in t.frequencies:
+            for index in INDICES:
+                seq = [s for d in GROUP_2 if (s := t.score(g, d, f, index)) is not None]
+                if len(seq) >= 2:
+                    cases.append((f"{g}, {f:g} Hz, {index}", _monotone(seq, True)))
+    out.append(_trend("T5", "more non-uniformity (higher a) -> better, in every index", "Sec. 4.3", cases))
+    cases = []
+    if len(t.frequencies) >= 2:
+        lo, hi = t.frequencies[0], t.frequencies[-1]
+        for g in t.geometries:
+            if g == "flat":
+                continue
+            u_lo, e_lo = t.score(g, "uniform", lo, "cot_m"), t.best(g, EXPONENTIAL, "cot_m", lo)
+            if u_lo is not None and e_lo is not None:
+                cases.append((f"{g}, {lo:g} Hz: an exponential below uniform", e_lo > u_lo))
+            u_hi, e_hi = t.score(g, "uniform", hi, "cot_m"), t.best(g, EXPONENTIAL, "cot_m", hi)
+            if u_hi is not None and e_hi is not None:
+                cases.append((f"{g}, {hi:g} Hz: uniform the lowest", u_hi > e_hi))
+    out.append(_trend("T5b", "CoT_m: exponential below uniform at low f, uniform lowest at high f (not flat)",
+                      "Sec. 4.3, Fig. 8(d)", cases))
+    cases = []
+    top = ("flat", "conical_with_sphere")
+    for f in t.frequencies:
+        for index in INDICES:
+            s = {g: x for g in t.geometries if (x := t.score(g, "uniform", f, index)) is not None}
+            mine = [x for g, x in s.items() if g in top]
+            rest = [x for g, x in s.items() if g not in top]
+            if mine and rest:
+                cases.append((f"{f:g} Hz, {index}", min(mine) > max(rest)))
+    out.append(_trend("T6", "flat and conical-with-sphere are the best geometries under uniform k", "Sec. 4.4", cases))
+    return out
+
+
+# ------------------------------------------------------------------------------------------- drag
+def drag_comparison(rows) -> dict:
+    """Guidelines, trends and speed rankings under the first two drag laws of ``rows`` (stokes, rft).
+
+    Returns {"laws": [a, b], "compared": bool} and, when two laws are present: "guidelines" (per
+    geometry and objective: distributions {law: label}, same), "guidelines_same" (count),
+    "trends" (per trend: verdicts {law: verdict}, agreed {law: "k/n"}, same), "spearman" (per
+    geometry and frequency with at least three distributions whose vx is finite under both laws:
+    geometry, frequency [Hz], n, rho: scipy.stats.spearmanr of the two vx rankings; pairs where either
+    ranking is constant are left out) and "spearman_mean" (their mean; NaN if none).
+    """
+    from scipy.stats import spearmanr
+
+    laws = _laws([r for r in rows if not r.get("error")])
+    if len(laws) < 2:
+        return {"laws": laws, "compared": False}
+    a, b = laws[:2]
+    ga = {(x["geometry"], x["objective"]): x for x in guidelines(rows, a)}
+    gb = {(x["geometry"], x["objective"]): x for x in guidelines(rows, b)}
+    gl = []
+    for g in GEOMETRIES:
+        for obj in OBJECTIVES:
+            if (g, obj) in ga or (g, obj) in gb:
+                da = ga.get((g, obj), {}).get("distribution")
+                db = gb.get((g, obj), {}).get("distribution")
+                gl.append({"geometry": g, "objective": obj, "distributions": {a: da, b: db},
+                           "same": da is not None and da == db})
+    tr = []
+    for x, y in zip(trends(rows, a), trends(rows, b)):
+        tr.append({"id": x["id"], "statement": x["statement"],
+                   "verdicts": {a: x["verdict"], b: y["verdict"]},
+                   "agreed": {a: f"{x['agreed']}/{x['total']}", b: f"{y['agreed']}/{y['total']}"},
+                   "same": x["verdict"] == y["verdict"]})
+    ta, tb = _Table(rows, a), _Table(rows, b)
+    sp = []
+    for g in GEOMETRIES:
+        for f in sorted(set(ta.frequencies) & set(tb.frequencies)):
+            pairs = [(va, vb) for d in DISTRIBUTIONS
+                     if (va := ta.value(g, d, f, "vx")) is not None and (vb := tb.value(g, d, f, "vx")) is not None
+                     and math.isfinite(va) and math.isfinite(vb)]
+            if len(pairs) < 3:
+                continue
+            x, y = np.array(pairs).T
+            if np.ptp(x) == 0 or np.ptp(y) == 0:
+                continue
+            sp.append({"geometry": g, "frequency": f, "n": len(pairs), "rho": float(spearmanr(x, y)[0])})
+    return {"laws": [a, b], "compared": True, "guidelines": gl,
+            "guidelines_same": sum(1 for x in gl if x["same"]), "trends": tr, "spearman": sp,
+            "spearman_mean": float(np.mean([s["rho"] for s in sp])) if sp else math.nan}
+
+
+# ------------------------------------------------------------------------------------------ plots
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _colour(d: str) -> str:
+    return f"C{DISTRIBUTIONS.index(d) % 10}"
+
+
+def _unit(index: str, values=()) -> tuple:
+    """(factor, axis label) that show ``index`` in readable units (``values``: its values in SI)."""
+    if index == "vx":
+        return 1e3, "v_x [mm/s]"
+    if index == "fx":
+        m = max((abs(v) for v in values if _finite(v)), default=0.0)
+        if m < 1e-3:
+            return 1e6, "F_x [µN]"
+        if m < 1.0:
+            return 1e3, "F_x [mN]"
+        return 1.0, "F_x [N]"
+    if index == "efficiency":
+        return 1.0, "efficiency [-]"
+    if index == "cot_m":
+        return 1.0, "CoT_m [J/m]"
+    return 1.0, index
+
+
+def _all_values(t: _Table, index: str) -> list:
+    return [v for (g, d, f) in t.cells if (v := t.value(g, d, f, index)) is not None]
+
+
+def _plotted(v, factor):
+    return v * factor if v is not None and math.isfinite(v) else math.nan
+
+
+def _log_if_wide(ax, values, ratio: float = 20.0) -> None:
+    v = [x for x in values if _finite(x)]
+    if v and min(v) > 0 and max(v) / min(v) > ratio:
+        ax.set_yscale("log")
+
+
+def _no_data(ax, what="no data") -> None:
+    ax.text(0.5, 0.5, what, ha="center", va="center", transform=ax.transAxes, fontsize=9, color="0.4")
+
+
+def _save(fig, plt, out_png) -> None:
+    from prb_swim.core.io import atomic_path
+
+    try:
+        with atomic_path(out_png, ".png") as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+    finally:
+        plt.close(fig)
+
+
+def fig8(rows, out_png, drag=None) -> None:
+    """002 Fig. 8 from our results, as one PNG written atomically to ``out_png``:
+    (a) the four indices against frequency, cylindrical tail, uniform k; (b) the four indices of the
+    group-1 distributions, cylindrical tail, grouped bars per frequency; (c) the mean forward speed
+    over the frequencies for uniform and descending linear k in the four geometries; (d) cot_m
+    against frequency for group 2 in each geometry (log axis when the range is wide).
+    ``drag``: the drag law to plot (needed when the rows hold several)."""
+    from prb_swim.core.io import check_output_dirs
+
+    check_output_dirs(out_png)
+    t = _Table(rows, drag)
+    plt = _pyplot()
+    fig = plt.figure(figsize=(15, 11), layout="constrained")
+    sf = fig.subfigures(2, 2)
+    fx_unit = _unit("fx", _all_values(t, "fx"))
+    units = {i: (fx_unit if i == "fx" else _unit(i)) for i in INDICES}
+    g = "cylindrical"
+    # (a)
+    axs = sf[0, 0].subplots(2, 2)
+    for ax, index in zip(axs.flat, INDICES):
+        k, label = units[index]
+        pts = [(f, _plotted(t.value(g, "uniform", f, index), k)) for f in t.frequencies
+               if t.row(g, "uniform", f) is not None]
+        if pts:
+            ax.plot(*zip(*pts), "o-", color=_colour("uniform"))
+            if index == "cot_m":
+                _log_if_wide(ax, [p[1] for p in pts])
+        else:
+            _no_data(ax)
+        if t.frequencies:
+            ax.set_xticks(t.frequencies)
+        ax.set_xlabel("frequency [Hz]", fontsize=8)
+        ax.set_ylabel(label, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    sf[0, 0].suptitle("(a) cylindrical tail, uniform k: indices against frequency", fontsize=10)
+    # (b)
+    axs = sf[0, 1].subplots(2, 2)
+    dists = [d for d in GROUP_1 if any(t.row(g, d, f) is not None for f in t.frequencies)]
+    x = np.arange(len(t.frequencies))
+    for ax, index in zip(axs.flat, INDICES):
+        k, label = units[index]
+        if not dists:
+            _no_data(ax)
+        w = 0.8 / max(len(dists), 1)
+        heights = []
+        for i, d in enumerate(dists):
+            h = [_plotted(t.value(g, d, f, index), k) for f in t.frequencies]
+            heights += h
+            ax.bar(x + (i - (len(dists) - 1) / 2) * w, h, w, color=_colour(d), label=d)
+        if index == "cot_m":
+            _log_if_wide(ax, heights)
+        ax.set_xticks(x, [f"{f:g}" for f in t.frequencies])
+        ax.set_xlabel("frequency [Hz]", fontsize=8)
+        ax.set_ylabel(label, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3, axis="y")
+    if dists:
+        axs.flat[0].legend(fontsize=6)
+    sf[0, 1].suptitle("(b) cylindrical tail, group-1 distributions", fontsize=10)
+    # (c)
+    ax = sf[1, 0].subplots()
+    pair = ("uniform", "descending linear")
+    xg = np.arange(len(GEOMETRIES))
+    drawn = False
+    for i, d in enumerate(pair):
+        h = []
+        for geo in GEOMETRIES:
+            v = [t.value(geo, d, f, "vx") for f in t.frequencies]
+            v = [q for q in v if q is not None and math.isfinite(q)]
+            h.append(float(np.mean(v)) * 1e3 if v else math.nan)
+        drawn = drawn or any(math.isfinite(q) for q in h)
+        ax.bar(xg + (i - 0.5) * 0.38, h, 0.38, color=_colour(d), label=f"{d} k")
+    if not drawn:
+        _no_data(ax)
+    ax.set_xticks(xg, [geo.replace("_", " ") for geo in GEOMETRIES])
+    ax.set_ylabel("mean v_x over the frequencies [mm/s]")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    sf[1, 0].suptitle("(c) mean forward speed: uniform and descending linear k", fontsize=10)
+    # (d)
+    axs = sf[1, 1].subplots(2, 2)
+    for ax, geo in zip(axs.flat, GEOMETRIES):
+        vals = []
+        for d in GROUP_2:
+            pts = [(f, _plotted(t.value(geo, d, f, "cot_m"), 1.0)) for f in t.frequencies
+                   if t.row(geo, d, f) is not None]
+            if pts:
+                ax.plot(*zip(*pts), "o-", ms=3, color=_colour(d), label=d)
+                vals += [p[1] for p in pts]
+        if vals:
+            _log_if_wide(ax, vals, ratio=10.0)
+            ax.legend(fontsize=6)
+        else:
+            _no_data(ax)
+        if t.frequencies:
+            ax.set_xticks(t.frequencies)
+        ax.set_title(geo.replace("_", " "), fontsize=8)
+        ax.set_xlabel("frequency [Hz]", fontsize=8)
+        ax.set_ylabel("CoT_m [J/m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    sf[1, 1].suptitle("(d) CoT_m against frequency, group 2", fontsize=10)
+    fig.suptitle("002 Fig. 8 from our results" + (f" (drag law: {t.drag})" if t.drag else ""), fontsize=12)
+    _save(fig, plt, out_png)
+
+
+def heatmaps(rows, out_png, index: str = "vx", drag=None) -> None:
+    """Heat maps of ``index`` (vx, fx, efficiency, cot_m or another numeric metric column) over
+    distribution (rows) x frequency (columns), one per geometry, written atomically to ``out_png``.
+    Missing or non-finite cells are grey (non-finite ones are labelled)."""
+    import matplotlib
+    from matplotlib.colors import LogNorm
+
+    from prb_swim.core.io import check_output_dirs
+
+    check_output_dirs(out_png)
+    t = _Table(rows, drag)
+    numeric = {k for r in t.cells.values() for k, v in r.items() if isinstance(v, float) and k not in
+               (FREQUENCY, "wall_time")}
+    if index not in INDICES and index not in numeric:
+        raise InputError(f"index: unknown metric {index!r} (one of {', '.join(sorted(set(INDICES) | numeric))})")
+    plt = _pyplot()
+    geos = t.geometries or ["(no results)"]
+    ncols = min(len(geos), 2)
+    nrows = math.ceil(len(geos) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(6.8 * ncols, 4.4 * nrows), layout="constrained", squeeze=False)
+    k, label = _unit(index, _all_values(t, index))
+    higher = HIGHER_IS_BETTER.get(index, True)
+    for ax in axes.flat[len(geos):]:
+        ax.axis("off")
+    for ax, g in zip(axes.flat, geos):
+        dists = [d for d in t.distributions if any(t.row(g, d, f) is not None for f in t.frequencies)]
+        m = np.full((len(dists), len(t.frequencies)), np.nan)
+        for i, d in enumerate(dists):
+            for j, f in enumerate(t.frequencies):
+                m[i, j] = _plotted(t.value(g, d, f, index), k)
+        ax.set_title(g.replace("_", " "), fontsize=10)
+        if not np.isfinite(m).any():
+            _no_data(ax)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            continue
+        cmap = matplotlib.colormaps["viridis" if higher else "viridis_r"].with_extremes(bad="0.85")
+        fin = m[np.isfinite(m)]
+        norm = LogNorm(fin.min(), fin.max()) if fin.min() > 0 and fin.max() / fin.min() > 20 else None
+        im = ax.imshow(np.ma.masked_invalid(m), cmap=cmap, norm=norm, aspect="auto")
+        for i, d in enumerate(dists):
+            for j, f in enumerate(t.frequencies):
+                raw = t.value(g, d, f, index)
+                if raw is None:
+                    continue
+                if math.isfinite(raw):
+                    r, gr, b, _ = cmap(im.norm(m[i, j]))
+                    colour = "k" if 0.299 * r + 0.587 * gr + 0.114 * b > 0.5 else "w"
+                    ax.text(j, i, f"{m[i, j]:.3g}", ha="center", va="center", fontsize=7, color=colour)
+                else:
+                    ax.text(j, i, f"{raw:g}", ha="center", va="center", fontsize=7, color="k")
+        ax.set_xticks(range(len(t.frequencies)), [f"{f:g}" for f in t.frequencies])
+        ax.set_yticks(range(len(dists)), dists, fontsize=8)
+        ax.set_xlabel("frequency [Hz]")
+        fig.colorbar(im, ax=ax, label=label)
+    fig.suptitle(f"{_INDEX_TEXT.get(index, index)} by distribution and frequency"
+                 + (f" (drag law: {t.drag})" if t.drag else ""), fontsize=11)
+    _save(fig, plt, out_png)
+
+
+# ----------------------------------------------------------------------------------------- report
+def _fmt(v, spec=".3g") -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    if isinstance(v, float) and math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return format(v, spec)
+
+
+def _mark(v) -> str:
+    return "–" if v is None else ("✓" if v else "✗")
+
+
+def _cell(s) -> str:
+    return " ".join(str(s).split()).replace("|", "\\|")
+
+
+def _paper_figures(c: dict) -> str:
+    if c["objective"] == "speed_and_force":
+        if c["paper_vx_mm_s"] is None:
+            return "–"
+        return f"v_x {_fmt(c['paper_vx_mm_s'], 'g')} mm/s, F_x {_fmt(c['paper_fx_n'], 'g')} N"
+    if c["paper_efficiency"] is None:
+        return "–"
+    return f"eff. {_fmt(c['paper_efficiency'], 'g')}, CoTm {_fmt(c['paper_cotm_w_m'], 'g')} W/m"
+
+
+def _table3_lines(cmp: list) -> list:
+    out = ["| geometry | objective | ours | at f [Hz] | v_x [mm/s] | F_x [N] | efficiency | CoT_m [J/m] "
+           "| runner-up (margin) | mean-rank winner | paper | paper's figures | agree | mean-rank agrees |",
+           "|" + "---|" * 14]
+    for c in cmp:
+        ru = "–" if c["runner_up"] is None else f"{c['runner_up']} ({_fmt(100 * c['margin'], '.2g')} %)"
+        out.append(f"| {c['geometry'].replace('_', ' ')} | {_OBJECTIVE_TEXT[c['objective']]} | {c['ours'] or '–'} "
+                   f"| {_fmt(c['ours_frequency'], 'g')} | {_fmt(c['ours_vx_mm_s'])} | {_fmt(c['ours_fx_n'])} "
+                   f"| {_fmt(c['ours_efficiency'])} | {_fmt(c['ours_cot_m_j_m'])} | {ru} | {c['mean_rank'] or '–'} "
+                   f"| {c['paper'] or '–'} | {_paper_figures(c)} | {_mark(c['agree'])} "
+                   f"| {_mark(c['mean_rank_agree'])} |")
+    n = sum(1 for c in cmp if c["agree"] is not None)
+    k = sum(1 for c in cmp if c["agree"])
+    m = sum(1 for c in cmp if c["mean_rank_agree"])
+    nm = sum(1 for c in cmp if c["mean_rank_agree"] is not None)
+    out += ["", f"Agreement with the paper's Table 3: {k}/{n} by the priority rule, {m}/{nm} by mean rank."]
+    return out
+
+
+def _trend_lines(tr: list, show: int = 5) -> list:
+    out = ["| id | the paper's trend | source | agreed | verdict |", "|---|---|---|---|---|"]
+    for x in tr:
+        out.append(f"| {x['id']} | {x['statement']} | {x['source']} | {x['agreed']}/{x['total']} | {x['verdict']} |")
+    notes = []
+    for x in tr:
+        if x["verdict"].startswith("partly"):
+            against = [c["case"] for c in x["cases"] if not c["agree"]]
+            more = f" and {len(against) - show} more" if len(against) > show else ""
+            notes.append(f"- {x['id']} against: {'; '.join(against[:show])}{more}")
+    return out + ([""] + notes if notes else [])
+
+
+def table_csv(rows, paper_csv=PAPER_CSV) -> str:
+    """Our Table 3 beside the paper's (:func:`compare_guidelines`), every drag law, as CSV text."""
+    cols = ("drag", "geometry", "objective", "distribution", "frequency_hz", "vx_m_s", "fx_n", "efficiency",
+            "cot_m_j_m", "runner_up", "margin", "mean_rank_distribution", "mean_rank", "paper_distribution",
+            "agree", "mean_rank_agree", "paper_vx_mm_s", "paper_fx_n", "paper_efficiency", "paper_cotm_w_m")
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    ok = [r for r in rows if not r.get("error")]
+    for law in (_laws(ok) or [None]):
+        ours = guidelines(rows, law)
+        for o, c in zip(ours, compare_guidelines(ours, paper_csv)):
+            vals = (law, o["geometry"], o["objective"], o["distribution"], o["frequency"], o["vx"], o["fx"],
+                    o["efficiency"], o["cot_m"], o["runner_up"], o["margin"], o["mean_rank_distribution"],
+                    o["mean_rank"], c["paper"], c["agree"], c["mean_rank_agree"], c["paper_vx_mm_s"],
+                    c["paper_fx_n"], c["paper_efficiency"], c["paper_cotm_w_m"])
+            w.writerow(["" if v is None else (f"{v:.9g}" if isinstance(v, float) else v) for v in vals])
+    return buf.getvalue()
+
+
+def report_text(rows, paper_csv=PAPER_CSV) -> str:
+    """The markdown report: our Table 3 beside the paper's with agreement marks, the trends, the
+    drag-law comparison (when the rows hold two laws), the failed points and :data:`CAVEAT`."""
+    ok = [r for r in rows if not r.get("error")]
+    failed = failed_points(rows)
+    laws = _laws(ok)
+    t_all = [_Table(rows, law) for law in (laws or [None])]
+    geos = [g for g in GEOMETRIES if any(g in t.geometries for t in t_all)]
+    freqs = sorted({f for t in t_all for f in t.frequencies})
+    dists = [d for d in DISTRIBUTIONS if any(d in t.distributions for t in t_all)]
+    out = ["# Microswimmer design guidelines: 002 Table 3 from our results", "",
+           f"{len(rows)} points: {len(ok)} succeeded, {len(failed)} failed. "
+           f"Geometries: {', '.join(geos) or '–'}; frequencies: {', '.join(f'{f:g}' for f in freqs) or '–'} Hz; "
+           f"distributions: {', '.join(dists) or '–'}; drag law: {', '.join(laws) or 'one (not named)'}.", "",
+           "Priority rule (002 Sec. 5.2 note 1): speed and force -> the point with the highest v_x over all "
+           "frequencies (tie: F_x); efficiency and CoT_m -> the lowest positive finite CoT_m (tie: efficiency). "
+           "Mean-rank winner: the best mean rank over the frequencies. Candidates: groups 1 and 2 (not beam). "
+           "Margin: the runner-up's relative shortfall in the deciding index.", ""]
+    for law in (laws or [None]):
+        suffix = f" (drag law: {law})" if law else ""
+        ours = guidelines(rows, law)
+        out += [f"## Table 3{suffix}", ""]
+        out += _table3_lines(compare_guidelines(ours, paper_csv)) if ours else ["No successful points."]
+        out += ["", f"## The paper's trends{suffix}", ""]
+        out += _trend_lines(trends(rows, law))
+        out.append("")
+    dc = drag_comparison(rows)
+    if dc["compared"]:
+        a, b = dc["laws"]
+        out += [f"## Drag laws: {a} against {b}", "",
+                f"Same guideline under both: {dc['guidelines_same']}/{len(dc['guidelines'])}.", "",
+                f"| geometry | objective | {a} | {b} | same |", "|---|---|---|---|---|"]
+        for x in dc["guidelines"]:
+            out.append(f"| {x['geometry'].replace('_', ' ')} | {_OBJECTIVE_TEXT[x['objective']]} "
+                       f"| {x['distributions'][a] or '–'} | {x['distributions'][b] or '–'} | {_mark(x['same'])} |")
+        out += ["", f"| trend | {a} | {b} | same |", "|---|---|---|---|"]
+        for x in dc["trends"]:
+            out.append(f"| {x['id']} | {_with_count(x['verdicts'][a], x['agreed'][a])} "
+                       f"| {_with_count(x['verdicts'][b], x['agreed'][b])} | {_mark(x['same'])} |")
+        sp = dc["spearman"]
+        out += ["", f"Spearman rank correlation of the distributions' v_x ranking under {a} and {b}, mean over "
+                    f"{len(sp)} (geometry, frequency) pairs: {_fmt(dc['spearman_mean'], '.3f')}"
+                    + (f" (range {min(s['rho'] for s in sp):.3f} to {max(s['rho'] for s in sp):.3f})." if sp else "."),
+                ""]
+    out += ["## Failed points", ""] + _failed_lines(failed) + ["", CAVEAT, ""]
+    return "\n".join(out)
+
+
+def _short(err: str, n: int = 160) -> str:
+    err = _cell(err)
+    return err if len(err) <= n else err[:n - 3] + "..."
+
+
+def _point_list(points) -> str:
+    """"0-3, 7, 9-11" for integer points in order; other ids listed as they are."""
+    if not all(isinstance(p, int) for p in points):
+        return ", ".join(str(p) for p in points)
+    out, start, prev = [], None, None
+    for p in sorted(points):
+        if prev is not None and p == prev + 1:
+            prev = p
+            continue
+        if start is not None:
+            out.append(f"{start}" if start == prev else f"{start}-{prev}")
+        start = prev = p
+    if start is not None:
+        out.append(f"{start}" if start == prev else f"{start}-{prev}")
+    return ", ".join(out)
+
+
+def _failed_lines(failed: list, per_point: int = MAX_FAILED_LISTED) -> list:
+    """One row per failed point when there are at most ``per_point``, else one per error type (the
+    text before the first colon) with its points and one example message."""
+    if not failed:
+        return ["None."]
+    if len(failed) <= per_point:
+        out = ["| point | geometry | distribution | f [Hz] | drag | error |", "|---|---|---|---|---|---|"]
+        for r in failed:
+            out.append(f"| {r.get('point')} | {r.get(GEOMETRY)} | {r.get(DISTRIBUTION)} "
+                       f"| {_fmt(r.get(FREQUENCY), 'g')} | {r.get(DRAG) or '–'} | {_short(r.get('error', ''))} |")
+        return out
+    groups = {}
+    for r in failed:
+        groups.setdefault(str(r["error"]).split(":")[0].strip(), []).append(r)
+    out = [f"{len(failed)} failed points, by error type.", "",
+           "| error type | count | points | example |", "|---|---|---|---|"]
+    for kind, rs in sorted(groups.items(), key=lambda kv: -len(kv[1])):
+        out.append(f"| {_short(kind, 60)} | {len(rs)} | {_point_list([r.get('point') for r in rs])} "
+                   f"| {_short(rs[0]['error'])} |")
+    return out
+
+
+# -------------------------------------------------------------------------------------------- CLI
+def _results_source(item) -> tuple:
+    """(path, drag law or None) of a ``--results`` value: ``PATH`` or ``LAW=PATH``."""
+    item = os.fspath(item)
+    m = re.fullmatch(r"([A-Za-z][\w-]*)=(.+)", item)
+    if m and not os.path.exists(item):
+        return m.group(2), m.group(1).lower()
+    return item, None
+
+
+def reproduce(results_path, out=None, csv_out=None, plot=None) -> str:
+    """Read ``results_path`` and return :func:`report_text`; write it to ``out`` (markdown), our
+    Table 3 to ``csv_out`` (:func:`table_csv`) and Fig. 8 to ``plot`` (PNG; the first drag law if
+    there are several), each atomically. Output directories are checked before anything is read.
+
+    ``results_path``: one results CSV, or a list of them; each may be given as ``LAW=PATH`` to
+    label a file without a ``swimmer.drag`` column (``["stokes=a.csv", "rft=b.csv"]`` compares the
+    two drag laws)."""
+    from prb_swim.core.io import atomic_write_text, check_output_dirs
+
+    check_output_dirs(out, csv_out, plot)
+    items = [results_path] if isinstance(results_path, (str, os.PathLike)) else list(results_path)
+    if not items:
+        raise InputError("--results: no results file given")
+    rows = []
+    for item in items:
+        path, law = _results_source(item)
+        rows += read_results(path, drag=law)
+    text = report_text(rows)
+    if out:
+        atomic_write_text(out, text)
+    if csv_out:
+        atomic_write_text(csv_out, table_csv(rows))
+    if plot:
+        laws = _laws([r for r in rows if not r.get("error")])
+        fig8(rows, plot, drag=laws[0] if laws else None)
+    return text
+
+
+def add_reproduce_arguments(parser) -> None:
+    """Arguments of ``prb-swim reproduce microswimmer-guidelines``."""
+    parser.add_argument("--results", action="append", default=None, metavar="[LAW=]RESULTS.csv",
+                        help="results CSV of the microswimmer sweep (default: run the shipped study first); "
+                             "repeat with LAW=PATH (e.g. stokes=a.csv --results rft=b.csv) to compare drag laws")
+    parser.add_argument("--out", default=None, help="write the markdown report here too")
+    parser.add_argument("--csv", default=None, help="write our Table 3 beside the paper's as CSV")
+    parser.add_argument("--plot", default=None, help="PNG of 002 Fig. 8 from our results")
+
+
+def run_reproduce_cli(args) -> int:
+    """``prb-swim reproduce microswimmer-guidelines [--results [LAW=]CSV ...] [--out MD] [--csv CSV]
+    [--plot PNG]``: prints the report; without ``--results`` runs the shipped study first
+    (prb_swim.systems.microswimmer.swimmer.default_results)."""
+    import importlib
+    import sys
+
+    from prb_swim.core.io import check_output_dirs
+
+    check_output_dirs(args.out, args.csv, args.plot)        # fail before a long sweep, not after
+    results = args.results
+    if results is None:
+        try:
+            mod = importlib.import_module("prb_swim.systems.microswimmer.swimmer")
+        except ModuleNotFoundError as exc:
+            if exc.name != "prb_swim.systems.microswimmer.swimmer":
+                raise
+            raise InputError("--results: not given, and this install has no study runner "
+                             "(prb_swim.systems.microswimmer.swimmer) to make one") from exc
+        results = mod.default_results()
+    text = reproduce(results, out=args.out, csv_out=args.csv, plot=args.plot)
+    print(text)
+    written = [p for p in (args.out, args.csv, args.plot) if p]
+    if written:
+        print(f"wrote {' and '.join(written)}", file=sys.stderr)
+    return 0

@@ -1,0 +1,1 @@
+"""The bistable fiberglass spine (003)."""
