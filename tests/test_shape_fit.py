@@ -309,18 +309,6 @@ def test_cli_bad_input_is_input_error_without_output(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["bad.csv"]          # no output, no temporary left
 
 
-def _wired() -> bool:
-    from prb_swim.cli import main as cli
-
-    p = cli._parser()
-    for a in p._subparsers._group_actions:
-        fit = a.choices.get("fit")
-        if fit is not None and fit._subparsers is not None:
-            return any("drag-lift" in b.choices for b in fit._subparsers._group_actions)
-    return False
-
-
-@pytest.mark.skipif(not _wired(), reason="prb-swim fit drag-lift is not wired into cli.py yet")
 def test_main_exit_code_2_on_bad_markers(tmp_path, capsys):
     from prb_swim.cli.main import main
 

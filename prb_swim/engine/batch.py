@@ -60,11 +60,10 @@ import numpy as np
 from prb_swim.engine import hydro
 from prb_swim.engine.build import RodModel, build
 from prb_swim.core.errors import InputError, PrbSwimError, SimulationDiverged
-from prb_swim.engine.simulate import RodIds, _hint
+from prb_swim.engine.simulate import RodIds
+from prb_swim.engine.stepping import MAX_SPEED as _MAX_SPEED, WARNINGS as _WARNINGS, hint as _hint
 
 BACKENDS = ("auto", "batch", "rollout")
-_MAX_SPEED = 1e5                       # [m/s or rad/s], as prb_swim.engine.simulate
-_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_INERTIA")
 _FULL = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 _CTRL = int(mujoco.mjtState.mjSTATE_CTRL)
 _CTRL_QFRC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED)

@@ -6,7 +6,6 @@ none), drives the motor from the spec's waveform, checks every step for divergen
 """
 from __future__ import annotations
 
-import contextlib
 import csv
 import math
 from dataclasses import dataclass, field
@@ -18,9 +17,8 @@ from prb_swim.engine import hydro
 from prb_swim.engine.build import RodModel, build
 from prb_swim.core.errors import SimulationDiverged
 from prb_swim.core.io import write_csv_columns
+from prb_swim.engine.stepping import guarded
 
-_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_INERTIA")
-_MAX_SPEED = 1e5  # [m/s or rad/s]: no physical swimmer gets near; beyond it the run has blown up
 
 
 @dataclass
@@ -122,20 +120,6 @@ def curvature_angles(rm: RodModel, kappa: float) -> np.ndarray:
     from prb_swim.engine.build import bend_angles
 
     return bend_angles(rm.spec, rm.geometry, rm.joint_names, kappa)
-
-
-def _hint(dt: float, model=None) -> str:
-    msg = f"try a smaller timestep, e.g. --timestep {dt / 4:.3g}"
-    if model is not None:
-        try:
-            from prb_swim.engine.stability import stable_timestep
-
-            lim = stable_timestep(model, 1.0)
-            if math.isfinite(lim):
-                msg += f" (the stiffest undamped mode needs dt < {lim:.3g} s; it shrinks as 1/links^2)"
-        except Exception:  # the hint must never mask the divergence itself
-            pass
-    return msg
 
 
 def _cross(a, b) -> np.ndarray:
@@ -270,8 +254,6 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         ctrl_at = None
     else:
         targets, ctrl_at = None, None
-    warn_idx = [getattr(mujoco.mjtWarning, w) for w in _WARNINGS]
-    warn0 = [d.warning[w].number for w in warn_idx]
     # Views of MjData's fixed buffers, taken once (attribute access costs more than the copy).
     qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
     xpos, xquat, site_xpos, act_force = d.xpos, d.xquat, d.site_xpos, d.actuator_force
@@ -302,22 +284,6 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         out["qpos"][i] = q
         out["qvel"][i] = v
 
-    messages = []
-
-    def check(t_now):
-        bad = None
-        if len(messages):
-            for w, n0 in zip(warn_idx, warn0):
-                if d.warning[w].number > n0:
-                    bad = mujoco.mjtWarning(w).name + ": " + messages[-1].split(". The simulation")[0].strip()
-                    break
-        if bad is None and not math.isfinite(float(qpos.sum()) + float(qvel.sum())):
-            bad = "NaN in the state"
-        if bad is None and m.nv and float(np.abs(qvel).max()) > _MAX_SPEED:
-            bad = f"speed above {_MAX_SPEED:g} (energy blow-up)"
-        if bad is not None:
-            raise SimulationDiverged(t_now, bad, _hint(dt, m))
-
     def command(step):
         if targets is not None:
             ctrl[0] = targets[step]
@@ -325,7 +291,8 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
             ctrl[:] = ctrl_at(d.time)
 
     k = 0
-    with hydro.installed(forces), _warnings_to(messages.append):
+    with hydro.installed(forces), guarded(m, d) as guard:
+        check = guard.check
         check(0.0)
         for step in range(n_steps):
             command(step)
@@ -338,9 +305,7 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
                 saved_v[:] = qvel
             t_before = d.time
             mujoco.mj_step(m, d)
-            if d.time < t_before:  # MuJoCo reset the state after a failure
-                check(t_before)
-                raise SimulationDiverged(t_before, "MuJoCo reset the simulation", _hint(dt, m))
+            guard.reset_seen(t_before)  # MuJoCo reset the state after a failure
             if sample:
                 # mj_step computed kinematics, sensors and our wrench for the state it started
                 # from, then integrated: record that snapshot with the saved state and time.
@@ -362,14 +327,3 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
                       motor_angle=out["ma"][:k], motor_speed=out["ms"][:k], motor_torque=out["mt"][:k],
                       motor_power=out["mp"][:k], qpos=out["qpos"][:k], qvel=out["qvel"][:k], timestep=dt,
                       meta={"spec": spec.name, "links": spec.n_links, "fluid": spec.fluid.model})
-
-
-@contextlib.contextmanager
-def _warnings_to(sink):
-    """Route MuJoCo's warning text to ``sink`` (instead of stderr) while a run is stepping."""
-    previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(sink)
-    try:
-        yield
-    finally:
-        mujoco.set_mju_user_warning(previous)
