@@ -51,3 +51,8 @@ def require_positive(name: str, value) -> None:
 
     if value is not None and not (value > 0 and math.isfinite(value)):
         raise InputError(f"--{name}: must be a positive number, got {value}")
+
+
+def one_line(exc: BaseException) -> str:
+    """``exc`` as one line: ``TypeName: message`` with its whitespace collapsed."""
+    return " ".join(f"{type(exc).__name__}: {exc}".split())

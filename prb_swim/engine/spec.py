@@ -7,6 +7,7 @@ Validation happens here, before MuJoCo is touched, and every error names the off
 from __future__ import annotations
 
 import copy
+import json
 import math
 import os
 import tomllib
@@ -898,3 +899,30 @@ def load_spec(path_or_data, overrides=()) -> Spec:
         return parse_spec(apply_overrides(path_or_data, overrides))
     data = read_toml(os.fspath(path_or_data))
     return parse_spec(apply_overrides(data, overrides), source=os.fspath(path_or_data))
+
+
+def toml_literal(v) -> str:
+    """``v`` (str, bool, int, float, list, dict) as a TOML literal, for a ``KEY=VALUE`` override."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)      # a valid TOML basic string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_literal(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{json.dumps(str(k), ensure_ascii=False)} = {toml_literal(x)}"
+                                for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} value {v!r} as a spec override")
+
+
+def overrides_for(values: dict) -> list:
+    """``values`` (dotted key -> Python value) as ``KEY=VALUE`` spec overrides."""
+    return [f"{k}={toml_literal(v)}" for k, v in values.items()]

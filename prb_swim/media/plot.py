@@ -24,25 +24,17 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import matplotlib
+import matplotlib  # noqa: E402
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from prb_swim.media.figures import DPI, plt, save_figure  # noqa: E402
 import numpy as np  # noqa: E402
 
 from prb_swim.core.errors import InputError  # noqa: E402
 from prb_swim.core.io import atomic_path  # noqa: E402
 
-DPI = 110
 
 
-def _save(fig, path) -> None:
-    """Write ``fig`` to ``path`` (PNG) atomically and close it, whatever happens."""
-    try:
-        with atomic_path(path, ".png") as tmp:
-            fig.savefig(tmp, dpi=DPI, format="png")
-    finally:
-        plt.close(fig)
+_save = save_figure  # the one figure writer (prb_swim.media.figures)
 
 
 def _array(name: str, x, ndim=(1,)) -> np.ndarray:

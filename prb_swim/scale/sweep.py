@@ -53,7 +53,11 @@ from dataclasses import dataclass, field
 from prb_swim.core.errors import InputError, PrbSwimError, SpecError
 
 #: evaluator names -> "module:function" import strings, imported only when a sweep runs
-SYSTEMS = {"rod": "prb_swim.scale.sweep:evaluate_rod", "microswimmer": "prb_swim.systems.microswimmer.swimmer:evaluate_point"}
+from prb_swim.engine.spec import overrides_for, toml_literal  # noqa: E402,F401
+from prb_swim.core.errors import one_line as _one_line  # noqa: E402,F401
+from prb_swim.systems.rod import evaluate_rod, motor_frequency, rod_metrics  # noqa: E402,F401
+
+SYSTEMS = {"rod": "prb_swim.systems.rod:evaluate_rod", "microswimmer": "prb_swim.systems.microswimmer.swimmer:evaluate_point"}
 DESIGNS = ("grid", "lhs", "random")
 EXECUTORS = ("process", "batch", "dask")
 #: the CSV's fixed columns: ``point`` first, then the axes and metrics, then these two
@@ -367,106 +371,6 @@ def resolve_system(system: str):
     if not callable(f):
         raise SpecError("sweep.system", f"{target} is not a function")
     return f
-
-
-def toml_literal(v) -> str:
-    """``v`` (str, bool, int, float, list, dict) as a TOML literal, for a ``KEY=VALUE`` override."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)      # a valid TOML basic string
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(toml_literal(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{json.dumps(str(k), ensure_ascii=False)} = {toml_literal(x)}"
-                                for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} value {v!r} as a spec override")
-
-
-def overrides_for(values: dict) -> list:
-    """``values`` (dotted key -> Python value) as ``KEY=VALUE`` spec overrides."""
-    return [f"{k}={toml_literal(v)}" for k, v in values.items()]
-
-
-def motor_frequency(spec) -> float | None:
-    """The motor's cycle frequency [Hz]: a position servo's waveform frequency, a velocity motor's
-    turns per second; None without a periodic drive (no motor, torque control, zero frequency)."""
-    mot = spec.motor
-    if mot is None:
-        return None
-    if mot.control == "position":
-        f = mot.frequency
-    elif mot.control == "velocity":
-        f = abs(mot.speed) / (2 * math.pi)
-    else:
-        f = 0.0
-    return f if f > 0 else None
-
-
-def evaluate_rod(base: str, values: dict) -> dict:
-    """The evaluator of a rod spec (``system = "rod"``): apply ``values`` as overrides, simulate for
-    the spec's ``simulation.duration`` and reduce the second half of the run to:
-
-    - ``speed`` [m/s]: forward (head-first, -x) speed of the head or carriage, a regression of its
-      x position (:func:`prb_swim.engine.metrics.mean_speed`); 0 on a fixed mount. (A rod's rest axis runs
-      along +x from its base, so forward is -x: the way positive ``thrust`` pushes.)
-    - ``thrust`` [N]: mean of -base_force_x (the force the rod pushes its holder forward with),
-      over whole motor cycles (:func:`prb_swim.engine.metrics.cycle_mean`), else the plain time mean.
-    - ``power`` [W]: mean motor power, over whole motor cycles (else the time mean).
-    - ``tip_amplitude`` [m]: half the peak-to-peak excursion of the tip in y and in z, the larger.
-
-    Raises InputError when the second half holds no whole motor cycle (run longer), SpecError for a
-    bad override, SimulationDiverged: the sweep records these as the point's error.
-    """
-    from prb_swim.engine.simulate import simulate
-    from prb_swim.engine.spec import load_spec
-
-    spec = load_spec(base, overrides_for(values))
-    return rod_metrics(spec, simulate(spec))
-
-
-#: the batched evaluator of ``system = "rod"`` (``executor = "batch"``): see :mod:`prb_swim.engine.batch`
-evaluate_rod.batched = "prb_swim.engine.batch"
-
-
-def rod_metrics(spec, tr) -> dict:
-    """The ``rod`` evaluator's metrics (see :func:`evaluate_rod`) of a run ``tr``
-    (:class:`~prb_swim.engine.simulate.Trajectory`) of ``spec``: the same reduction for the serial and the
-    batched paths."""
-    import numpy as np
-
-    from prb_swim.engine import metrics
-
-    t = tr.t
-    t0, t1 = float(t[0] + (t[-1] - t[0]) / 2.0), float(t[-1])
-    half = t >= t0 - 1e-12
-    freq = motor_frequency(spec)
-
-    def mean(x):
-        if freq is not None:
-            return float(metrics.cycle_mean(t, x, freq, t0))
-        th, xh = t[half], np.asarray(x, float)[half]
-        if len(th) < 2 or th[-1] <= th[0]:
-            raise InputError("simulation.duration: too short to average over its second half")
-        return float(np.trapezoid(xh, th) / (th[-1] - th[0]))
-
-    fit = metrics.mean_speed(t, tr.head_pos[:, 0], (t0, t1))
-    tip = tr.tip_pos[half]
-    amp = 0.5 * max(float(np.ptp(tip[:, 1])), float(np.ptp(tip[:, 2])))
-    return {"speed": -float(fit.velocity[0]), "thrust": mean(-tr.base_force[:, 0]),
-            "power": mean(tr.motor_power), "tip_amplitude": amp}
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(f"{type(exc).__name__}: {exc}".split())
 
 
 def _run_point(system: str, base: str, values: dict):

@@ -1,0 +1,86 @@
+"""The registry of systems: how sweeps, rendering and the CLI find a system's builder and evaluator.
+
+A spec file belongs to the first system whose ``detect`` accepts its parsed TOML (the plain rod is
+the fallback). Instead of a chain of ``is_*_spec`` checks, callers ask :func:`system_of` (by spec) or
+:func:`get` (by name, as a sweep file's ``system`` names it).
+
+Each :class:`System` gives
+
+* ``build(path_or_data, overrides) -> model``: an object with ``.model`` (``mujoco.MjModel``) and
+  ``.to_xml()`` (the MJCF);
+* ``evaluate(base, values) -> {metric: value}``: the sweep evaluator of one design point (``base``
+  the spec path, ``values`` dotted overrides as Python values), or None if the system has none;
+* ``metrics``: the names ``evaluate`` returns;
+* ``batchable``: whether the batched executor may step its designs together (rod specs only);
+* ``units``: a note on model units when they are not SI (the microswimmer runs in mm, mg, s).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Callable
+
+from prb_swim.core.errors import SpecError
+from prb_swim.engine.build import build as build_rod
+from prb_swim.engine.spec import read_toml
+from prb_swim.systems import rod
+from prb_swim.systems.flagellum import vehicle
+from prb_swim.systems.microswimmer import swimmer
+
+__all__ = ["System", "SYSTEMS", "get", "names", "system_of", "detect_data"]
+
+
+@dataclass(frozen=True)
+class System:
+    name: str
+    description: str
+    detect: Callable[[dict], bool]
+    build: Callable
+    evaluate: Callable | None = None
+    metrics: tuple = ()
+    batchable: bool = False
+    units: str = ""
+
+
+def _is_vehicle(data: dict) -> bool:
+    return "shell" in data and "modules" in data
+
+
+def _is_swimmer(data: dict) -> bool:
+    return "swimmer" in data and "rod" not in data
+
+
+#: Every built-in system, by the name a sweep file's ``system`` uses; the rod is the fallback.
+SYSTEMS: dict[str, System] = {s.name: s for s in (
+    System("vehicle", "the four-flagella vehicle of 001 (a [shell] and [[modules]])", _is_vehicle,
+           vehicle.build_vehicle),
+    System("microswimmer", "the one-point-actuated microswimmer of 002 (a [swimmer] table)", _is_swimmer,
+           swimmer.build_model, evaluate=swimmer.evaluate_point, units="MuJoCo units are mm, mg and s"),
+    System("rod", "any rod spec ([rod]): strips, spines, flagellum modules", lambda data: True,
+           build_rod, evaluate=rod.evaluate_rod, metrics=rod.METRICS, batchable=True),
+)}
+
+
+def names() -> list[str]:
+    return list(SYSTEMS)
+
+
+def get(name: str) -> System:
+    """The system called ``name``; :class:`SpecError` on ``sweep.system`` otherwise."""
+    try:
+        return SYSTEMS[name]
+    except (KeyError, TypeError):
+        raise SpecError("sweep.system", f"unknown system {name!r} (one of {', '.join(SYSTEMS)})") from None
+
+
+def detect_data(data: dict) -> System:
+    """The system a parsed spec (TOML as a dict) belongs to."""
+    for s in SYSTEMS.values():
+        if isinstance(data, dict) and s.detect(data):
+            return s
+    return SYSTEMS["rod"]
+
+
+def system_of(path) -> System:
+    """The system the spec file at ``path`` belongs to (read errors name the file)."""
+    return detect_data(read_toml(os.fspath(path)))
