@@ -70,6 +70,27 @@ def mean_speed(t, pos, window=None) -> SpeedFit:
                     window=(float(tw[0]), float(tw[-1])))
 
 
+def forward_speed(t, pos, forward=(-1.0, 0.0, 0.0), window=None) -> tuple[float, float]:
+    """THE swimming-speed metric: (speed, stderr) [m/s] of ``pos`` along ``forward``.
+
+    ``pos`` (T, 3) [m] is the head's (or carriage's) position at times ``t`` (T,) [s]; ``forward`` (3,)
+    the unit direction the swimmer is heading (a rod's nose points along -x of its rest axis, so the
+    default is -x); ``window`` (t0, t1) [s] the regression window (default: the whole run). The speed is
+    the least-squares slope (:func:`mean_speed`) projected on ``forward``, its standard error
+    likewise. Every command that reports a swimming speed uses this function.
+    """
+    f = np.asarray(forward, float).reshape(-1)
+    n = float(np.linalg.norm(f))
+    if not (n > 0 and np.isfinite(n)):
+        raise InputError(f"forward: must be a non-zero finite direction, got {forward!r}")
+    fit = mean_speed(t, pos, window)
+    v = np.asarray(fit.velocity, float).reshape(-1)
+    if v.shape != f.shape:
+        raise InputError(f"forward: {f.size} components but pos has {v.size}")
+    f = f / n
+    return float(v @ f), float(np.sqrt(np.sum((np.asarray(fit.stderr, float).reshape(-1) * f) ** 2)))
+
+
 def cycle_window(t, frequency: float, start: float | None = None) -> tuple[float, float, int]:
     """The longest span of whole actuation cycles in ``t``, starting at ``start`` [s].
 
