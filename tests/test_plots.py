@@ -3,7 +3,7 @@ atomically; what is drawn is checked against independent expectations (hand-buil
 means, the inputs themselves) by inspecting the figure before it is saved."""
 from __future__ import annotations
 
-import argparse
+import csv
 import math
 import os
 
@@ -11,10 +11,11 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from prb_swim.media import plot
-from prb_swim.systems.spine import spine
-from prb_swim.scale import sweep as sw
+from prb_swim.cli.main import main
 from prb_swim.core.errors import InputError
+from prb_swim.engine.simulate import read_csv
+from prb_swim.media import plot
+from prb_swim.scale import sweep as sw
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = os.path.join(ROOT, "models")
@@ -36,13 +37,13 @@ def check_png(path, min_px=150):
 def figs(monkeypatch):
     """The figures the plot functions save, kept for inspection (they still get written)."""
     saved = []
-    orig = plot._save
+    orig = plot.save_figure
 
     def keep(fig, path):
         saved.append(fig)
         orig(fig, path)
 
-    monkeypatch.setattr(plot, "_save", keep)
+    monkeypatch.setattr(plot, "save_figure", keep)
     return saved
 
 
@@ -364,38 +365,28 @@ def test_trajectory_plane_single_array_and_bad_input(tmp_path):
 
 
 # ---------------------------------------------------------------------- prb-swim plot (re-plot CSVs)
-def plot_args(argv):
-    p = argparse.ArgumentParser()
-    plot.add_arguments(p.add_subparsers(dest="plot_command"))
-    return p.parse_args(argv)
-
-
 def test_plot_commands_on_a_simulate_run(tmp_path, capsys):
     """`prb-swim simulate --plot` (plot_run), then `plot wrench` and `plot path` on its CSV."""
-    from prb_swim.cli import main as cli
-    from prb_swim.engine.simulate import read_csv
-
     run, png = tmp_path / "run.csv", tmp_path / "run.png"
-    assert cli.main(["simulate", os.path.join(MODELS, "flapping_strip.toml"), "--out", str(run), "--plot", str(png),
-                     "--duration", "2.4", "--timestep", "4e-4", "--sample-rate", "200", "--set", "rod.links=4"]) == 0
+    assert main(["simulate", os.path.join(MODELS, "flapping_strip.toml"), "--out", str(run), "--plot", str(png),
+                 "--duration", "2.4", "--timestep", "4e-4", "--sample-rate", "200", "--set", "rod.links=4"]) == 0
     check_png(png)
-    assert plot.run_cli(plot_args(["wrench", str(run), "--frequency", "1.0", "--out", str(tmp_path / "w.png")])) == 0
+    assert main(["plot", "wrench", str(run), "--frequency", "1.0", "--out", str(tmp_path / "w.png")]) == 0
     check_png(tmp_path / "w.png")
-    assert plot.run_cli(plot_args(["path", str(run), "--points", "tip,base", "--plane", "xz",
-                                   "--out", str(tmp_path / "p.png")])) == 0
+    assert main(["plot", "path", str(run), "--points", "tip,base", "--plane", "xz",
+                 "--out", str(tmp_path / "p.png")]) == 0
     check_png(tmp_path / "p.png")
-    with pytest.raises(InputError, match="--points"):
-        plot.run_cli(plot_args(["path", str(run), "--points", "fin", "--out", str(tmp_path / "q.png")]))
+    assert "wrote" in capsys.readouterr().out
+    assert main(["plot", "path", str(run), "--points", "fin", "--out", str(tmp_path / "q.png")]) == 2
+    assert "--points" in capsys.readouterr().err
     (tmp_path / "other.csv").write_text("t,x\n0,1\n1,2\n")
-    with pytest.raises(InputError, match="base_fx"):
-        plot.run_cli(plot_args(["wrench", str(tmp_path / "other.csv"), "--out", str(tmp_path / "q.png")]))
+    assert main(["plot", "wrench", str(tmp_path / "other.csv"), "--out", str(tmp_path / "q.png")]) == 2
+    assert "base_fx" in capsys.readouterr().err
     assert not (tmp_path / "q.png").exists()
     assert read_csv(str(run))["t"][-1] == pytest.approx(2.4, abs=0.01)
 
 
 def test_plot_sweep_command(tmp_path, capsys):
-    import csv
-
     with open(tmp_path / "res.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["point", "material", "frequency", "speed", "error", "wall_time"])
@@ -403,56 +394,60 @@ def test_plot_sweep_command(tmp_path, capsys):
             w.writerow([r["point"], r["material"], repr(r["frequency"]), "" if r["speed"] is None else repr(r["speed"]),
                         r["error"], r["wall_time"]])
     out = tmp_path / "h.png"
-    assert plot.run_cli(plot_args(["sweep", str(tmp_path / "res.csv"), "--x", "material", "--y", "frequency",
-                                   "--metric", "speed", "--out", str(out)])) == 0
+    assert main(["plot", "sweep", str(tmp_path / "res.csv"), "--x", "material", "--y", "frequency",
+                 "--metric", "speed", "--out", str(out)]) == 0
     check_png(out)
-    assert plot.run_cli(plot_args(["sweep", str(tmp_path / "res.csv"), "--x", "frequency", "--metric", "speed",
-                                   "--out", str(tmp_path / "l.png")])) == 0
+    assert main(["plot", "sweep", str(tmp_path / "res.csv"), "--x", "frequency", "--metric", "speed",
+                 "--out", str(tmp_path / "l.png"), "--quiet"]) == 0
     check_png(tmp_path / "l.png")
-    with pytest.raises(InputError, match="'thrust'"):
-        plot.run_cli(plot_args(["sweep", str(tmp_path / "res.csv"), "--x", "material", "--y", "frequency",
-                                "--metric", "thrust", "--out", str(tmp_path / "x.png")]))
+    capsys.readouterr()
+    assert main(["plot", "sweep", str(tmp_path / "res.csv"), "--x", "material", "--y", "frequency",
+                 "--metric", "thrust", "--out", str(tmp_path / "x.png")]) == 2
+    assert "'thrust'" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------- the spine's --plot
-def spine_args(cmd, plot_path, out=None, **kw):
-    """The namespace `prb-swim spine CMD` parses (with --plot once cli.py adds it)."""
-    d = dict(spine_command=cmd, spec=None, set=list(CHEAP), out=out, plot=str(plot_path))
-    d.update(kw)
-    return argparse.Namespace(**d)
+def spine_argv(cmd, plot_path, out=None, overrides=CHEAP, extra=()):
+    """``prb-swim spine CMD`` with --plot (and --out), the cheap settings as --set."""
+    argv = ["spine", cmd, "--plot", str(plot_path)] + (["--out", str(out)] if out else [])
+    for o in overrides:
+        argv += ["--set", o]
+    return argv + list(extra)
 
 
 def test_spine_states_plot(tmp_path, capsys):
     # extra joint damping: the states settle within the first 4 s (the plot, not the physics, is tested)
     png, js = tmp_path / "states.png", tmp_path / "states.json"
-    assert spine.run_cli(spine_args("states", png, str(js), set=CHEAP + ["rod.joint_damping=0.01"])) == 0
+    assert main(spine_argv("states", png, js, CHEAP + ["rod.joint_damping=0.01"])) == 0
     check_png(png)
     assert js.exists()
 
 
 def test_spine_threshold_plot(tmp_path, capsys):
     png = tmp_path / "thr.png"
-    assert spine.run_cli(spine_args("threshold", png, frequency=None, tolerance_deg=20.0)) == 0
+    assert main(spine_argv("threshold", png, extra=["--tolerance-deg", "20"])) == 0
     check_png(png)
 
 
 def test_spine_speed_plot(tmp_path, capsys):
     png = tmp_path / "speed.png"
-    assert spine.run_cli(spine_args("speed", png, set=CHEAP + ["simulation.duration=1.0"])) == 0
+    assert main(spine_argv("speed", png, overrides=CHEAP + ["simulation.duration=1.0"])) == 0
     check_png(png)
     assert "mean forward speed" in capsys.readouterr().out
 
 
 def test_optimize_spine_plot(tmp_path, capsys):
     png, js = tmp_path / "opt.png", tmp_path / "opt.json"
-    args = argparse.Namespace(spec=None, set=CHEAP + ["simulation.duration=1.0"], length_bounds=(0.19, 0.23),
-                              amplitude_bounds_deg=(95.0, 120.0), max_simulations=2, out=str(js), plot=str(png))
-    assert spine.run_optimize_cli(args) == 0
+    argv = ["optimize", "spine", "--length-bounds", "0.19", "0.23", "--amplitude-bounds-deg", "95", "120",
+            "--max-simulations", "2", "--out", str(js), "--plot", str(png)]
+    for o in CHEAP + ["simulation.duration=1.0"]:
+        argv += ["--set", o]
+    assert main(argv) == 0
     check_png(png)
     assert js.exists()
 
 
-def test_spine_plot_into_a_missing_directory_fails_before_simulating(tmp_path):
-    with pytest.raises(InputError, match="output directory"):
-        spine.run_cli(spine_args("speed", tmp_path / "no" / "s.png", out=str(tmp_path / "s.json")))
+def test_spine_plot_into_a_missing_directory_fails_before_simulating(tmp_path, capsys):
+    assert main(spine_argv("speed", tmp_path / "no" / "s.png", out=tmp_path / "s.json")) == 2
+    assert "output directory" in capsys.readouterr().err
     assert os.listdir(tmp_path) == []

@@ -4,7 +4,6 @@ pinhole camera from first principles, marker geoms that leave the physics alone,
 the side-by-side mode, trace registration, the GL fallback and the CLI's bad-input contract."""
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import subprocess
@@ -16,10 +15,13 @@ import numpy as np
 import pytest
 import scipy.ndimage
 
-from prb_swim.media import render
-from prb_swim.engine.build import build
+from prb_swim.cli.main import main
 from prb_swim.core.errors import InputError
+from prb_swim.engine.build import build
 from prb_swim.engine.simulate import curvature_angles, simulate
+from prb_swim.fitting.traces import write_trace
+from prb_swim.media import render
+from prb_swim.systems.flagellum.drag_lift import Markers, write_markers
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STRIP = os.path.join(ROOT, "models", "deflection_strip.toml")
@@ -182,8 +184,6 @@ def test_frames_are_not_blank_and_overlays_land_on_the_site(tmp_path):
     every decoded frame shows the body, the gold trail ends at the projected site_tip (projected
     here, not taken from the renderer), and the cyan ring's centroid lies within 2 px of it (on a
     black background, the body hidden, so that blending with the body's colour cannot shift it)."""
-    from prb_swim.systems.flagellum.drag_lift import Markers, write_markers
-
     rm = build(FLAP, ["rod.links=4"])
     traj = simulate(rm, 0.5, sample_rate=40)
     csv = tmp_path / "tip.csv"
@@ -299,17 +299,10 @@ def test_renderer_falls_back_when_mujoco_picked_another_platform(pyopengl, expec
     assert backend == expect and lit == "1"
 
 
-def _args(argv):
-    p = argparse.ArgumentParser()
-    render.add_render_arguments(p)
-    return p.parse_args(argv)
-
-
 def test_render_cli_renders_a_spec_and_a_run(tmp_path, capsys):
     out = tmp_path / "c.mp4"
-    assert render.render_cli(_args([CANTILEVER, "--duration", "0.2", "--fps", "20", "--width", "160",
-                                    "--height", "120", "--markers", "2", "--set", "rod.links=3",
-                                    "--out", str(out)])) == 0
+    assert main(["render", CANTILEVER, "--duration", "0.2", "--fps", "20", "--width", "160", "--height", "120",
+                 "--markers", "2", "--set", "rod.links=3", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert out.exists() and "frames/s" in text and "5 frames 160x120" in text
     # a run, with its tip drawn from a deflection trace in a turned tracker frame
@@ -318,33 +311,44 @@ def test_render_cli_renders_a_spec_and_a_run(tmp_path, capsys):
     traj = simulate(rm, 0.2, sample_rate=50)
     run = tmp_path / "run.csv"
     traj.to_csv(str(run))
-    from prb_swim.fitting.traces import write_trace
-
     trace = tmp_path / "trace.csv"
     write_trace(str(trace), traj.t, traj.tip_pos[:, [0, 2]] @ np.array([[0.0, -1.0], [1.0, 0.0]]) + [0.3, 0.1])
     out2 = tmp_path / "r.mp4"
-    argv = ["--run", str(run), "--spec", CANTILEVER, "--fps", "50", "--width", "160", "--height", "120",
+    argv = ["render", CANTILEVER, "--run", str(run), "--fps", "50", "--width", "160", "--height", "120",
             "--trace", str(trace), "--out", str(out2)]
     for o in ov:
         argv += ["--set", o]
-    assert render.render_cli(_args(argv)) == 0
+    assert main(argv) == 0
     text = capsys.readouterr().out
     assert out2.exists() and "11 frames" in text and "registered to the simulated tip" in text
+    # the old spelling (--run RUN.csv --spec SPEC) still works, with a deprecation line
+    out3 = tmp_path / "old.mp4"
+    argv = ["render", "--run", str(run), "--spec", CANTILEVER, "--fps", "50", "--width", "64", "--height", "48",
+            "--overlays", "none", "--out", str(out3)]
+    for o in ov:
+        argv += ["--set", o]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert out3.exists() and "11 frames" in captured.out and "--spec is deprecated" in captured.err
 
 
 @pytest.mark.parametrize("argv, needle", [
     (["--out", "{tmp}/x.avi", CANTILEVER], ".mp4"),
     (["--out", "{tmp}/x.mp4", "{tmp}/missing.toml"], "no such spec"),
-    (["--out", "{tmp}/x.mp4"], "needs a spec"),
+    (["--out", "{tmp}/x.mp4"], "SPEC: a model spec"),
     (["--out", "{tmp}/nodir/x.mp4", CANTILEVER], "does not exist"),
     (["--out", "{tmp}/x.mp4", CANTILEVER, "--side-by-side", "{tmp}/nope.mp4"], "no such experiment video"),
     (["--out", "{tmp}/x.mp4", CANTILEVER, "--duration", "0.05", "--camera", "nowhere"], "neither a preset"),
     (["--out", "{tmp}/x.mp4", CANTILEVER, "--fps", "0"], "--fps"),
     (["--out", "{tmp}/x.mp4", CANTILEVER, "--overlays", "time,sparkles"], "sparkles"),
+    (["--out", "{tmp}/x.mp4", "--run", "{tmp}/none.csv", CANTILEVER], "no such file"),
     (["--out", "{tmp}/x.mp4", "--run", "{tmp}/none.csv", "--spec", CANTILEVER], "no such file"),
+    (["--out", "{tmp}/x.mp4", FLAP, "--spec", CANTILEVER], "two specs"),
 ])
-def test_render_cli_bad_input(tmp_path, argv, needle):
+def test_render_cli_bad_input(tmp_path, capsys, argv, needle):
+    """Bad input: exit status 2 and one line naming the option or file, no video written."""
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
-    with pytest.raises(InputError, match=needle if needle[0] != "." else r"\.mp4"):
-        render.render_cli(_args(argv + ["--set", "rod.links=2", "--width", "64", "--height", "48"]))
+    assert main(["render", *argv, "--set", "rod.links=2", "--width", "64", "--height", "48"]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("error:") == 1, err
     assert not (tmp_path / "x.mp4").exists()

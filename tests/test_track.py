@@ -2,11 +2,10 @@
 discs drawn with exact area coverage (8 x 8 supersampling) on a black background, encoded as mp4v.
 Checks: sub-pixel centroids, association through a missed frame and past a close crossing (where
 nearest-neighbour alone swaps), merged markers missed rather than misplaced, the order along the
-body, calibrations (scale, homography, DLT and triangulation), the output formats the fitters read,
+body, calibrations (prb_swim.media.calibration: scale, homography, DLT and triangulation), the output formats the fitters read,
 and the bad-input contract."""
 from __future__ import annotations
 
-import argparse
 import math
 import os
 
@@ -14,10 +13,11 @@ import cv2
 import numpy as np
 import pytest
 
-from prb_swim.media import track
+from prb_swim.cli.main import main
 from prb_swim.core.errors import InputError
-from prb_swim.systems.flagellum.drag_lift import read_markers
 from prb_swim.fitting.traces import read_trace
+from prb_swim.media import calibration, track
+from prb_swim.systems.flagellum.drag_lift import read_markers
 
 W, H, FPS = 160, 120, 50.0
 RED = (0, 0, 255)
@@ -148,13 +148,13 @@ def test_calibrations_and_triangulation():
     px = rng.uniform(0, 300, (9, 2))
     hom = np.column_stack([px, np.ones(9)]) @ Htrue.T
     xy = hom[:, :2] / hom[:, 2:]
-    four = track.homography_calibration(px[:4], xy[:4], "four")
+    four = calibration.homography_calibration(px[:4], xy[:4], "four")
     assert np.max(np.abs(four.to_plane(px) - xy)) < 1e-9
-    many = track.homography_calibration(px, xy, "nine")
+    many = calibration.homography_calibration(px, xy, "nine")
     assert many.rms_px < 1e-6 and np.max(np.abs(many.to_plane(px) - xy)) < 1e-9
     with pytest.raises(InputError, match="collinear"):
-        track.homography_calibration(np.array([[0, 0], [1, 1], [2, 2], [3, 3.0]]), xy[:4], "line")
-    s = track.scale_calibration(2e-4, 120)
+        calibration.homography_calibration(np.array([[0, 0], [1, 1], [2, 2], [3, 3.0]]), xy[:4], "line")
+    s = calibration.scale_calibration(2e-4, 120)
     assert np.allclose(s.to_plane(np.array([[10.0, 119.0], [10.0, 0.0]])), [[2e-3, 0.0], [2e-3, 119 * 2e-4]])
 
     def camera(c, look):
@@ -175,37 +175,37 @@ def test_calibrations_and_triangulation():
         h = np.column_stack([X, np.ones(len(X))]) @ P.T
         return h[:, :2] / h[:, 2:]
 
-    cals = [track.dlt_calibration(proj(P, X[:8]), X[:8], f"cam{i}") for i, P in enumerate((P1, P2, P3))]
+    cals = [calibration.dlt_calibration(proj(P, X[:8]), X[:8], f"cam{i}") for i, P in enumerate((P1, P2, P3))]
     assert all(c.rms_px < 1e-6 for c in cals)
     Y = rng.uniform(-0.2, 0.2, (5, 3))
     views = [proj(P, Y) for P in (P1, P2, P3)]
-    assert np.max(np.abs(track.triangulate(cals[:2], views[:2]) - Y)) < 1e-9
+    assert np.max(np.abs(calibration.triangulate(cals[:2], views[:2]) - Y)) < 1e-9
     views[0][2] = np.nan                              # seen by two of three views: still found
-    got = track.triangulate(cals, views)
+    got = calibration.triangulate(cals, views)
     assert np.max(np.abs(got - Y)) < 1e-9
     views[1][2] = np.nan                              # one view left: NaN
-    assert np.isnan(track.triangulate(cals, views)[2]).all()
+    assert np.isnan(calibration.triangulate(cals, views)[2]).all()
     with pytest.raises(InputError, match="coplanar"):
         flat = X[:8].copy()
         flat[:, 2] = 0.0
-        track.dlt_calibration(proj(P1, flat), flat, "flat")
+        calibration.dlt_calibration(proj(P1, flat), flat, "flat")
 
 
 def test_calibration_files(tmp_path):
     p = tmp_path / "cal.csv"
     p.write_text("# four corners of a sheet\npx_x,px_y,x,y\n0,0,0,0\n100,0,0.1,0\n100,100,0.1,0.1\n0,100,0,0.1\n")
-    cal = track.read_calibration(str(p))
+    cal = calibration.read_calibration(str(p))
     assert cal.kind == "homography" and np.allclose(cal.to_plane(np.array([50.0, 50.0])), [0.05, 0.05])
     for text, needle in (("px_x,px_y,x\n1,2,3\n", "missing column"), ("px_x,px_y,x,y\n1,2,3\n", "fields"),
-                         ("px_x,px_y,x,y\n1,2,a,4\n", "non-numeric"), ("", "empty"),
+                         ("px_x,px_y,x,y\n1,2,a,4\n", "not a number"), ("", "empty"),
                          ("px_x,px_y,x,y\n0,0,0,0\n1,0,1,0\n", "at least 4"),
                          ("px_x,px_y,x,y,z\n0,0,0,0,0\n1,0,1,0,0\n", "at least 6")):
         p.write_text(text)
         with pytest.raises(InputError, match=needle) as exc:
-            track.read_calibration(str(p))
+            calibration.read_calibration(str(p))
         assert str(p) in str(exc.value)
     with pytest.raises(InputError, match="no such calibration file"):
-        track.read_calibration(str(tmp_path / "none.csv"))
+        calibration.read_calibration(str(tmp_path / "none.csv"))
 
 
 def test_outputs_are_the_formats_the_fitters_read(tmp_path):
@@ -217,7 +217,7 @@ def test_outputs_are_the_formats_the_fitters_read(tmp_path):
     res = track.track_video(path, markers=3)
     assert res.first_frame == 1
     out = tmp_path / "trace.csv"
-    n = track.write_deflection_trace(str(out), res, track.scale_calibration(1e-3, H))
+    n = track.write_deflection_trace(str(out), res, calibration.scale_calibration(1e-3, H))
     tr = read_trace(str(out))
     assert n == len(tr) == 28
     keep = [i for i in range(30) if i not in (0, 5)]
@@ -259,19 +259,16 @@ def test_bad_videos(tmp_path):
             assert os.fspath(path) in str(exc.value)
 
 
-def _args(argv):
-    p = argparse.ArgumentParser()
-    track.add_track_arguments(p)
-    return p.parse_args(argv)
-
-
 def test_track_cli(tmp_path, capsys):
     path = _video(tmp_path / "v.mp4", [_frame(c) for c in _swing(30)])
     out = tmp_path / "trace.csv"
-    assert track.track_cli(_args([path, "--markers", "3", "--scale", "0.001", "--out", str(out)])) == 0
+    assert main(["track", path, "--markers", "3", "--scale", "0.001", "--out", str(out)]) == 0
     assert len(read_trace(str(out))) == 30
     printed = capsys.readouterr().out
     assert "3 red marker(s)" in printed and "wrote" in printed
+    out.unlink()
+    assert main(["track", path, "--markers", "3", "--scale", "0.001", "--out", str(out), "--quiet"]) == 0
+    assert out.exists() and capsys.readouterr().out == ""
     for argv, needle in (([path, "--out", str(out)], "calibration is needed"),
                          ([path, "--scale", "1e-3", "--calibrate", "c.csv", "--out", str(out)], "not both"),
                          ([path, path, "--scale", "1e-3", "--out", str(out)], "tracks one video"),
@@ -280,5 +277,6 @@ def test_track_cli(tmp_path, capsys):
                          ([path, "--scale", "-1", "--out", str(out)], "--scale"),
                          ([path, "--scale", "1e-3", "--base", "3", "--out", str(out)], "--base"),
                          ([path, "--scale", "1e-3", "--out", str(tmp_path / "no" / "t.csv")], "does not exist")):
-        with pytest.raises(InputError, match=needle):
-            track.track_cli(_args(argv))
+        assert main(["track", *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert needle in err and err.count("error:") == 1, err

@@ -14,27 +14,31 @@ or column.
 - :func:`wrench_timeseries`: base force and torque against time, with their whole-cycle means.
 - :func:`trajectory_plane`: swimmer paths in the plane with start/end markers and heading arrows
   (:func:`draw_trajectory` draws the same into an existing axes).
-- :func:`add_arguments`, :func:`run_cli`: ``prb-swim plot sweep|wrench|path`` on existing CSVs.
+
+``prb-swim plot sweep|wrench|path`` (:mod:`prb_swim.cli.media`) draws these from saved CSVs.
 """
 from __future__ import annotations
 
-import csv
-import io
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import matplotlib  # noqa: E402
+import matplotlib
+import numpy as np
+from matplotlib.patches import Rectangle
 
-from prb_swim.media.figures import DPI, plt, save_figure  # noqa: E402
-import numpy as np  # noqa: E402
+from prb_swim.core.errors import InputError
+from prb_swim.core.io import atomic_path  # noqa: F401  (still imported from here by systems' plots; to go)
+from prb_swim.core.tables import read_table
+from prb_swim.engine import metrics
+from prb_swim.media.figures import plt, save_figure
 
-from prb_swim.core.errors import InputError  # noqa: E402
-from prb_swim.core.io import atomic_path  # noqa: E402
+__all__ = ["plot_run", "fit_overlay", "speed_vs_parameter", "read_sweep_csv", "HeatmapGrid", "REDUCERS",
+           "heatmap_grid", "sweep_heatmap", "sweep_plot", "wrench_timeseries", "draw_trajectory",
+           "trajectory_plane", "check_rows"]
 
-
-
-_save = save_figure  # the one figure writer (prb_swim.media.figures)
+_save = save_figure  # deprecated alias, still imported by systems.spine: use media.figures.save_figure
 
 
 def _array(name: str, x, ndim=(1,)) -> np.ndarray:
@@ -79,7 +83,7 @@ def plot_run(traj, path: str, title: str = "") -> None:
     ax[2].set_title("shape (colour = time)", fontsize=9)
     if title:
         fig.suptitle(title)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 # ------------------------------------------------------------------------------------ fit overlay
@@ -139,7 +143,7 @@ def fit_overlay(t, measured, predicted, out_png, *, labels=None, title: str = ""
     axr.grid(alpha=0.3)
     head = f"{title}: " if title else ""
     ax.set_title(f"{head}RMS residual {rms_all:.4g}{(' ' + unit) if unit else ''}", fontsize=10)
-    _save(fig, out_png)
+    save_figure(fig, out_png)
 
 
 # ---------------------------------------------------------------------------- speed vs parameter
@@ -210,7 +214,7 @@ def speed_vs_parameter(x, speed, out_png, *, xlabel: str, stderr=None, groups=No
         ax.legend(fontsize=8)
     if title:
         ax.set_title(title, fontsize=10)
-    _save(fig, out_png)
+    save_figure(fig, out_png)
 
 
 # -------------------------------------------------------------------------------- sweep heat maps
@@ -235,25 +239,14 @@ def _parse_cell(s: str):
 def read_sweep_csv(path) -> list[dict]:
     """The rows of a results CSV of ``prb-swim sweep`` (or any CSV table with a header) as dicts,
     cells typed as the sweep wrote them (see :func:`_parse_cell`); the ``error`` column stays a
-    string ("" for a point that succeeded). InputError naming the file if it is missing, empty or
-    ragged."""
-    from prb_swim.core.io import read_text
-
-    text = read_text(path, "sweep results file")
-    lines = [r for r in csv.reader(io.StringIO(text)) if r]
-    if not lines:
-        raise InputError(f"{path}: empty file, no header")
-    header = lines[0]
-    if len(set(header)) != len(header):
-        raise InputError(f"{path}: repeated column names in the header")
-    rows = []
-    for r, line in enumerate(lines[1:], 1):
-        if len(line) != len(header):
-            raise InputError(f"{path}: row {r} has {len(line)} cells, the header {len(header)}")
-        rows.append({h: (c if h == "error" else _parse_cell(c)) for h, c in zip(header, line)})
-    if not rows:
-        raise InputError(f"{path}: a header but no rows")
-    return rows
+    string ("" for a point that succeeded). Read by :func:`prb_swim.core.tables.read_table`
+    (``#`` comments and blank lines skipped, cells stripped); InputError naming the file if it is
+    missing, empty or ragged."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such sweep results file")
+    table = read_table(path, what="sweep results file")
+    return [{h: (c if h == "error" else _parse_cell(c)) for h, c in row.items()} for row in table.rows]
 
 
 def _key(v):
@@ -318,7 +311,9 @@ class HeatmapGrid:
 REDUCERS = {"mean": np.mean, "min": np.min, "max": np.max, "median": np.median}
 
 
-def _check_rows(rows, columns, source: str) -> list:
+def check_rows(rows, columns, source: str) -> list:
+    """``rows`` as a list of mappings that all hold ``columns`` (None entries skipped); InputError
+    naming ``source`` and the first missing column otherwise."""
     if isinstance(rows, (str, bytes)) or not hasattr(rows, "__iter__"):
         raise InputError(f"{source}: rows must be a list of dicts (or a results CSV path)")
     rows = list(rows)
@@ -361,7 +356,7 @@ def heatmap_grid(rows, x_key: str, y_key: str, metric: str, *, x_values=None, y_
     "median"). InputError naming a missing column, a non-numeric metric or a bad ``reduce``."""
     if reduce not in REDUCERS:
         raise InputError(f"reduce: must be one of {', '.join(REDUCERS)}, got {reduce!r}")
-    rows = _check_rows(rows, (x_key, y_key, metric), source)
+    rows = check_rows(rows, (x_key, y_key, metric), source)
     xs = tuple(_key(v) for v in x_values) if x_values is not None else _levels(r[x_key] for r in rows)
     ys = tuple(_key(v) for v in y_values) if y_values is not None else _levels(r[y_key] for r in rows)
     xi = {v: i for i, v in enumerate(xs)}
@@ -388,8 +383,6 @@ def heatmap_grid(rows, x_key: str, y_key: str, metric: str, *, x_values=None, y_
 
 
 def _draw_heatmap(ax, g: HeatmapGrid, norm, cmap, annotate: bool):
-    from matplotlib.patches import Rectangle
-
     img = ax.imshow(np.ma.masked_invalid(g.values), origin="lower", cmap=cmap, norm=norm, aspect="auto",
                     interpolation="nearest")
     ax.set_xticks(range(len(g.x_values)), [_fmt(v) for v in g.x_values],
@@ -440,7 +433,7 @@ def sweep_heatmap(rows, x_key: str, y_key: str, metric: str, out_png, *, facet: 
     if isinstance(rows, (str, bytes)) or hasattr(rows, "__fspath__"):
         source = str(rows)
         rows = read_sweep_csv(rows)
-    rows = _check_rows(rows, (x_key, y_key, metric, facet), source)
+    rows = check_rows(rows, (x_key, y_key, metric, facet), source)
     xs = _levels(r[x_key] for r in rows)
     ys = _levels(r[y_key] for r in rows)
     facets = _levels(r[facet] for r in rows) if facet else (None,)
@@ -482,7 +475,7 @@ def sweep_heatmap(rows, x_key: str, y_key: str, metric: str, out_png, *, facet: 
     multi = any(int(g.n_points.max(initial=0)) > 1 for _, g in grids)
     note = f"{n_all} points, {n_failed} failed" + (f"; {reduce} of each cell's points" if multi else "")
     fig.suptitle(f"{title or metric} ({note})", fontsize=10)
-    _save(fig, out_png)
+    save_figure(fig, out_png)
 
 
 def sweep_plot(rows, axes, metric: str, out_png, *, title: str = "", clabel: str | None = None) -> None:
@@ -501,7 +494,7 @@ def sweep_plot(rows, axes, metric: str, out_png, *, title: str = "", clabel: str
     if isinstance(rows, (str, bytes)) or hasattr(rows, "__fspath__"):
         source = str(rows)
         rows = read_sweep_csv(rows)
-    rows = _check_rows(rows, (axes[0], metric), source)
+    rows = check_rows(rows, (axes[0], metric), source)
     ok, bad = [], []
     for i, r in enumerate(rows):
         failed, v = _row_failed(r, metric, source, i)
@@ -531,7 +524,7 @@ def sweep_plot(rows, axes, metric: str, out_png, *, title: str = "", clabel: str
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"{title or metric} ({len(rows)} points, {len(bad)} failed)", fontsize=10)
-    _save(fig, out_png)
+    save_figure(fig, out_png)
 
 
 # ------------------------------------------------------------------------------------ base wrench
@@ -543,8 +536,6 @@ def wrench_timeseries(t, force, torque, out_png, *, frequency: float | None = No
     ``start`` [s] (default: the first sample; see :func:`prb_swim.engine.metrics.cycle_mean`) is drawn as
     a dashed line over that window, its value in the legend. ``components`` names the three
     columns (default world x, y, z)."""
-    from prb_swim.engine import metrics
-
     t = _array("t", t)
     F = _array("force", force, (2,))
     M = _array("torque", torque, (2,))
@@ -580,7 +571,7 @@ def wrench_timeseries(t, force, torque, out_png, *, frequency: float | None = No
     sub = (f"dashed: means over {window[2]} whole cycles of {frequency:g} Hz, "
            f"t = {window[0]:.4g}..{window[1]:.4g} s (shaded)") if window else ""
     fig.suptitle("\n".join(s for s in (title or "base wrench", sub) if s), fontsize=10)
-    _save(fig, out_png)
+    save_figure(fig, out_png)
 
 
 # ----------------------------------------------------------------------------- paths in the plane
@@ -656,78 +647,4 @@ def trajectory_plane(xy, out_png, *, heading=None, equal: bool = True, title: st
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title or "path in the plane", fontsize=10)
-    _save(fig, out_png)
-
-
-# ---------------------------------------------------------------------------------------- the CLI
-def add_arguments(sub) -> None:
-    """``prb-swim plot sweep|wrench|path`` subcommands on argparse ``sub`` (re-plot saved results)."""
-    s = sub.add_parser("sweep", help="heat map (or line) of a metric from a sweep's results CSV")
-    s.add_argument("results", help="results CSV of prb-swim sweep")
-    s.add_argument("--x", required=True, help="axis column along x (a dotted spec key)")
-    s.add_argument("--y", help="axis column along y (omit for a line plot against --x)")
-    s.add_argument("--metric", required=True, help="metric column to colour by")
-    s.add_argument("--facet", help="a third column: one panel per value")
-    s.add_argument("--reduce", choices=tuple(REDUCERS), default="mean",
-                   help="how cells holding several points are combined (default mean)")
-    s.add_argument("--out", required=True, help="PNG to write")
-    w = sub.add_parser("wrench", help="base force and torque against time from a simulate CSV")
-    w.add_argument("run", help="trajectory CSV of prb-swim simulate")
-    w.add_argument("--frequency", type=float, help="actuation frequency [Hz]: draw whole-cycle means")
-    w.add_argument("--start", type=float, help="start of the cycle means [s] (default: half the run)")
-    w.add_argument("--out", required=True, help="PNG to write")
-    p = sub.add_parser("path", help="paths of the head, tip and base in a plane from a simulate CSV")
-    p.add_argument("run", help="trajectory CSV of prb-swim simulate")
-    p.add_argument("--points", default="head,tip", help="which of head, tip, base (comma-separated; default head,tip)")
-    p.add_argument("--plane", default="xy", choices=("xy", "xz", "yz"), help="world plane (default xy)")
-    p.add_argument("--out", required=True, help="PNG to write")
-
-
-def run_cli(args) -> int:
-    """``prb-swim plot sweep|wrench|path``: read the CSV, write the PNG, print one line."""
-    from prb_swim.core.errors import require_positive
-    from prb_swim.core.io import check_output_dirs
-    from prb_swim.engine.simulate import read_csv
-
-    cmd = getattr(args, "plot_command", None)
-    check_output_dirs(args.out)
-    if cmd == "sweep":
-        rows = read_sweep_csv(args.results)
-        if args.y:
-            sweep_heatmap(rows, args.x, args.y, args.metric, args.out, facet=args.facet, reduce=args.reduce,
-                          title=f"{args.metric} ({args.results})")
-        else:
-            if args.facet:
-                raise InputError("--facet: needs --y (a heat map)")
-            _check_rows(rows, (args.x, args.metric), args.results)
-            sweep_plot(rows, [args.x], args.metric, args.out, title=f"{args.metric} ({args.results})")
-    elif cmd == "wrench":
-        require_positive("frequency", args.frequency)
-        cols = read_csv(args.run)
-        names = [f"base_{q}{c}" for q in "ft" for c in "xyz"]
-        miss = [n for n in ["t", *names] if n not in cols]
-        if miss:
-            raise InputError(f"{args.run}: no column {miss[0]!r} (not a prb-swim simulate trajectory?)")
-        t = cols["t"]
-        start = args.start if args.start is not None else (float(t[0] + t[-1]) / 2 if args.frequency else None)
-        wrench_timeseries(t, np.column_stack([cols[n] for n in names[:3]]),
-                          np.column_stack([cols[n] for n in names[3:]]), args.out, frequency=args.frequency,
-                          start=start, title=f"base wrench ({args.run})")
-    elif cmd == "path":
-        cols = read_csv(args.run)
-        a, b = args.plane
-        paths = []
-        for name in [s.strip() for s in args.points.split(",") if s.strip()]:
-            if name not in ("head", "tip", "base"):
-                raise InputError(f"--points: {name!r} is not one of head, tip, base")
-            miss = [f"{name}_{c}" for c in (a, b) if f"{name}_{c}" not in cols]
-            if miss:
-                raise InputError(f"{args.run}: no column {miss[0]!r}")
-            paths.append((name, np.column_stack([cols[f"{name}_{a}"], cols[f"{name}_{b}"]])))
-        if not paths:
-            raise InputError("--points: name at least one of head, tip, base")
-        trajectory_plane(paths, args.out, xlabel=f"{a} [m]", ylabel=f"{b} [m]", title=f"paths ({args.run})")
-    else:
-        raise InputError(f"unknown plot command {cmd!r}")
-    print(f"wrote {args.out}")
-    return 0
+    save_figure(fig, out_png)

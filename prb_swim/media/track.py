@@ -22,11 +22,10 @@ Order along the body: by distance from a given base point [px] in the first comp
 along the principal axis of that frame's markers, directed from the marker that moves least (a
 clamped or hinged base) to the others.
 
-Calibration (:class:`Calibration`): a scale ``m_per_px`` (x = column s, y = (height - 1 - row) s, a
-right-handed frame with y up), a planar homography from four or more points (CSV ``px_x, px_y, x, y``;
-normalised DLT, least squares), or a camera matrix from six or more non-coplanar points
-(CSV ``px_x, px_y, x, y, z``; normalised DLT), for 3-D markers triangulated from two or more views.
-Lenses are taken as ideal (no distortion model).
+Calibration (:class:`~prb_swim.media.calibration.Calibration`, in :mod:`prb_swim.media.calibration`,
+whose names are also importable from here): a scale ``m_per_px``, a planar homography from four or
+more points, or a camera matrix from six or more non-coplanar points, for 3-D markers triangulated
+from two or more views.
 
 Outputs (:func:`write_deflection_trace`, :func:`write_marker_file`): the deflection trace of
 :mod:`prb_swim.fitting.traces` (``t, x, y`` of the tip, i.e. the last marker, plus ``m<i>_x, m<i>_y`` for
@@ -42,14 +41,25 @@ corrupt, fewer than ``min_frames`` frames, no markers found, fewer markers than 
 """
 from __future__ import annotations
 
-import csv
 import math
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from prb_swim.core.errors import InputError, require_positive
+from prb_swim.core.tables import write_table
+from prb_swim.media.calibration import (Calibration, dlt_calibration, homography_calibration, read_calibration,
+                                        scale_calibration, triangulate)
+from prb_swim.systems.flagellum.drag_lift import N_DEFAULT_MARKERS, Markers, write_markers
+
+__all__ = ["MIN_FRAMES", "MERGE_RATIO", "MAX_REPROJECTION", "COLORS", "ColorRange", "parse_color", "detect",
+           "associate", "body_order", "TrackResult", "open_video", "track_video", "write_deflection_trace",
+           "marker_positions_3d", "write_marker_file",
+           # re-exported from prb_swim.media.calibration
+           "Calibration", "scale_calibration", "homography_calibration", "dlt_calibration", "read_calibration",
+           "triangulate"]
 
 MIN_FRAMES = 10
 #: a blob this much larger than a marker's recent median area is two markers seen as one
@@ -160,8 +170,6 @@ def associate(detections: list, markers: int, *, max_jump: float,
         (px (F, K, 2) [px] with NaN where a marker was missed, area (F, K) [px^2], f0 the first frame
         with all K markers). Raises ValueError when no frame has K candidates.
     """
-    from scipy.optimize import linear_sum_assignment
-
     F, K = len(detections), int(markers)
     px = np.full((F, K, 2), np.nan)
     area = np.full((F, K), np.nan)
@@ -368,186 +376,11 @@ def track_video(path, *, markers: int = 1, color="red", min_area: int = 4, max_a
     return res
 
 
-# ------------------------------------------------------------------------------------------------
-# calibration
-@dataclass
-class Calibration:
-    """Pixels to metres. ``kind``: "scale" or "homography" (``matrix`` (3, 3): pixel (column, row, 1)
-    -> plane (x, y, 1) [m]), or "dlt" (``matrix`` (3, 4): world (x, y, z, 1) [m] -> pixel, a camera).
-    ``rms_px``: reprojection rms of the calibration points [px] (0 for a scale); ``source``."""
-
-    kind: str
-    matrix: np.ndarray
-    source: str = ""
-    rms_px: float = 0.0
-    points: int = 0
-
-    def to_plane(self, px: np.ndarray) -> np.ndarray:
-        """(..., 2) pixels -> (..., 2) plane coordinates [m] (scale and homography only)."""
-        if self.kind == "dlt":
-            raise InputError(f"{self.source}: a 3-D (DLT) calibration maps to metres only by triangulating "
-                             f"two or more views")
-        p = np.asarray(px, float)
-        flat = p.reshape(-1, 2)
-        hom = np.column_stack([flat, np.ones(len(flat))]) @ self.matrix.T
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = hom[:, :2] / hom[:, 2:3]
-        return out.reshape(p.shape)
-
-    def project(self, xyz: np.ndarray) -> np.ndarray:
-        """(..., 3) world [m] -> (..., 2) pixels (DLT only)."""
-        p = np.asarray(xyz, float)
-        flat = p.reshape(-1, 3)
-        hom = np.column_stack([flat, np.ones(len(flat))]) @ self.matrix.T
-        return (hom[:, :2] / hom[:, 2:3]).reshape(p.shape[:-1] + (2,))
-
-    def describe(self) -> str:
-        if self.kind == "scale":
-            return f"scale {self.matrix[0, 0]:.6g} m/px"
-        what = "homography" if self.kind == "homography" else "camera matrix (DLT)"
-        return f"{what} from {self.points} points of {self.source} (reprojection rms {self.rms_px:.3g} px)"
-
-
-def scale_calibration(m_per_px: float, height: int) -> Calibration:
-    """x = column m_per_px, y = (height - 1 - row) m_per_px [m] (y up)."""
-    require_positive("scale", m_per_px)
-    s = float(m_per_px)
-    return Calibration(kind="scale", matrix=np.array([[s, 0, 0], [0, -s, (height - 1) * s], [0, 0, 1.0]]),
-                       source="--scale")
-
-
-def _read_points(path: str):
-    from prb_swim.core.io import read_text
-
-    text = read_text(path, "calibration file")
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise InputError(f"{path}: empty calibration file (needs a header px_x, px_y, x, y[, z] and points)")
-    rows = list(csv.reader(lines))
-    head = [h.strip().lower() for h in rows[0]]
-    need = ["px_x", "px_y", "x", "y"]
-    missing = [c for c in need if c not in head]
-    if missing:
-        raise InputError(f"{path}: missing column(s) {', '.join(missing)} (header px_x, px_y, x, y[, z]; x, y, z in m)")
-    cols = need + (["z"] if "z" in head else [])
-    idx = [head.index(c) for c in cols]
-    data = []
-    for n, r in enumerate(rows[1:], 1):
-        if len(r) != len(head):
-            raise InputError(f"{path}: row {n} has {len(r)} fields, the header has {len(head)}")
-        try:
-            vals = [float(r[i]) for i in idx]
-        except ValueError:
-            raise InputError(f"{path}: row {n}: non-numeric value") from None
-        if not all(math.isfinite(v) for v in vals):
-            raise InputError(f"{path}: row {n}: NaN or infinite value")
-        data.append(vals)
-    return np.array(data, float).reshape(-1, len(cols)), cols
-
-
-def _normaliser(p: np.ndarray) -> np.ndarray:
-    """Hartley's similarity taking points (N, d) to centroid 0 and mean distance sqrt(d)."""
-    d = p.shape[1]
-    c = p.mean(axis=0)
-    s = math.sqrt(d) / max(float(np.mean(np.linalg.norm(p - c, axis=1))), 1e-300)
-    T = np.eye(d + 1)
-    T[:d, :d] *= s
-    T[:d, d] = -s * c
-    return T
-
-
-def homography_calibration(px, xy, source: str = "") -> Calibration:
-    """Planar homography px (N, 2) [px] -> xy (N, 2) [m] from N >= 4 points: the normalised DLT
-    (exact for four points, linear least squares for more), in double precision: it reproduces a
-    known homography to ~1e-16, where ``cv2.findHomography`` gave ~1e-8 relative errors."""
-    px, xy = np.asarray(px, float), np.asarray(xy, float)
-    n = len(px)
-    if n < 4:
-        raise InputError(f"{source}: a homography needs at least 4 points, got {n}")
-    Tp, Tw = _normaliser(px), _normaliser(xy)
-    a = np.column_stack([px, np.ones(n)]) @ Tp.T
-    b = np.column_stack([xy, np.ones(n)]) @ Tw.T
-    A = np.zeros((2 * n, 9))
-    A[0::2, 0:3] = a
-    A[0::2, 6:9] = -b[:, :1] * a
-    A[1::2, 3:6] = a
-    A[1::2, 6:9] = -b[:, 1:2] * a
-    _, sv, vt = np.linalg.svd(A)
-    Hn = vt[-1].reshape(3, 3)
-    if sv[-2] < 1e-9 * sv[0] or abs(np.linalg.det(Hn)) < 1e-12:
-        raise InputError(f"{source}: the points do not define a homography (three or more collinear?)")
-    Hm = np.linalg.inv(Tw) @ Hn @ Tp
-    Hm /= Hm[2, 2] if abs(Hm[2, 2]) > 1e-300 else np.linalg.norm(Hm)
-    Hi = np.linalg.inv(Hm)
-    back = np.column_stack([xy, np.ones(n)]) @ Hi.T
-    rms = float(np.sqrt(np.mean(np.sum((back[:, :2] / back[:, 2:3] - px) ** 2, axis=1))))
-    return Calibration(kind="homography", matrix=Hm, source=source, rms_px=rms, points=n)
-
-
-def dlt_calibration(px, xyz, source: str = "") -> Calibration:
-    """Camera matrix P (3, 4) from >= 6 non-coplanar points (normalised DLT): xyz (N, 3) [m] -> px (N, 2)."""
-    px, xyz = np.asarray(px, float), np.asarray(xyz, float)
-    n = len(px)
-    if n < 6:
-        raise InputError(f"{source}: a 3-D camera calibration needs at least 6 points, got {n}")
-    T2, T3 = _normaliser(px), _normaliser(xyz)
-    u = (np.column_stack([px, np.ones(n)]) @ T2.T)[:, :2]
-    X = np.column_stack([xyz, np.ones(n)]) @ T3.T
-    A = np.zeros((2 * n, 12))
-    A[0::2, 0:4] = X
-    A[0::2, 8:12] = -u[:, :1] * X
-    A[1::2, 4:8] = X
-    A[1::2, 8:12] = -u[:, 1:2] * X
-    _, sv, vt = np.linalg.svd(A)
-    if sv[-2] < 1e-9 * sv[0]:
-        raise InputError(f"{source}: the points do not determine a camera (coplanar or degenerate?)")
-    P = np.linalg.inv(T2) @ vt[-1].reshape(3, 4) @ T3
-    P /= np.linalg.norm(P[2, :3])
-    cal = Calibration(kind="dlt", matrix=P, source=source, points=n)
-    cal.rms_px = float(np.sqrt(np.mean(np.sum((cal.project(xyz) - px) ** 2, axis=1))))
-    return cal
-
-
-def read_calibration(path: str) -> Calibration:
-    """A calibration CSV (``#`` comments; header ``px_x, px_y, x, y`` for a planar homography, plus
-    ``z`` for a 3-D camera; one row per calibration point, positions in m)."""
-    path = os.fspath(path)
-    data, cols = _read_points(path)
-    if "z" in cols:
-        return dlt_calibration(data[:, :2], data[:, 2:5], source=path)
-    return homography_calibration(data[:, :2], data[:, 2:4], source=path)
-
-
-def triangulate(calibrations, px_views) -> np.ndarray:
-    """World points (..., 3) [m] from V >= 2 DLT views: ``px_views`` V arrays (..., 2) [px] of the same
-    points (linear least squares over the views that saw the point; NaN where fewer than two did)."""
-    Ps = [c.matrix for c in calibrations]
-    views = [np.asarray(p, float) for p in px_views]
-    shape = views[0].shape[:-1]
-    flat = [v.reshape(-1, 2) for v in views]
-    N = len(flat[0])
-    out = np.full((N, 3), np.nan)
-    for i in range(N):
-        rows = []
-        for P, v in zip(Ps, flat):
-            if np.all(np.isfinite(v[i])):
-                rows.append(v[i, 0] * P[2] - P[0])
-                rows.append(v[i, 1] * P[2] - P[1])
-        if len(rows) < 4:
-            continue
-        A = np.array(rows)
-        _, _, vt = np.linalg.svd(A)
-        X = vt[-1]
-        out[i] = X[:3] / X[3]
-    return out.reshape(shape + (3,))
-
 
 # ------------------------------------------------------------------------------------------------
 # outputs
 def write_deflection_trace(path: str, res: TrackResult, cal: Calibration, comments=()) -> int:
     """Write the deflection trace (module docstring) atomically; returns the rows written."""
-    from prb_swim.core.io import atomic_write_text
-
     xy = cal.to_plane(res.px)                          # (F, K, 2)
     K = res.n_markers
     keep = np.all(np.isfinite(xy[:, -1, :]), axis=1)
@@ -555,19 +388,18 @@ def write_deflection_trace(path: str, res: TrackResult, cal: Calibration, commen
     n = int(keep.sum())
     if n == 0:
         raise InputError(f"{res.path}: the tip marker was never found")
-    lines = [f"# {c}" for c in comments]
-    lines.append(f"# tracked from {res.path}: {len(res.t)} frames at {res.fps:.6g} fps, {K} {res.color} "
+    notes = list(comments)
+    notes.append(f"tracked from {res.path}: {len(res.t)} frames at {res.fps:.6g} fps, {K} {res.color} "
                  f"marker(s), tip = marker {K} (the last along the body); {cal.describe()}")
     if n < len(res.t) - res.first_frame:
-        lines.append(f"# {len(res.t) - res.first_frame - n} frame(s) without the tip left out")
-    head = ["t", "x", "y"] + ([f"m{i}_{c}" for i in range(1, K + 1) for c in "xy"] if K > 1 else [])
-    lines.append(",".join(head))
-    for f in np.flatnonzero(keep):
-        vals = [res.t[f], xy[f, -1, 0], xy[f, -1, 1]]
-        if K > 1:
-            vals += list(xy[f].ravel())
-        lines.append(",".join("nan" if not math.isfinite(v) else f"{v:.9g}" for v in vals))
-    atomic_write_text(os.fspath(path), "\n".join(lines) + "\n")
+        notes.append(f"{len(res.t) - res.first_frame - n} frame(s) without the tip left out")
+    rows = np.flatnonzero(keep)
+    columns = {"t": res.t[rows], "x": xy[rows, -1, 0], "y": xy[rows, -1, 1]}
+    if K > 1:
+        for i in range(K):
+            columns[f"m{i + 1}_x"] = xy[rows, i, 0]
+            columns[f"m{i + 1}_y"] = xy[rows, i, 1]
+    write_table(os.fspath(path), columns, comments=notes, digits=9)
     return n
 
 
@@ -615,8 +447,6 @@ def marker_positions_3d(results, calibrations, *, max_reprojection: float = MAX_
 def write_marker_file(path: str, t, pos, arc_lengths=None, comments=()) -> int:
     """Write the marker CSV of :mod:`prb_swim.systems.flagellum.drag_lift` (rows with a missed marker left out);
     returns the rows written."""
-    from prb_swim.systems.flagellum.drag_lift import N_DEFAULT_MARKERS, Markers, write_markers
-
     pos = np.asarray(pos, float)
     K = pos.shape[1]
     if arc_lengths is None and K != N_DEFAULT_MARKERS:
@@ -634,102 +464,3 @@ def write_marker_file(path: str, t, pos, arc_lengths=None, comments=()) -> int:
         extra.append(f"{int((~keep).sum())} frame(s) with a missed marker left out")
     write_markers(path, md, comments=extra)
     return int(keep.sum())
-
-
-# ------------------------------------------------------------------------------------------------
-# CLI
-def _pair(text: str, what: str):
-    try:
-        vals = [float(v) for v in str(text).split(",")]
-        if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
-            raise ValueError
-    except ValueError:
-        raise InputError(f"--{what}: expected 'COLUMN,ROW' in pixels, got {text!r}") from None
-    return vals
-
-
-def add_track_arguments(parser) -> None:
-    """Arguments of ``prb-swim track`` on an argparse (sub)parser."""
-    parser.add_argument("videos", nargs="+", metavar="VIDEO", help="video file(s); several synchronised views "
-                                                                    "for 3-D markers")
-    parser.add_argument("--out", required=True, help="trace CSV to write")
-    parser.add_argument("--format", choices=("deflection", "markers"), default="deflection",
-                        help="deflection: t, x, y of the tip (prb-swim fit deflection); markers: t, m1_x, m1_y, "
-                             "m1_z, ... (prb-swim fit drag-lift; needs 3-D calibrated views)")
-    parser.add_argument("--markers", type=int, default=1, help="markers to track (default 1)")
-    parser.add_argument("--color", default="red",
-                        help=f"marker colour: {', '.join(COLORS)}, or HSV ranges 'H0-H1,S0-S1,V0-V1' "
-                             f"(OpenCV units; default red)")
-    parser.add_argument("--scale", type=float, help="calibration: metres per pixel")
-    parser.add_argument("--calibrate", action="append", default=[], metavar="POINTS.csv",
-                        help="calibration points px_x, px_y, x, y (>= 4, homography) or px_x, px_y, x, y, z "
-                             "(>= 6, camera matrix); one per video")
-    parser.add_argument("--min-area", type=int, default=4, help="smallest marker blob [px^2] (default 4)")
-    parser.add_argument("--max-area", type=int, help="largest marker blob [px^2]")
-    parser.add_argument("--max-jump", type=float, help="largest motion per frame [px] (default 10 %% of the diagonal)")
-    parser.add_argument("--base", action="append", default=[], metavar="COLUMN,ROW",
-                        help="pixel position of the body's base, for the order along the body (one per video)")
-    parser.add_argument("--start", type=float, default=0.0, help="first video time to track [s]")
-    parser.add_argument("--end", type=float, help="last video time to track [s]")
-    parser.add_argument("--fps", type=float, help="frame rate [Hz] if the video does not state it")
-    parser.add_argument("--time-offset", type=float, default=0.0,
-                        help="added to the frame times [s] (markers: time of the first frame since the motor started)")
-    parser.add_argument("--min-frames", type=int, default=MIN_FRAMES,
-                        help=f"fewer frames is an error (default {MIN_FRAMES})")
-    parser.add_argument("--arc-lengths", help="markers format: arc lengths of the markers from the rod base [m], "
-                                              "comma-separated (default: the six of prb-swim fit drag-lift)")
-
-
-def track_cli(args) -> int:
-    """``prb-swim track``: track, calibrate, write the trace, print the closing note."""
-    from prb_swim.core.io import check_output_dirs
-
-    check_output_dirs(args.out)
-    videos = list(args.videos)
-    if args.scale is not None and args.calibrate:
-        raise InputError("give --scale or --calibrate, not both")
-    if args.scale is None and not args.calibrate:
-        raise InputError("a calibration is needed: --scale M_PER_PX or --calibrate POINTS.csv")
-    if args.calibrate and len(args.calibrate) != len(videos):
-        raise InputError(f"--calibrate: one file per video ({len(videos)} videos, {len(args.calibrate)} files)")
-    if args.base and len(args.base) != len(videos):
-        raise InputError(f"--base: one per video ({len(videos)} videos, {len(args.base)} given)")
-    if args.format == "deflection" and len(videos) != 1:
-        raise InputError("--format deflection tracks one video")
-    if args.min_frames is None or args.min_frames < 1:
-        raise InputError(f"--min-frames: must be at least 1, got {args.min_frames}")
-    arcs = None
-    if args.arc_lengths:
-        try:
-            arcs = [float(v) for v in args.arc_lengths.split(",")]
-        except ValueError:
-            raise InputError(f"--arc-lengths: comma-separated numbers [m], got {args.arc_lengths!r}") from None
-    cals = [read_calibration(c) for c in args.calibrate]      # bad calibration fails before tracking
-    results = []
-    for k, v in enumerate(videos):
-        base = _pair(args.base[k], "base") if args.base else None
-        results.append(track_video(v, markers=args.markers, color=args.color, min_area=args.min_area,
-                                   max_area=args.max_area, max_jump=args.max_jump, base=base, start=args.start,
-                                   end=args.end, fps=args.fps, time_offset=args.time_offset,
-                                   min_frames=args.min_frames))
-    if args.scale is not None:
-        cals = [scale_calibration(args.scale, r.height) for r in results]
-    for r in results:
-        print(f"track: {r.path}: {len(r.t)} frames at {r.fps:.6g} fps, {r.width}x{r.height}, "
-              f"{r.n_markers} {r.color} marker(s) from frame {r.first_frame}")
-        for note in r.notes:
-            print(f"  note: {note}")
-    if args.format == "deflection":
-        n = write_deflection_trace(args.out, results[0], cals[0])
-        print(f"  calibration: {cals[0].describe()}")
-    else:
-        t, pos, rejected = marker_positions_3d(results, cals)
-        for c in cals:
-            print(f"  calibration: {c.describe()}")
-        if rejected:
-            print(f"  note: {rejected} marker position(s) whose views disagree by more than {MAX_REPROJECTION:g} px "
-                  f"left out (swapped or merged in one view)")
-        n = write_marker_file(args.out, t, pos, arcs,
-                              comments=[f"tracked by prb-swim track from {', '.join(videos)}"])
-    print(f"  wrote {args.out}: {n} rows ({args.format} format)")
-    return 0
