@@ -295,6 +295,7 @@ def test_evaluate_point_applies_sweep_values(tmp_path):
     for k in ("vx", "fx", "efficiency", "cot_m", "p_elec", "p_mech"):
         assert math.isfinite(idx[k])
     assert 0 < idx["efficiency"] < 1
+    assert tuple(idx) == ms.METRICS                              # what the registry declares
 
 
 def test_sweep_and_guidelines_through_the_cli(tmp_path, capsys):
@@ -330,7 +331,7 @@ metrics = ["vx", "fx", "efficiency", "cot_m"]
     assert main(["sweep", str(tmp_path / "missing.toml"), "--out", str(out)]) == 2
 
 
-def test_run_cli_writes_json_and_plot(tmp_path, capsys):
+def test_run_cli_writes_summary_and_plot(tmp_path, capsys):
     import json
 
     import matplotlib.image as mpimg
@@ -341,9 +342,65 @@ def test_run_cli_writes_json_and_plot(tmp_path, capsys):
     args = ["microswimmer", "run"]
     for k, v in FAST.items():
         args += ["--set", f"{k}={v}"]
-    assert main(args + ["--json", str(js), "--plot", str(png)]) == 0
+    assert main(args + ["--summary", str(js), "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "cylindrical tail" in out and "vx " in out and f"wrote {js}" in out
     data = json.loads(js.read_text())
-    assert data["vx"] > 0 and data["fx"] > 0
+    assert data["vx"] > 0 and data["fx"] > 0 and data["geometry"] == "cylindrical"
     img = mpimg.imread(str(png))
     assert img.shape[0] > 100 and img.std() > 0
     assert main(["microswimmer", "run", "--plot", str(tmp_path / "no" / "p.png")]) == 2
+    # the old --json spelling still works, with a deprecation line; the spec as --spec too
+    js2 = tmp_path / "old.json"
+    assert main(args + ["--spec", "models/microswimmer.toml", "--json", str(js2), "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert "--json is deprecated" in cap.err and "--spec is deprecated" in cap.err and cap.out == ""
+    assert json.loads(js2.read_text()) == data
+
+
+def test_motor_cli_prints_the_design(tmp_path, capsys):
+    import json
+
+    from prb_swim.cli.main import main
+
+    js = tmp_path / "m.json"
+    assert main(["microswimmer", "motor", "models/microswimmer.toml", "--set", 'compensator.kind="pid"',
+                 "--summary", str(js)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("motor: R ") and "load (rigid cylindrical tail)" in out and "pid: PM" in out
+    assert "90.0 Hz: amplitude ratio" in out
+    data = json.loads(js.read_text())
+    assert data["compensator"]["kind"] == "pid" and data["compensator"]["margins"]["phase_margin_deg"] >= 45
+    assert data["motor"]["rotor_inertia"] == ms.MOTOR_DEFAULTS["rotor_inertia"]
+    assert main(["microswimmer", "motor", "--set", "compensator.phase_margin_deg=30"]) == 2
+
+
+def test_reproduce_without_results_runs_the_study(tmp_path, monkeypatch, capsys):
+    """`reproduce microswimmer-guidelines` with no RESULTS runs the shipped study (here a 2-point
+    stand-in) into microswimmer_results.csv in the working directory, then reports on it."""
+    import os
+
+    from prb_swim.cli import microswimmer as cli_ms
+    from prb_swim.cli.main import main
+
+    study = tmp_path / "study.toml"
+    study.write_text(f'''[sweep]
+system = "microswimmer"
+base = "{os.path.abspath("models/microswimmer.toml")}"
+metrics = ["vx", "fx", "efficiency", "cot_m"]
+[sweep.fixed]
+"simulation.cycles" = 5
+"simulation.settle_cycles" = 3
+[sweep.axes]
+"swimmer.geometry" = ["cylindrical"]
+"swimmer.frequency" = [90.0]
+"swimmer.distribution" = ["uniform", "ascending linear"]
+''')
+    monkeypatch.setattr(ms, "STUDY", str(study))
+    monkeypatch.chdir(tmp_path)
+    assert main(["reproduce", "microswimmer-guidelines", "--quiet"]) == 0
+    assert capsys.readouterr().out == ""
+    res = tmp_path / cli_ms.DEFAULT_RESULTS
+    assert len(res.read_text().splitlines()) == 3
+    assert main(["reproduce", "microswimmer-guidelines", str(res)]) == 0
+    assert "2 points: 2 succeeded, 0 failed" in capsys.readouterr().out

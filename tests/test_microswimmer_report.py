@@ -11,18 +11,18 @@ and p = -1 reverses them. The winners, counts and verdicts below follow from tho
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import os
-import sys
-import types
 
 import numpy as np
 import pytest
 
-from prb_swim.systems.microswimmer import report as mr
+from prb_swim.cli import microswimmer as cli_ms
+from prb_swim.cli.main import main
 from prb_swim.core.errors import InputError
+from prb_swim.media import microswimmer_plots as mp
+from prb_swim.systems.microswimmer import report as mr
 
 FREQS = (30.0, 50.0, 70.0, 90.0)
 GEOS = ("cylindrical", "conical", "conical_with_sphere", "flat")
@@ -137,7 +137,7 @@ def test_read_results_errors_name_the_file_and_column(tmp_path):
     with pytest.raises(InputError, match=r"r1\.csv.*cot_m"):
         mr.read_results(write_csv(tmp_path / "r1.csv", rows, cols))
     rows[4]["vx"] = "fast"
-    with pytest.raises(InputError, match=r"r2\.csv, line 7: vx"):    # comment, header, then rows 0..4
+    with pytest.raises(InputError, match=r"r2\.csv, row 5: vx"):     # data rows 1..5 hold rows[0..4]
         mr.read_results(write_csv(tmp_path / "r2.csv", rows))
     rows[4]["vx"] = 1e-4
     rows[4][mr.DISTRIBUTION] = "zigzag"
@@ -387,18 +387,18 @@ def _check_png(path):
 def test_fig8_and_heatmaps_write_pngs(tmp_path):
     rows = make_rows(paperlike)
     find(rows, "flat", "uniform", 30.0)["cot_m"] = math.inf
-    mr.fig8(rows, tmp_path / "fig8.png")
+    mp.fig8(rows, tmp_path / "fig8.png")
     _check_png(str(tmp_path / "fig8.png"))
-    mr.heatmaps(rows, tmp_path / "h_vx.png")
+    mp.heatmaps(rows, tmp_path / "h_vx.png")
     _check_png(str(tmp_path / "h_vx.png"))
     one = [r for r in rows if r[mr.GEOMETRY] == "flat"]       # any numeric metric column, here cot_m with an inf
-    mr.heatmaps(one, tmp_path / "h_cot.png", index="cot_m")
+    mp.heatmaps(one, tmp_path / "h_cot.png", index="cot_m")
     _check_png(str(tmp_path / "h_cot.png"))
     with pytest.raises(InputError, match="index: unknown metric 'speed'.*p_elec"):
-        mr.heatmaps(rows, tmp_path / "h.png", index="speed")
+        mp.heatmaps(rows, tmp_path / "h.png", index="speed")
     assert not (tmp_path / "h.png").exists()
     with pytest.raises(InputError, match="does not exist"):
-        mr.fig8(rows, tmp_path / "missing" / "f.png")
+        mp.fig8(rows, tmp_path / "missing" / "f.png")
 
 
 # ------------------------------------------------------------------------------------ report, CLI
@@ -411,41 +411,66 @@ def test_report_text_sections():
     assert "0.64 N of thrust" in text and "rankings and trends, not magnitudes" in text
 
 
-def _args(argv):
-    p = argparse.ArgumentParser()
-    mr.add_reproduce_arguments(p)
-    return p.parse_args(argv)
+def test_reproduce_returns_the_report_and_writes_nothing(tmp_path):
+    res = write_csv(tmp_path / "r.csv", make_rows(*table3_design()))
+    before = sorted(os.listdir(tmp_path))
+    rep = mr.reproduce(res)
+    assert sorted(os.listdir(tmp_path)) == before
+    assert rep.text == mr.report_text(rep.rows) and rep.csv == mr.table_csv(rep.rows)
+    assert rep.drag is None and len(rep.rows) == 9 * 4 * 4
+    with pytest.raises(InputError, match="no results file"):
+        mr.reproduce([])
 
 
-def test_cli_with_results(tmp_path, capsys, monkeypatch):
-    def boom():
-        raise AssertionError("the sweep must not run when --results is given")
+@pytest.fixture
+def no_study(monkeypatch):
+    def boom(*a, **k):
+        raise AssertionError("the sweep must not run when results are given")
 
-    monkeypatch.setitem(sys.modules, "prb_swim.systems.microswimmer.swimmer", types.SimpleNamespace(default_results=boom))
+    monkeypatch.setattr(cli_ms, "run_study", boom)
+
+
+def test_cli_with_results(tmp_path, capsys, no_study):
     res = write_csv(tmp_path / "r.csv", make_rows(*table3_design()))
     out, table, plot = tmp_path / "rep.md", tmp_path / "t3.csv", tmp_path / "f8.png"
-    rc = mr.run_reproduce_cli(_args(["--results", res, "--out", str(out), "--csv", str(table), "--plot", str(plot)]))
+    rc = main(["reproduce", "microswimmer-guidelines", res, "--out", str(out), "--plot", str(plot)])
     assert rc == 0
-    printed = capsys.readouterr().out
-    assert "# Microswimmer design guidelines" in printed
+    cap = capsys.readouterr()
+    printed = cap.out
+    assert "# Microswimmer design guidelines" in printed and "wrote" in cap.err
     assert out.read_text(encoding="utf-8").strip() == printed.strip()
+    _check_png(str(plot))
+    assert main(["reproduce", "microswimmer-guidelines", res, "--out", str(table), "--quiet"]) == 0
+    assert capsys.readouterr().out == ""
     with open(table, newline="") as fh:
         recs = list(csv.DictReader(fh))
     assert len(recs) == 8 and all(r["agree"] == "True" for r in recs)
     assert recs[0]["distribution"] == "descending linear" and float(recs[0]["frequency_hz"]) == 90.0
-    _check_png(str(plot))
+    assert main(["reproduce", "microswimmer-guidelines", res, "--out", str(tmp_path / "r.json")]) == 2
+
+
+def test_cli_old_spellings_still_work(tmp_path, capsys, no_study):
+    res = write_csv(tmp_path / "r.csv", make_rows(*table3_design()))
+    out, table = tmp_path / "rep.md", tmp_path / "t3.csv"
+    assert main(["reproduce", "microswimmer-guidelines", "--results", res, "--out", str(out),
+                 "--csv", str(table)]) == 0
+    err = capsys.readouterr().err
+    assert "--results is deprecated" in err and "--csv is deprecated" in err
+    assert out.read_text(encoding="utf-8").startswith("# Microswimmer design guidelines")
+    with open(table, newline="") as fh:
+        assert len(list(csv.DictReader(fh))) == 8
 
 
 def test_cli_runs_the_study_without_results(tmp_path, capsys, monkeypatch):
     res = write_csv(tmp_path / "r.csv", make_rows(*table3_design()))
     calls = []
-    monkeypatch.setitem(sys.modules, "prb_swim.systems.microswimmer.swimmer",
-                        types.SimpleNamespace(default_results=lambda: calls.append(1) or res))
-    assert mr.run_reproduce_cli(_args([])) == 0
-    assert calls == [1] and "## Table 3" in capsys.readouterr().out
-    with pytest.raises(InputError, match="does not exist"):    # before the (long) sweep
-        mr.run_reproduce_cli(_args(["--out", str(tmp_path / "no" / "r.md")]))
-    assert calls == [1]
+    monkeypatch.setattr(cli_ms, "run_study", lambda out, workers=1, args=None: calls.append((out, workers)) or res)
+    assert main(["reproduce", "microswimmer-guidelines", "--workers", "2"]) == 0
+    assert calls == [(cli_ms.DEFAULT_RESULTS, 2)] and "## Table 3" in capsys.readouterr().out
+    # an output directory that does not exist is refused before the (long) sweep
+    assert main(["reproduce", "microswimmer-guidelines", "--out", str(tmp_path / "no" / "r.md")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert len(calls) == 1
 
 
 def test_two_drag_law_files_are_compared(tmp_path, capsys):
@@ -453,8 +478,7 @@ def test_two_drag_law_files_are_compared(tmp_path, capsys):
     a = write_csv(tmp_path / "stokes.csv", make_rows(paperlike))
     b = write_csv(tmp_path / "rft.csv", make_rows(reversed_))
     table = tmp_path / "t3.csv"
-    assert mr.run_reproduce_cli(_args(["--results", f"stokes={a}", "--results", f"rft={b}",
-                                       "--csv", str(table)])) == 0
+    assert main(["reproduce", "microswimmer-guidelines", f"stokes={a}", f"rft={b}", "--out", str(table)]) == 0
     text = capsys.readouterr().out
     assert "## Drag laws: stokes against rft" in text and "pairs: -1.000" in text
     with open(table, newline="") as fh:
@@ -462,5 +486,5 @@ def test_two_drag_law_files_are_compared(tmp_path, capsys):
     tagged = make_rows(paperlike, drag="rft", geometries=GEOS[:1])
     path = write_csv(tmp_path / "tagged.csv", tagged)
     assert {r[mr.DRAG] for r in mr.read_results(path, drag="RFT")} == {"rft"}
-    with pytest.raises(InputError, match=r"tagged\.csv, line 3: swimmer.drag is 'rft', not 'stokes'"):
+    with pytest.raises(InputError, match=r"tagged\.csv, row 1: swimmer.drag is 'rft', not 'stokes'"):
         mr.read_results(path, drag="stokes")

@@ -32,6 +32,7 @@ import math
 import warnings
 from dataclasses import dataclass, field, fields
 
+import mujoco
 import numpy as np
 from scipy import optimize, signal
 
@@ -40,7 +41,7 @@ from prb_swim.core.errors import InputError
 __all__ = [
     "DCMotor", "plant", "plant_tf", "rigid_tail_load", "TailLoad", "LoopMargins", "loop_margins",
     "Compensator", "design_compensator", "MotorController", "StepPower", "mujoco_external",
-    "default_design", "report_lines", "run_cli", "DRIVE_FREQUENCIES",
+    "default_design", "report_lines", "DRIVE_FREQUENCIES",
 ]
 
 #: 002's drive frequencies [Hz] (Sec. 4.1, item 2).
@@ -700,8 +701,6 @@ class _ExternalHook:
                                      "electrical", "copper", "mechanical")}
 
     def _resolve(self, m):
-        import mujoco
-
         try:
             j = m.joint(self.joint)
             a = m.actuator(self.actuator)
@@ -849,18 +848,3 @@ def report_lines(comp: Compensator) -> list[str]:
         out.append(f"  {f:5.1f} Hz: amplitude ratio {r:.4f}, phase lag {lag:.2f} deg")
     return out
 
-
-def run_cli(args) -> int:
-    """``prb-swim motor design [--kind lead|pid] [--bandwidth HZ] [--phase-margin DEG]
-    [--tail-mass KG] [--tail-length M] [--viscosity PA_S]``: design for the default motor and a rigid
-    tail, print margins, bandwidth and tracking at 30/50/70/90 Hz."""
-    tail = rigid_tail_load(mass=args.tail_mass, length=args.tail_length, viscosity=args.viscosity)
-    motor, tail, comp = default_design(args.kind, bandwidth_hz=args.bandwidth,
-                                       phase_margin_deg=args.phase_margin, tail=tail)
-    print(f"motor: R {motor.R:g} ohm, L {motor.L:g} H, kt {motor.kt:g} N m/A, ke {motor.ke:g} V s/rad, "
-          f"J {motor.J:g} kg m^2, b {motor.b:g} N m s/rad, N {motor.gear_ratio:g}, V_max {motor.voltage_limit:g} V")
-    print(f"tail (rigid): J {tail.inertia:.4g} kg m^2, Stokes damping {tail.damping:.4g} N m s/rad "
-          f"(radius {tail.radius * 1e3:.3g} mm, {tail.elements} elements)")
-    for ln in report_lines(comp):
-        print(ln)
-    return 0

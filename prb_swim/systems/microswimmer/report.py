@@ -9,7 +9,9 @@ CSV. This module only reads that CSV and compares it with the paper:
 - :func:`compare_guidelines`: our Table 3 beside the paper's (``prb_swim/data/microswimmer_guidelines.csv``);
 - :func:`trends`: each trend the paper states (Sec. 4.2-4.4, 5.1) as a count of agreeing cases;
 - :func:`drag_comparison`: guidelines, trends and speed rankings under two drag laws;
-- :func:`fig8`, :func:`heatmaps`: the figures; :func:`report_text`, :func:`reproduce`: the report.
+- :func:`report_text`, :func:`table_csv`, :func:`reproduce`: the report (text and CSV, returned, never
+  written: ``prb-swim reproduce microswimmer-guidelines`` writes them). The figures (Fig. 8, heat
+  maps) are drawn by :mod:`prb_swim.media.microswimmer_plots` from :class:`ResultsTable`.
 
 Results CSV (``#`` lines are comments): ``point``, the axis columns ``swimmer.geometry``
 (cylindrical | conical | conical_with_sphere | flat), ``swimmer.frequency`` [Hz],
@@ -28,11 +30,23 @@ import io
 import math
 import os
 import re
+from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import rankdata, spearmanr
 
 from prb_swim.core.errors import InputError
 from prb_swim.core.io import DATA_DIR
+from prb_swim.core.tables import read_table
+
+__all__ = [
+    "GEOMETRY", "FREQUENCY", "DISTRIBUTION", "DRAG", "INDICES", "HIGHER_IS_BETTER", "REQUIRED",
+    "GEOMETRIES", "GROUP_1", "EXPONENTIAL", "GROUP_2", "BASELINE", "DISTRIBUTIONS", "CANDIDATES",
+    "OBJECTIVES", "DRAG_LAWS", "PAPER_CSV", "CAVEAT", "INDEX_TEXT", "OBJECTIVE_TEXT",
+    "normalise_distribution", "normalise_geometry", "read_results", "failed_points", "paper_guidelines",
+    "drag_laws", "ResultsTable", "guidelines", "compare_guidelines", "verdict", "trends", "drag_comparison",
+    "table_csv", "report_text", "results_source", "Reproduction", "reproduce",
+]
 
 GEOMETRY = "swimmer.geometry"
 FREQUENCY = "swimmer.frequency"
@@ -62,8 +76,9 @@ DRAG_LAWS = ("stokes", "rft")
 MAX_FAILED_LISTED = 20
 PAPER_CSV = os.path.join(DATA_DIR, "microswimmer_guidelines.csv")
 
-_OBJECTIVE_TEXT = {"speed_and_force": "speed and force", "efficiency_and_cotm": "efficiency and CoT_m"}
-_INDEX_TEXT = {"vx": "v_x", "fx": "F_x", "efficiency": "efficiency", "cot_m": "CoT_m"}
+#: how the report names each objective and index
+OBJECTIVE_TEXT = {"speed_and_force": "speed and force", "efficiency_and_cotm": "efficiency and CoT_m"}
+INDEX_TEXT = {"vx": "v_x", "fx": "F_x", "efficiency": "efficiency", "cot_m": "CoT_m"}
 
 # The caveat's figures: 002 Table 3 (cylindrical, descending linear), Sec. 4.1 (mass, length) and the
 # silicone oil of its Sec. 3.2.
@@ -135,59 +150,40 @@ def _number(raw: str) -> float:
 
 
 def read_results(path, drag=None) -> list[dict]:
-    """Read the sweep's results CSV.
+    """Read the sweep's results CSV (through :func:`prb_swim.core.tables.read_table`).
 
     Returns one dict per data row, keyed by the CSV's column names: ``point`` (int where it is one),
     ``swimmer.geometry`` and ``swimmer.distribution`` normalised (:func:`normalise_geometry`,
     :func:`normalise_distribution`), ``swimmer.frequency`` [Hz] float, ``swimmer.drag`` lower-case
     or None, the metrics float (``inf``/``nan`` allowed; None where a failed row left them empty),
     ``error`` str ("" if the point succeeded), ``wall_time`` [s] float or None; other columns float
-    where they parse, else their text. ``drag``: the drag law of a file without a ``swimmer.drag``
-    column (a sweep writes its fixed values as no column), set on every row; a file whose own column
-    names another law is refused.
+    where they parse, else their text. Rows whose every cell is empty are skipped. ``drag``: the drag
+    law of a file without a ``swimmer.drag`` column (a sweep writes its fixed values as no column),
+    set on every row; a file whose own column names another law is refused.
 
-    Raises InputError naming the file (and line) for a missing or empty file, a missing column, an
-    unknown geometry or distribution, a bad frequency, or a successful row whose metric is not a number.
+    Raises InputError naming the file (and data row, 1-based) for a missing or empty file, a missing
+    column, an unknown geometry or distribution, a bad frequency, or a successful row whose metric is
+    not a number.
     """
-    from prb_swim.core.io import read_text
-
     path = os.fspath(path)
-    text = read_text(path, "results file")
-    reader = csv.reader(io.StringIO(text))
-    header = None
+    table = read_table(path, required=REQUIRED, min_rows=0, what="results file")
     rows = []
-    for rec in reader:
-        if not rec or not any(c.strip() for c in rec) or rec[0].lstrip().startswith("#"):
+    for n, raw in enumerate(table.rows, start=1):
+        if not any(raw.values()):
             continue
-        n = reader.line_num
-        if header is None:
-            header = [h.strip() for h in rec]
-            missing = [c for c in REQUIRED if c not in header]
-            if missing:
-                raise InputError(f"{path}: missing column{'s' if len(missing) > 1 else ''} "
-                                 f"{', '.join(missing)} (header: {', '.join(header)})")
-            twice = sorted({h for h in header if header.count(h) > 1})
-            if twice:
-                raise InputError(f"{path}: column {', '.join(twice)} appears twice")
-            continue
-        if len(rec) != len(header):
-            raise InputError(f"{path}, line {n}: {len(rec)} fields, the header has {len(header)}")
-        raw = {h: v.strip() for h, v in zip(header, rec)}
         failed = bool(raw["error"])
         row = {}
         try:
             for col, v in raw.items():
                 row[col] = _parse_field(col, v, failed)
         except InputError as exc:
-            raise InputError(f"{path}, line {n}: {exc}") from None
+            raise InputError(f"{path}, row {n}: {exc}") from None
         if drag is not None:
             law = str(drag).strip().lower()
             if row.get(DRAG) not in (None, law):
-                raise InputError(f"{path}, line {n}: {DRAG} is {row[DRAG]!r}, not {law!r}")
+                raise InputError(f"{path}, row {n}: {DRAG} is {row[DRAG]!r}, not {law!r}")
             row[DRAG] = law
         rows.append(row)
-    if header is None:
-        raise InputError(f"{path}: empty results file (needs a header with {', '.join(REQUIRED)})")
     if not rows:
         raise InputError(f"{path}: no result rows")
     return rows
@@ -237,22 +233,16 @@ def failed_points(rows) -> list[dict]:
 def paper_guidelines(paper_csv=PAPER_CSV) -> dict:
     """002 Table 3 from ``paper_csv``: {(geometry, objective): {"distribution", "vx_mm_s", "fx_n",
     "efficiency", "cotm_w_m"}} (figures as printed, None where the table gives none)."""
-    from prb_swim.core.io import read_text
-
     paper_csv = os.fspath(paper_csv)
-    text = read_text(paper_csv, "guidelines file")
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    recs = list(csv.DictReader(lines))
     need = ("geometry", "objective", "recommended_distribution")
-    if not recs or any(c not in recs[0] for c in need):
-        raise InputError(f"{paper_csv}: needs columns {', '.join(need)}")
+    recs = read_table(paper_csv, required=need, what="guidelines file").rows
     out = {}
     for i, r in enumerate(recs, 1):
         try:
             key = (normalise_geometry(r["geometry"]), r["objective"].strip())
             entry = {"distribution": normalise_distribution(r["recommended_distribution"])}
             for c in ("vx_mm_s", "fx_n", "efficiency", "cotm_w_m"):
-                v = (r.get(c) or "").strip()
+                v = r.get(c) or ""
                 entry[c] = float(v) if v else None
         except (InputError, ValueError) as exc:
             raise InputError(f"{paper_csv}: data row {i}: {exc}") from None
@@ -264,7 +254,7 @@ def paper_guidelines(paper_csv=PAPER_CSV) -> dict:
 
 
 # ------------------------------------------------------------------------------------------ table
-def _laws(rows) -> list:
+def drag_laws(rows) -> list:
     """The drag laws of ``rows`` (None dropped), stokes and rft first."""
     found = {r.get(DRAG) for r in rows} - {None, ""}
     return [d for d in DRAG_LAWS if d in found] + sorted(found - set(DRAG_LAWS))
@@ -274,12 +264,17 @@ def _finite(v) -> bool:
     return isinstance(v, (int, float)) and math.isfinite(v)
 
 
-class _Table:
-    """The successful points of one drag law, indexed by (geometry, distribution, frequency)."""
+class ResultsTable:
+    """The successful points of one drag law, indexed by (geometry, distribution, frequency).
+
+    ``rows``: :func:`read_results` rows (failed ones are dropped); ``drag``: the drag law (needed
+    when the rows hold several). ``geometries``, ``distributions`` (in :data:`GEOMETRIES` /
+    :data:`DISTRIBUTIONS` order) and ``frequencies`` [Hz] (ascending) are those present; ``cells``
+    maps (geometry, distribution, frequency) to its row."""
 
     def __init__(self, rows, drag=None):
         ok = [r for r in rows if not r.get("error")]
-        laws = _laws(ok)
+        laws = drag_laws(ok)
         if drag is None:
             if len(laws) > 1:
                 raise InputError(f"{DRAG}: the results hold several drag laws ({', '.join(laws)}); choose one")
@@ -376,12 +371,12 @@ def guidelines(rows, drag=None, candidates=CANDIDATES) -> list[dict]:
     or (cot_2 - cot_best)/cot_best); mean_rank_distribution, mean_rank, mean_rank_frequencies;
     candidates (how many distributions had an eligible point).
     """
-    t = _Table(rows, drag)
+    t = ResultsTable(rows, drag)
     cands = _candidate_list(candidates)
     return [_guideline(t, g, obj, cands) for g in t.geometries for obj in OBJECTIVES]
 
 
-def _guideline(t: _Table, g: str, objective: str, cands: list) -> dict:
+def _guideline(t: ResultsTable, g: str, objective: str, cands: list) -> dict:
     best = {}
     for d in cands:
         for f in t.frequencies:
@@ -410,9 +405,7 @@ def _guideline(t: _Table, g: str, objective: str, cands: list) -> dict:
     return out
 
 
-def _mean_rank(t: _Table, g: str, objective: str, cands: list, priority: list) -> dict:
-    from scipy.stats import rankdata
-
+def _mean_rank(t: ResultsTable, g: str, objective: str, cands: list, priority: list) -> dict:
     ranks = {d: [] for d in cands}
     for f in t.frequencies:
         names, vals = [], []
@@ -495,7 +488,7 @@ def _monotone(seq, increasing: bool) -> bool:
     return all(b > a for a, b in pairs) if increasing else all(b < a for a, b in pairs)
 
 
-def _t1(t: _Table, tid: str, index: str, better_with_f: bool, statement: str) -> dict:
+def _t1(t: ResultsTable, tid: str, index: str, better_with_f: bool, statement: str) -> dict:
     cases = []
     for g in t.geometries:
         for d in t.distributions:
@@ -505,7 +498,7 @@ def _t1(t: _Table, tid: str, index: str, better_with_f: bool, statement: str) ->
     return _trend(tid, statement, "Sec. 4.2, Fig. 8(a)", cases)
 
 
-def _group_extreme(t: _Table, tid, statement, source, geometries, want, worst: bool) -> dict:
+def _group_extreme(t: ResultsTable, tid, statement, source, geometries, want, worst: bool) -> dict:
     """Cases (geometry, frequency, index): is the worst (best) group-1 score one of ``want``?"""
     cases = []
     for g in geometries:
@@ -543,7 +536,7 @@ def trends(rows, drag=None) -> list[dict]:
     Returns dicts: id, statement, source, agreed, total, verdict (:func:`verdict`), cases
     (list of {"case", "agree"}).
     """
-    t = _Table(rows, drag)
+    t = ResultsTable(rows, drag)
     out = [
         _t1(t, "T1", "vx", True, "higher frequency -> more speed (v_x rises with f)"),
         _t1(t, "T1b", "fx", True, "higher frequency -> more thrust (F_x rises with f)"),
@@ -610,9 +603,7 @@ def drag_comparison(rows) -> dict:
     geometry, frequency [Hz], n, rho: scipy.stats.spearmanr of the two vx rankings; pairs where either
     ranking is constant are left out) and "spearman_mean" (their mean; NaN if none).
     """
-    from scipy.stats import spearmanr
-
-    laws = _laws([r for r in rows if not r.get("error")])
+    laws = drag_laws([r for r in rows if not r.get("error")])
     if len(laws) < 2:
         return {"laws": laws, "compared": False}
     a, b = laws[:2]
@@ -632,7 +623,7 @@ def drag_comparison(rows) -> dict:
                    "verdicts": {a: x["verdict"], b: y["verdict"]},
                    "agreed": {a: f"{x['agreed']}/{x['total']}", b: f"{y['agreed']}/{y['total']}"},
                    "same": x["verdict"] == y["verdict"]})
-    ta, tb = _Table(rows, a), _Table(rows, b)
+    ta, tb = ResultsTable(rows, a), ResultsTable(rows, b)
     sp = []
     for g in GEOMETRIES:
         for f in sorted(set(ta.frequencies) & set(tb.frequencies)):
@@ -648,234 +639,6 @@ def drag_comparison(rows) -> dict:
     return {"laws": [a, b], "compared": True, "guidelines": gl,
             "guidelines_same": sum(1 for x in gl if x["same"]), "trends": tr, "spearman": sp,
             "spearman_mean": float(np.mean([s["rho"] for s in sp])) if sp else math.nan}
-
-
-# ------------------------------------------------------------------------------------------ plots
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _colour(d: str) -> str:
-    return f"C{DISTRIBUTIONS.index(d) % 10}"
-
-
-def _unit(index: str, values=()) -> tuple:
-    """(factor, axis label) that show ``index`` in readable units (``values``: its values in SI)."""
-    if index == "vx":
-        return 1e3, "v_x [mm/s]"
-    if index == "fx":
-        m = max((abs(v) for v in values if _finite(v)), default=0.0)
-        if m < 1e-3:
-            return 1e6, "F_x [µN]"
-        if m < 1.0:
-            return 1e3, "F_x [mN]"
-        return 1.0, "F_x [N]"
-    if index == "efficiency":
-        return 1.0, "efficiency [-]"
-    if index == "cot_m":
-        return 1.0, "CoT_m [J/m]"
-    return 1.0, index
-
-
-def _all_values(t: _Table, index: str) -> list:
-    return [v for (g, d, f) in t.cells if (v := t.value(g, d, f, index)) is not None]
-
-
-def _plotted(v, factor):
-    return v * factor if v is not None and math.isfinite(v) else math.nan
-
-
-def _log_if_wide(ax, values, ratio: float = 20.0) -> None:
-    v = [x for x in values if _finite(x)]
-    if v and min(v) > 0 and max(v) / min(v) > ratio:
-        ax.set_yscale("log")
-
-
-def _no_data(ax, what="no data") -> None:
-    ax.text(0.5, 0.5, what, ha="center", va="center", transform=ax.transAxes, fontsize=9, color="0.4")
-
-
-def _save(fig, plt, out_png) -> None:
-    from prb_swim.core.io import atomic_path
-
-    try:
-        with atomic_path(out_png, ".png") as tmp:
-            fig.savefig(tmp, dpi=100, format="png")
-    finally:
-        plt.close(fig)
-
-
-def fig8(rows, out_png, drag=None) -> None:
-    """002 Fig. 8 from our results, as one PNG written atomically to ``out_png``:
-    (a) the four indices against frequency, cylindrical tail, uniform k; (b) the four indices of the
-    group-1 distributions, cylindrical tail, grouped bars per frequency; (c) the mean forward speed
-    over the frequencies for uniform and descending linear k in the four geometries; (d) cot_m
-    against frequency for group 2 in each geometry (log axis when the range is wide).
-    ``drag``: the drag law to plot (needed when the rows hold several)."""
-    from prb_swim.core.io import check_output_dirs
-
-    check_output_dirs(out_png)
-    t = _Table(rows, drag)
-    plt = _pyplot()
-    fig = plt.figure(figsize=(15, 11), layout="constrained")
-    sf = fig.subfigures(2, 2)
-    fx_unit = _unit("fx", _all_values(t, "fx"))
-    units = {i: (fx_unit if i == "fx" else _unit(i)) for i in INDICES}
-    g = "cylindrical"
-    # (a)
-    axs = sf[0, 0].subplots(2, 2)
-    for ax, index in zip(axs.flat, INDICES):
-        k, label = units[index]
-        pts = [(f, _plotted(t.value(g, "uniform", f, index), k)) for f in t.frequencies
-               if t.row(g, "uniform", f) is not None]
-        if pts:
-            ax.plot(*zip(*pts), "o-", color=_colour("uniform"))
-            if index == "cot_m":
-                _log_if_wide(ax, [p[1] for p in pts])
-        else:
-            _no_data(ax)
-        if t.frequencies:
-            ax.set_xticks(t.frequencies)
-        ax.set_xlabel("frequency [Hz]", fontsize=8)
-        ax.set_ylabel(label, fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
-    sf[0, 0].suptitle("(a) cylindrical tail, uniform k: indices against frequency", fontsize=10)
-    # (b)
-    axs = sf[0, 1].subplots(2, 2)
-    dists = [d for d in GROUP_1 if any(t.row(g, d, f) is not None for f in t.frequencies)]
-    x = np.arange(len(t.frequencies))
-    for ax, index in zip(axs.flat, INDICES):
-        k, label = units[index]
-        if not dists:
-            _no_data(ax)
-        w = 0.8 / max(len(dists), 1)
-        heights = []
-        for i, d in enumerate(dists):
-            h = [_plotted(t.value(g, d, f, index), k) for f in t.frequencies]
-            heights += h
-            ax.bar(x + (i - (len(dists) - 1) / 2) * w, h, w, color=_colour(d), label=d)
-        if index == "cot_m":
-            _log_if_wide(ax, heights)
-        ax.set_xticks(x, [f"{f:g}" for f in t.frequencies])
-        ax.set_xlabel("frequency [Hz]", fontsize=8)
-        ax.set_ylabel(label, fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3, axis="y")
-    if dists:
-        axs.flat[0].legend(fontsize=6)
-    sf[0, 1].suptitle("(b) cylindrical tail, group-1 distributions", fontsize=10)
-    # (c)
-    ax = sf[1, 0].subplots()
-    pair = ("uniform", "descending linear")
-    xg = np.arange(len(GEOMETRIES))
-    drawn = False
-    for i, d in enumerate(pair):
-        h = []
-        for geo in GEOMETRIES:
-            v = [t.value(geo, d, f, "vx") for f in t.frequencies]
-            v = [q for q in v if q is not None and math.isfinite(q)]
-            h.append(float(np.mean(v)) * 1e3 if v else math.nan)
-        drawn = drawn or any(math.isfinite(q) for q in h)
-        ax.bar(xg + (i - 0.5) * 0.38, h, 0.38, color=_colour(d), label=f"{d} k")
-    if not drawn:
-        _no_data(ax)
-    ax.set_xticks(xg, [geo.replace("_", " ") for geo in GEOMETRIES])
-    ax.set_ylabel("mean v_x over the frequencies [mm/s]")
-    ax.axhline(0, color="k", lw=0.5)
-    ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=8)
-    sf[1, 0].suptitle("(c) mean forward speed: uniform and descending linear k", fontsize=10)
-    # (d)
-    axs = sf[1, 1].subplots(2, 2)
-    for ax, geo in zip(axs.flat, GEOMETRIES):
-        vals = []
-        for d in GROUP_2:
-            pts = [(f, _plotted(t.value(geo, d, f, "cot_m"), 1.0)) for f in t.frequencies
-                   if t.row(geo, d, f) is not None]
-            if pts:
-                ax.plot(*zip(*pts), "o-", ms=3, color=_colour(d), label=d)
-                vals += [p[1] for p in pts]
-        if vals:
-            _log_if_wide(ax, vals, ratio=10.0)
-            ax.legend(fontsize=6)
-        else:
-            _no_data(ax)
-        if t.frequencies:
-            ax.set_xticks(t.frequencies)
-        ax.set_title(geo.replace("_", " "), fontsize=8)
-        ax.set_xlabel("frequency [Hz]", fontsize=8)
-        ax.set_ylabel("CoT_m [J/m]", fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
-    sf[1, 1].suptitle("(d) CoT_m against frequency, group 2", fontsize=10)
-    fig.suptitle("002 Fig. 8 from our results" + (f" (drag law: {t.drag})" if t.drag else ""), fontsize=12)
-    _save(fig, plt, out_png)
-
-
-def heatmaps(rows, out_png, index: str = "vx", drag=None) -> None:
-    """Heat maps of ``index`` (vx, fx, efficiency, cot_m or another numeric metric column) over
-    distribution (rows) x frequency (columns), one per geometry, written atomically to ``out_png``.
-    Missing or non-finite cells are grey (non-finite ones are labelled)."""
-    import matplotlib
-    from matplotlib.colors import LogNorm
-
-    from prb_swim.core.io import check_output_dirs
-
-    check_output_dirs(out_png)
-    t = _Table(rows, drag)
-    numeric = {k for r in t.cells.values() for k, v in r.items() if isinstance(v, float) and k not in
-               (FREQUENCY, "wall_time")}
-    if index not in INDICES and index not in numeric:
-        raise InputError(f"index: unknown metric {index!r} (one of {', '.join(sorted(set(INDICES) | numeric))})")
-    plt = _pyplot()
-    geos = t.geometries or ["(no results)"]
-    ncols = min(len(geos), 2)
-    nrows = math.ceil(len(geos) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(6.8 * ncols, 4.4 * nrows), layout="constrained", squeeze=False)
-    k, label = _unit(index, _all_values(t, index))
-    higher = HIGHER_IS_BETTER.get(index, True)
-    for ax in axes.flat[len(geos):]:
-        ax.axis("off")
-    for ax, g in zip(axes.flat, geos):
-        dists = [d for d in t.distributions if any(t.row(g, d, f) is not None for f in t.frequencies)]
-        m = np.full((len(dists), len(t.frequencies)), np.nan)
-        for i, d in enumerate(dists):
-            for j, f in enumerate(t.frequencies):
-                m[i, j] = _plotted(t.value(g, d, f, index), k)
-        ax.set_title(g.replace("_", " "), fontsize=10)
-        if not np.isfinite(m).any():
-            _no_data(ax)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            continue
-        cmap = matplotlib.colormaps["viridis" if higher else "viridis_r"].with_extremes(bad="0.85")
-        fin = m[np.isfinite(m)]
-        norm = LogNorm(fin.min(), fin.max()) if fin.min() > 0 and fin.max() / fin.min() > 20 else None
-        im = ax.imshow(np.ma.masked_invalid(m), cmap=cmap, norm=norm, aspect="auto")
-        for i, d in enumerate(dists):
-            for j, f in enumerate(t.frequencies):
-                raw = t.value(g, d, f, index)
-                if raw is None:
-                    continue
-                if math.isfinite(raw):
-                    r, gr, b, _ = cmap(im.norm(m[i, j]))
-                    colour = "k" if 0.299 * r + 0.587 * gr + 0.114 * b > 0.5 else "w"
-                    ax.text(j, i, f"{m[i, j]:.3g}", ha="center", va="center", fontsize=7, color=colour)
-                else:
-                    ax.text(j, i, f"{raw:g}", ha="center", va="center", fontsize=7, color="k")
-        ax.set_xticks(range(len(t.frequencies)), [f"{f:g}" for f in t.frequencies])
-        ax.set_yticks(range(len(dists)), dists, fontsize=8)
-        ax.set_xlabel("frequency [Hz]")
-        fig.colorbar(im, ax=ax, label=label)
-    fig.suptitle(f"{_INDEX_TEXT.get(index, index)} by distribution and frequency"
-                 + (f" (drag law: {t.drag})" if t.drag else ""), fontsize=11)
-    _save(fig, plt, out_png)
 
 
 # ----------------------------------------------------------------------------------------- report
@@ -911,7 +674,7 @@ def _table3_lines(cmp: list) -> list:
            "|" + "---|" * 14]
     for c in cmp:
         ru = "–" if c["runner_up"] is None else f"{c['runner_up']} ({_fmt(100 * c['margin'], '.2g')} %)"
-        out.append(f"| {c['geometry'].replace('_', ' ')} | {_OBJECTIVE_TEXT[c['objective']]} | {c['ours'] or '–'} "
+        out.append(f"| {c['geometry'].replace('_', ' ')} | {OBJECTIVE_TEXT[c['objective']]} | {c['ours'] or '–'} "
                    f"| {_fmt(c['ours_frequency'], 'g')} | {_fmt(c['ours_vx_mm_s'])} | {_fmt(c['ours_fx_n'])} "
                    f"| {_fmt(c['ours_efficiency'])} | {_fmt(c['ours_cot_m_j_m'])} | {ru} | {c['mean_rank'] or '–'} "
                    f"| {c['paper'] or '–'} | {_paper_figures(c)} | {_mark(c['agree'])} "
@@ -946,7 +709,7 @@ def table_csv(rows, paper_csv=PAPER_CSV) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
     ok = [r for r in rows if not r.get("error")]
-    for law in (_laws(ok) or [None]):
+    for law in (drag_laws(ok) or [None]):
         ours = guidelines(rows, law)
         for o, c in zip(ours, compare_guidelines(ours, paper_csv)):
             vals = (law, o["geometry"], o["objective"], o["distribution"], o["frequency"], o["vx"], o["fx"],
@@ -962,8 +725,8 @@ def report_text(rows, paper_csv=PAPER_CSV) -> str:
     drag-law comparison (when the rows hold two laws), the failed points and :data:`CAVEAT`."""
     ok = [r for r in rows if not r.get("error")]
     failed = failed_points(rows)
-    laws = _laws(ok)
-    t_all = [_Table(rows, law) for law in (laws or [None])]
+    laws = drag_laws(ok)
+    t_all = [ResultsTable(rows, law) for law in (laws or [None])]
     geos = [g for g in GEOMETRIES if any(g in t.geometries for t in t_all)]
     freqs = sorted({f for t in t_all for f in t.frequencies})
     dists = [d for d in DISTRIBUTIONS if any(d in t.distributions for t in t_all)]
@@ -990,7 +753,7 @@ def report_text(rows, paper_csv=PAPER_CSV) -> str:
                 f"Same guideline under both: {dc['guidelines_same']}/{len(dc['guidelines'])}.", "",
                 f"| geometry | objective | {a} | {b} | same |", "|---|---|---|---|---|"]
         for x in dc["guidelines"]:
-            out.append(f"| {x['geometry'].replace('_', ' ')} | {_OBJECTIVE_TEXT[x['objective']]} "
+            out.append(f"| {x['geometry'].replace('_', ' ')} | {OBJECTIVE_TEXT[x['objective']]} "
                        f"| {x['distributions'][a] or '–'} | {x['distributions'][b] or '–'} | {_mark(x['same'])} |")
         out += ["", f"| trend | {a} | {b} | same |", "|---|---|---|---|"]
         for x in dc["trends"]:
@@ -1049,9 +812,10 @@ def _failed_lines(failed: list, per_point: int = MAX_FAILED_LISTED) -> list:
     return out
 
 
-# -------------------------------------------------------------------------------------------- CLI
-def _results_source(item) -> tuple:
-    """(path, drag law or None) of a ``--results`` value: ``PATH`` or ``LAW=PATH``."""
+# ---------------------------------------------------------------------------------------- reproduce
+def results_source(item) -> tuple:
+    """(path, drag law or None) of a results argument: ``PATH`` or ``LAW=PATH`` (a path that exists
+    is taken as it is, even if it looks like ``LAW=PATH``)."""
     item = os.fspath(item)
     m = re.fullmatch(r"([A-Za-z][\w-]*)=(.+)", item)
     if m and not os.path.exists(item):
@@ -1059,68 +823,31 @@ def _results_source(item) -> tuple:
     return item, None
 
 
-def reproduce(results_path, out=None, csv_out=None, plot=None) -> str:
-    """Read ``results_path`` and return :func:`report_text`; write it to ``out`` (markdown), our
-    Table 3 to ``csv_out`` (:func:`table_csv`) and Fig. 8 to ``plot`` (PNG; the first drag law if
-    there are several), each atomically. Output directories are checked before anything is read.
+@dataclass
+class Reproduction:
+    """The guideline report of one or more results files: ``rows`` (:func:`read_results` rows of
+    every file), ``text`` (:func:`report_text`, markdown), ``csv`` (:func:`table_csv`) and ``drag``
+    (the first drag law of the successful rows, the one Fig. 8 shows; None if they name none)."""
+
+    rows: list
+    text: str
+    csv: str
+    drag: str | None
+
+
+def reproduce(results_path, paper_csv=PAPER_CSV) -> Reproduction:
+    """Read ``results_path`` and build the report (:class:`Reproduction`); writes nothing.
 
     ``results_path``: one results CSV, or a list of them; each may be given as ``LAW=PATH`` to
     label a file without a ``swimmer.drag`` column (``["stokes=a.csv", "rft=b.csv"]`` compares the
     two drag laws)."""
-    from prb_swim.core.io import atomic_write_text, check_output_dirs
-
-    check_output_dirs(out, csv_out, plot)
     items = [results_path] if isinstance(results_path, (str, os.PathLike)) else list(results_path)
     if not items:
-        raise InputError("--results: no results file given")
+        raise InputError("RESULTS: no results file given")
     rows = []
     for item in items:
-        path, law = _results_source(item)
+        path, law = results_source(item)
         rows += read_results(path, drag=law)
-    text = report_text(rows)
-    if out:
-        atomic_write_text(out, text)
-    if csv_out:
-        atomic_write_text(csv_out, table_csv(rows))
-    if plot:
-        laws = _laws([r for r in rows if not r.get("error")])
-        fig8(rows, plot, drag=laws[0] if laws else None)
-    return text
-
-
-def add_reproduce_arguments(parser) -> None:
-    """Arguments of ``prb-swim reproduce microswimmer-guidelines``."""
-    parser.add_argument("--results", action="append", default=None, metavar="[LAW=]RESULTS.csv",
-                        help="results CSV of the microswimmer sweep (default: run the shipped study first); "
-                             "repeat with LAW=PATH (e.g. stokes=a.csv --results rft=b.csv) to compare drag laws")
-    parser.add_argument("--out", default=None, help="write the markdown report here too")
-    parser.add_argument("--csv", default=None, help="write our Table 3 beside the paper's as CSV")
-    parser.add_argument("--plot", default=None, help="PNG of 002 Fig. 8 from our results")
-
-
-def run_reproduce_cli(args) -> int:
-    """``prb-swim reproduce microswimmer-guidelines [--results [LAW=]CSV ...] [--out MD] [--csv CSV]
-    [--plot PNG]``: prints the report; without ``--results`` runs the shipped study first
-    (prb_swim.systems.microswimmer.swimmer.default_results)."""
-    import importlib
-    import sys
-
-    from prb_swim.core.io import check_output_dirs
-
-    check_output_dirs(args.out, args.csv, args.plot)        # fail before a long sweep, not after
-    results = args.results
-    if results is None:
-        try:
-            mod = importlib.import_module("prb_swim.systems.microswimmer.swimmer")
-        except ModuleNotFoundError as exc:
-            if exc.name != "prb_swim.systems.microswimmer.swimmer":
-                raise
-            raise InputError("--results: not given, and this install has no study runner "
-                             "(prb_swim.systems.microswimmer.swimmer) to make one") from exc
-        results = mod.default_results()
-    text = reproduce(results, out=args.out, csv_out=args.csv, plot=args.plot)
-    print(text)
-    written = [p for p in (args.out, args.csv, args.plot) if p]
-    if written:
-        print(f"wrote {' and '.join(written)}", file=sys.stderr)
-    return 0
+    laws = drag_laws([r for r in rows if not r.get("error")])
+    return Reproduction(rows=rows, text=report_text(rows, paper_csv), csv=table_csv(rows, paper_csv),
+                        drag=laws[0] if laws else None)

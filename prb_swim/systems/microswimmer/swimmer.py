@@ -65,17 +65,23 @@ import math
 import os
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
-from prb_swim.engine import dcmotor
 from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
-from prb_swim.engine.spec import _Table, apply_overrides, read_toml
 from prb_swim.core.io import REPO_DIR
+from prb_swim.engine import dcmotor
+from prb_swim.engine.build import build
+from prb_swim.engine.hydro import FluidForces
+from prb_swim.engine.metrics import cycle_mean
+from prb_swim.engine.simulate import simulate
+from prb_swim.engine.spec import Table, apply_overrides, overrides_for, read_toml
 
 __all__ = [
-    "GEOMETRIES", "DISTRIBUTIONS", "SEGMENT_BREAKS", "SwimmerSpec", "load_swimmer", "parse_swimmer",
-    "tail_geometry", "segment_of_joints", "segment_factors", "joint_stiffness", "rod_spec",
-    "run_point", "indices", "evaluate_point", "default_results", "STUDY",
+    "GEOMETRIES", "DISTRIBUTIONS", "SEGMENT_BREAKS", "METRICS", "SwimmerSpec", "load_swimmer",
+    "parse_swimmer", "tail_geometry", "segment_of_joints", "segment_factors", "joint_stiffness",
+    "rod_spec", "Run", "run_point", "indices", "evaluate", "evaluate_point", "build_model",
+    "is_swimmer_spec", "STUDY", "STUDY_RFT", "UL", "UM", "UF", "UT",
 ]
 
 GEOMETRIES = ("cylindrical", "conical", "conical_with_sphere", "flat")
@@ -99,8 +105,15 @@ MOTOR_DEFAULTS = {"rotor_inertia": 1e-12, "viscous_friction": 5e-12}
 #: The compensator's design targets (above 002's minimum of 45 deg and a bandwidth covering 90 Hz;
 #: see :func:`prb_swim.engine.dcmotor.default_design`).
 COMPENSATOR_DEFAULTS = {"kind": "lead", "bandwidth_hz": 500.0, "phase_margin_deg": 60.0}
-STUDY = os.path.join(REPO_DIR, "models",
-                     "microswimmer_study.toml")
+#: The shipped 144-point design study (4 geometries x 4 frequencies x 9 distributions), and the same
+#: study under resistive-force theory.
+STUDY = os.path.join(REPO_DIR, "models", "microswimmer_study.toml")
+STUDY_RFT = os.path.join(REPO_DIR, "models", "microswimmer_study_rft.toml")
+#: The indices :func:`evaluate_point` (and :func:`indices` with both runs) returns, in its order (SI):
+#: fx [N], p_elec_clamped [W], vx [m/s], vx_drift [-], p_elec / p_mech / p_copper [W], efficiency [-],
+#: cot_m [J/m], tracking_ratio [-], tip_amplitude [m].
+METRICS = ("fx", "p_elec_clamped", "vx", "vx_drift", "p_elec", "p_mech", "p_copper", "efficiency", "cot_m",
+           "tracking_ratio", "tip_amplitude")
 
 
 @dataclass(frozen=True)
@@ -143,7 +156,7 @@ class SwimmerSpec:
 
 def parse_swimmer(data: dict, *, source: str = "") -> SwimmerSpec:
     """Validate a swimmer spec given as nested dicts (as from TOML). Raises SpecError naming the key."""
-    top = _Table(copy.deepcopy(data), "")
+    top = Table(copy.deepcopy(data), "")
     name = top.raw("name", os.path.splitext(os.path.basename(source))[0] if source else "microswimmer")
     if not isinstance(name, str) or not name:
         raise SpecError("name", "must be a non-empty string")
@@ -215,8 +228,6 @@ def load_swimmer(path_or_data=None, overrides=()) -> SwimmerSpec:
     """A swimmer spec from a TOML path, a dict or None (the defaults), with ``KEY=VALUE`` overrides
     (strings) or a {dotted key: value} dict applied."""
     if isinstance(overrides, dict):
-        from prb_swim.scale.sweep import overrides_for
-
         overrides = overrides_for(overrides)
     if path_or_data is None:
         data, source = {}, ""
@@ -444,9 +455,6 @@ class Run:
 def run_point(sw: SwimmerSpec, mount: str = "slider") -> Run:
     """Simulate ``sw`` with the head clamped or on the slide; the DC motor and compensator track
     ``A sin(2 pi f t)`` at the motor hinge. Raises SimulationDiverged naming the time and a hint."""
-    from prb_swim.engine.build import build
-    from prb_swim.engine.simulate import simulate
-
     rm = build(rod_spec(sw, mount))
     motor, _tail, comp = design(sw)
     try:
@@ -472,10 +480,6 @@ def tail_fluid_force_x(rm, traj) -> np.ndarray:
     force on the tail, and this estimate carries no integrator bias. (MuJoCo's force sensor, fed by
     the implicitly integrated motor damping, is biased by O(dt): 14.2 / 8.5 / 5.6 uN at dt = 10 / 5 /
     2.5 us for a flat tail whose fluid-force thrust is 2.8 uN at all three.)"""
-    import mujoco
-
-    from prb_swim.engine.hydro import FluidForces
-
     m = rm.model
     ff = FluidForces(rm)
     d = mujoco.MjData(m)
@@ -514,8 +518,6 @@ def indices(sw: SwimmerSpec, clamped: Run | None, slide: Run | None) -> dict:
     """002's performance indices (SI) from the clamped run (thrust) and the slide run (speed, power),
     averaged over the whole cycles after ``settle_cycles``; also the powers, the motor's tracking and
     the steady-state check ``vx_drift`` (relative change of vx between the window's halves)."""
-    from prb_swim.engine.metrics import cycle_mean
-
     out = {}
     f = sw.frequency
     if clamped is not None:
@@ -570,67 +572,6 @@ def evaluate_point(base: str, values: dict) -> dict:
     return evaluate(sw)
 
 
-def default_results(out: str = "microswimmer_results.csv", workers: int | None = None) -> str:
-    """Run the shipped 144-point study (``models/microswimmer_study.toml``) into ``out`` (resuming if it
-    exists) and return its path."""
-    from prb_swim.scale import sweep
-
-    sweep.run_sweep(sweep.load_sweep(STUDY), out, workers=workers)
-    return out
-
-
-# --------------------------------------------------------------------------------------------------
-def add_arguments(sub) -> None:
-    """``prb-swim microswimmer run|motor``."""
-    r = sub.add_parser("run", help="simulate one design point (clamped thrust + slide speed runs); print the indices")
-    r.add_argument("spec", nargs="?", default=None, help="swimmer spec (TOML; default: the built-in defaults)")
-    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a swimmer-spec value, e.g. swimmer.geometry='\"flat\"' (repeatable)")
-    r.add_argument("--json", help="also write the indices as JSON")
-    r.add_argument("--plot", help="PNG: tracked motor angle, the tail's thrust and the head's path against time")
-    m = sub.add_parser("motor", help="the DC motor and compensator design: margins, bandwidth, tracking")
-    m.add_argument("spec", nargs="?", default=None, help="swimmer spec (TOML; default: the built-in defaults)")
-    m.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a swimmer-spec value")
-
-
-def run_cli(args) -> int:
-    import json
-
-    from prb_swim.core.io import atomic_write_text, check_output_dirs
-
-    sw = load_swimmer(args.spec, args.set)
-    motor, tail, comp = design(sw)
-    if args.microswimmer_command == "motor":
-        print(f"motor: R {motor.R:g} ohm, L {motor.L:g} H, kt {motor.kt:g} N m/A, ke {motor.ke:g} V s/rad, "
-              f"J {motor.J:g} kg m^2, b {motor.b:g} N m s/rad, V_max {motor.voltage_limit:g} V")
-        print(f"load (rigid {sw.geometry} tail): J {tail.inertia:.4g} kg m^2, Stokes damping {tail.damping:.4g} N m s/rad")
-        for ln in dcmotor.report_lines(comp):
-            print(ln)
-        return 0
-    plot_path = getattr(args, "plot", None)
-    check_output_dirs(args.json, plot_path)
-    tg = tail_geometry(sw)
-    k = joint_stiffness(sw, tg)
-    print(f"{sw.geometry} tail, {tg.length * 1e3:.3g} mm, {sw.tail_mass * 1e6:.4g} mg, {sw.distribution} k "
-          f"({k.min():.3g}..{k.max():.3g} N m/rad), {sw.drag} drag, {sw.frequency:g} Hz, A = {sw.amplitude_deg:g} deg")
-    clamped, slide = run_point(sw, "clamped"), run_point(sw, "slider")
-    idx = indices(sw, clamped, slide)
-    if plot_path:
-        plot_point(sw, clamped, slide, idx, plot_path)
-        print(f"  wrote {plot_path}")
-    print(f"  vx {idx['vx'] * 1e3:.5g} mm/s, fx {idx['fx'] * 1e6:.5g} uN, efficiency {idx['efficiency']:.5g}, "
-          f"CoT_m {idx['cot_m']:.5g} J/m")
-    print(f"  P_el {idx['p_elec'] * 1e6:.5g} uW, P_mech {idx['p_mech'] * 1e6:.5g} uW, copper {idx['p_copper'] * 1e6:.5g} uW, "
-          f"tracking {idx['tracking_ratio']:.4f}, tip amplitude {idx['tip_amplitude'] * 1e6:.4g} um, "
-          f"vx drift {idx['vx_drift']:.2g}")
-    if args.json:
-        atomic_write_text(args.json, json.dumps({"spec": sw.name, "geometry": sw.geometry,
-                                                 "distribution": sw.distribution, "frequency": sw.frequency,
-                                                 "drag": sw.drag, **idx}, indent=2, allow_nan=True) + "\n")
-        print(f"  wrote {args.json}")
-    return 0
-
-
 def is_swimmer_spec(path) -> bool:
     """True if the TOML file at ``path`` is a swimmer spec (it has a ``[swimmer]`` table and no ``[rod]``)."""
     try:
@@ -642,38 +583,6 @@ def is_swimmer_spec(path) -> bool:
 
 def build_model(path_or_spec=None, overrides=(), mount: str = "slider"):
     """The engine's :class:`~prb_swim.engine.build.RodModel` of a swimmer spec (model units: mm, mg, s)."""
-    from prb_swim.engine.build import build
-
     sw = path_or_spec if isinstance(path_or_spec, SwimmerSpec) else load_swimmer(path_or_spec, overrides)
     return build(rod_spec(sw, mount))
 
-
-def plot_point(sw: SwimmerSpec, clamped: Run, slide: Run, idx: dict, out_png: str) -> None:
-    """PNG of one design point: reference and tracked motor angle, the fluid force on the clamped tail
-    with its cycle mean (the thrust), and the head's forward position on the slide."""
-    from prb_swim.media.plot import atomic_path, plt
-
-    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
-    lg = slide.log
-    ax[0].plot(lg["t"], np.degrees(lg["theta_ref"]), "k--", lw=1, label="reference")
-    ax[0].plot(lg["t"], np.degrees(lg["theta"]), lw=1, label="motor angle")
-    ax[0].set_ylabel("angle [deg]")
-    ax[0].legend(loc="upper right", fontsize=8)
-    tr = clamped.traj
-    ax[1].plot(tr.t, -clamped.fluid_x * UF * 1e6, lw=1, label="forward fluid force on the tail")
-    ax[1].axhline(idx["fx"] * 1e6, color="C3", label=f"thrust {idx['fx'] * 1e6:.3g} uN (whole cycles)")
-    ax[1].set_ylabel("force [uN]")
-    ax[1].legend(loc="upper right", fontsize=8)
-    ts = slide.traj
-    ax[2].plot(ts.t, -ts.head_pos[:, 0] * UL * 1e3, lw=1)
-    ax[2].set_ylabel("head forward position [mm]")
-    ax[2].set_xlabel("t [s]")
-    for a in ax:
-        a.axvspan(*slide.window, color="0.92", zorder=-1)
-        a.grid(alpha=0.3)
-    ax[0].set_title(f"{sw.geometry}, {sw.distribution}, {sw.frequency:g} Hz: vx {idx['vx'] * 1e3:.3g} mm/s, "
-                    f"efficiency {idx['efficiency']:.3g} (shaded: averaging window)", fontsize=9)
-    fig.tight_layout()
-    with atomic_path(out_png, suffix=".png") as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
