@@ -146,7 +146,7 @@ def breakdown(links: int, n_steps: int, repeats: int) -> None:
             if dd is not ff._bound_data:
                 ff.apply(dd)
             else:
-                hydro._kernel(*ff._bound_args)
+                hydro.kernel(*ff._bound_args)
 
     cases = [("floor: no fluid model", floor, None, None),
              ("+ gravcomp (buoyancy, added-mass weight)", rm, None, None),
@@ -165,8 +165,8 @@ def breakdown(links: int, n_steps: int, repeats: int) -> None:
     ff.apply(d)
     cb = ff.callback(None)
     n = 20000
-    per = {"numba dispatcher call, 22 bound arrays": lambda: hydro._kernel(*ff._bound_args),
-           "packed call (hydro._kernel_packed)": lambda: hydro._kernel_packed(ff._packed),
+    per = {"numba dispatcher call, 22 bound arrays": lambda: hydro.kernel(*ff._bound_args),
+           "packed call (hydro.kernel_packed)": lambda: hydro.kernel_packed(ff._packed),
            "shipped callback body (Python side)": lambda: cb(m, d)}
     print("  isolated calls outside mj_step (us/call, best of 5):")
     for name, fn in per.items():

@@ -454,7 +454,7 @@ KERNEL_CASES = {
 
 @pytest.mark.parametrize("case", list(KERNEL_CASES))
 def test_compiled_kernel_paths_equal_python_twin(case):
-    """The dispatcher kernel, the packed hot path (apply / callback) and hydro._kernel_py agree
+    """The dispatcher kernel, the packed hot path (apply / callback) and hydro.kernel_py agree
     bit for bit on random states (same operations in the same order, no fast-math)."""
     rm = build(KERNEL_CASES[case])
     m = rm.model
@@ -470,7 +470,7 @@ def test_compiled_kernel_paths_equal_python_twin(case):
         d.qvel[:] = rng.normal(size=m.nv)
         mujoco.mj_forward(m, d)
         q_py = np.zeros(m.nv)
-        ff.apply(d, q_py, kernel=hydro._kernel_py)
+        ff.apply(d, q_py, kernel=hydro.kernel_py)
         w_py = ff.wrench.copy()
         q_jit = ff.generalized(d)
         assert np.array_equal(q_jit, q_py) and np.array_equal(ff.wrench, w_py)
@@ -504,7 +504,7 @@ def test_hot_path_follows_the_bound_mjdata():
     expected = []
     for d in datas:
         q = np.zeros(m.nv)
-        ff.apply(d, q, kernel=hydro._kernel_py)
+        ff.apply(d, q, kernel=hydro.kernel_py)
         expected.append(q)
     for order in ([0, 0, 0, 1, 1, 1, 0, 1, 0, 0], [1, 0, 1, 0]):
         for k in order:
@@ -516,7 +516,7 @@ def test_hot_path_follows_the_bound_mjdata():
     ff.fe.quad = 2.0 * ff.fe.quad
     for k in (1, 1, 1, 0, 0):
         q = np.zeros(m.nv)
-        ff.apply(datas[k], q, kernel=hydro._kernel_py)
+        ff.apply(datas[k], q, kernel=hydro.kernel_py)
         datas[k].qfrc_passive[:] = 0.0
         cb(m, datas[k])
         assert np.array_equal(datas[k].qfrc_passive, q)

@@ -2,6 +2,7 @@
 
 The library raises; only the CLI maps these to exit codes (2 for bad input).
 """
+import math
 
 
 class PrbSwimError(Exception):
@@ -47,8 +48,6 @@ class SimulationDiverged(PrbSwimError, RuntimeError):
 
 def require_positive(name: str, value) -> None:
     """InputError ``--name: must be a positive number`` unless ``value`` is None or finite and > 0."""
-    import math
-
     if value is not None and not (value > 0 and math.isfinite(value)):
         raise InputError(f"--{name}: must be a positive number, got {value}")
 

@@ -5,6 +5,8 @@ import contextlib
 import os
 import tempfile
 
+import numpy as np
+
 from prb_swim.core.errors import InputError
 
 #: The package's built-in data (specs, paper tables): ``prb_swim/data``.
@@ -67,15 +69,13 @@ def read_text(path, what: str = "file") -> str:
 
 
 def write_csv_columns(path: str, columns: dict) -> None:
-    """Write equal-length columns {name: (T,) array} as CSV (header row, 9 significant digits), atomically."""
-    import csv
+    """Write equal-length columns {name: (T,) array} as CSV (header row, 9 significant digits), atomically.
 
-    import numpy as np
+    Kept for its callers: it is :func:`prb_swim.core.tables.write_table` of the columns as floats
+    (new code calls that directly)."""
+    _tables.write_table(path, {k: np.asarray(v, float) for k, v in columns.items()})
 
-    data = np.column_stack([np.asarray(v, float) for v in columns.values()])
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
-            w.writerow(list(columns))
-            for row in data:
-                w.writerow([f"{x:.9g}" for x in row])
+
+# At the end, not the top: core.tables imports atomic_path from this module, so this module must be
+# complete before tables is loaded (either module may be imported first).
+from prb_swim.core import tables as _tables  # noqa: E402

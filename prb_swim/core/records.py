@@ -37,18 +37,23 @@ from typing import Any
 import numpy as np
 
 from prb_swim.core.errors import InputError
+from prb_swim.core.io import atomic_write_text, read_text
+from prb_swim.core.version import __version__
+
+__all__ = ["SCHEMA", "Param", "FitRecord", "save_record", "load_record", "record_from_json", "file_sha256",
+           "provenance", "jsonable"]
 
 SCHEMA = "prb_swim.fit/1"
 
 
-def _jsonable(v: Any) -> Any:
+def jsonable(v: Any) -> Any:
     """``v`` as plain JSON types (dict/list/str/float/int/bool/None); NaN becomes None."""
     if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
+        return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
     if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
+        return jsonable(v.tolist())
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
     if isinstance(v, (int, np.integer)):
@@ -125,9 +130,9 @@ class FitRecord:
                 raise TypeError(f"parameter {key!r} must be a Param, got {type(p).__name__}")
             params[key] = p
         self.parameters = params
-        self.statistics = _jsonable(dict(self.statistics))
-        self.provenance = _jsonable(dict(self.provenance))
-        self.extra = _jsonable(dict(self.extra or {}))
+        self.statistics = jsonable(dict(self.statistics))
+        self.provenance = jsonable(dict(self.provenance))
+        self.extra = jsonable(dict(self.extra or {}))
 
     def value(self, name: str) -> float:
         return self.parameters[name].value
@@ -143,8 +148,6 @@ class FitRecord:
 
 def save_record(record: FitRecord, path) -> None:
     """Write ``record`` to ``path`` as JSON, atomically (nothing is left behind on failure)."""
-    from prb_swim.core.io import atomic_write_text
-
     atomic_write_text(os.fspath(path), record.dumps())
 
 
@@ -201,8 +204,6 @@ def load_record(path) -> FitRecord:
     """Read a fit record. Raises InputError naming the file if it is missing, not JSON, or not a
     ``prb_swim.fit/1`` record."""
     path = os.fspath(path)
-    from prb_swim.core.io import read_text
-
     text = read_text(path, "fit record")
     try:
         data = json.loads(text)
@@ -231,8 +232,6 @@ def provenance(data_path=None, spec_path=None, argv=None, spec_data: dict | None
     says exactly which model it was fitted with even when the spec file was overridden.
     ``argv`` defaults to ``sys.argv``.
     """
-    from prb_swim.core.version import __version__
-
     try:
         import mujoco
 
@@ -251,6 +250,10 @@ def provenance(data_path=None, spec_path=None, argv=None, spec_data: dict | None
         "date": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
     }
     if spec_data is not None:
-        blob = json.dumps(_jsonable(spec_data), sort_keys=True).encode()
+        blob = json.dumps(jsonable(spec_data), sort_keys=True).encode()
         out["spec_data_sha256"] = hashlib.sha256(blob).hexdigest()
     return out
+
+
+#: The name before it was public (the spine used it): kept until it switches.
+_jsonable = jsonable

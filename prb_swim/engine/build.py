@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 
 from prb_swim.core.errors import SpecError
+from prb_swim.core.io import atomic_write_text
 from prb_swim.engine.geometry import RodGeometry, body_inertia, discretise, prolate_added_mass
 from prb_swim.engine.spec import INTEGRATORS, Spec, load_spec
 
@@ -510,8 +511,6 @@ def _dampvec(joint, value, attr="damping"):
 
 def write_xml(spec_or_path, out: str, overrides=()) -> RodModel:
     """Build ``spec_or_path`` and write its MJCF to ``out`` atomically."""
-    from prb_swim.core.io import atomic_write_text
-
     rm = build(spec_or_path, overrides)
     atomic_write_text(out, rm.to_xml())
     return rm

@@ -31,13 +31,13 @@ Added mass and buoyancy are not forces here: they are folded into the inertia an
 compensation at build time (see :mod:`prb_swim.engine.build`). The one exception is the righting couple of
 a head whose centre of mass is off its centre of buoyancy, applied here.
 
-The kernel is compiled with numba; :func:`_kernel_py` is its pure-Python source and twin, used as
+The kernel is compiled with numba; :func:`kernel_py` is its pure-Python source and twin, used as
 the fallback without numba and as the cross-check (the compiled kernel reproduces it bit for bit).
 Both add the generalised force to ``qfrc`` and write the per-body wrench.
 
 Per-step cost: the passive callback's fixed overhead (entering Python, then numba's dispatcher
 type-checking and unboxing the kernel's 22 array arguments, ~2 us) exceeded the kernel itself
-(~1.5 us for a 20-link chain). The hot path therefore calls :func:`_kernel_packed`, which takes a
+(~1.5 us for a 20-link chain). The hot path therefore calls :func:`kernel_packed`, which takes a
 single int64 array holding the array sizes and the data addresses of the 22 arrays bound for one
 ``MjData``, rebuilds the arrays in compiled code and calls the same compiled kernel (one argument to
 unbox, ~0.45 us). The first call on a newly bound ``MjData`` still goes through the dispatcher; the
@@ -255,7 +255,7 @@ else:  # pragma: no cover
     _lever, _add_wrench = _lever_py, _add_wrench_py
 
 
-def _kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dofnum, gravity,
+def kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dofnum, gravity,
                e_body, e_pos, e_quad, e_lin, e_rquad, e_rlin, c_body, c_arm, c_mass, qfrc, wrench, work):
     nb = xpos.shape[0]
     for b in range(nb):
@@ -315,10 +315,10 @@ def _kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, do
                 work[pb, k] += work[b, k]
 
 
-# The packed argument of _kernel_packed (int64): p[0:4] = nbody, nv, elements, couples; p[4:11] = data
+# The packed argument of kernel_packed (int64): p[0:4] = nbody, nv, elements, couples; p[4:11] = data
 # addresses of the per-MjData arguments (xpos, xmat, cvel, subtree_com, cdof, gravity, qfrc); p[11:26]
 # = those of the model-constant ones (rootid, parentid, dofadr, dofnum, e_body, e_pos, e_quad, e_lin,
-# e_rquad, e_rlin, c_body, c_arm, c_mass, wrench, work). Indices below are positions in _kernel_py's
+# e_rquad, e_rlin, c_body, c_arm, c_mass, wrench, work). Indices below are positions in kernel_py's
 # argument list; every array is C-contiguous with the dtype _PACK_DTYPES gives it.
 _PACK_SIZES = 4
 _PACK_DYNAMIC = (0, 1, 2, 3, 4, 9, 19)
@@ -335,7 +335,7 @@ if numba is not None:
     from numba.core import cgutils, types
     from numba.extending import intrinsic
 
-    _kernel = numba.njit(cache=True, fastmath=False)(_kernel_py)
+    kernel = numba.njit(cache=True, fastmath=False)(kernel_py)
 
     @intrinsic
     def _address_as_pointer(typingctx, addr):
@@ -361,11 +361,11 @@ if numba is not None:
         return p
 
     @numba.njit(cache=True, fastmath=False)
-    def _kernel_packed(p):
-        """Call :func:`_kernel` on the arrays described by ``p`` (layout above)."""
+    def kernel_packed(p):
+        """Call :func:`kernel` on the arrays described by ``p`` (layout above)."""
         nb, nv, ne, nc = p[0], p[1], p[2], p[3]
         f8, i8 = np.float64, np.int64
-        _kernel(numba.carray(_address_as_pointer(p[4]), (nb, 3), f8),       # xpos
+        kernel(numba.carray(_address_as_pointer(p[4]), (nb, 3), f8),       # xpos
                 numba.carray(_address_as_pointer(p[5]), (nb, 9), f8),       # xmat
                 numba.carray(_address_as_pointer(p[6]), (nb, 6), f8),       # cvel
                 numba.carray(_address_as_pointer(p[7]), (nb, 3), f8),       # subtree_com
@@ -388,8 +388,13 @@ if numba is not None:
                 numba.carray(_address_as_pointer(p[24]), (nb, 6), f8),      # wrench
                 numba.carray(_address_as_pointer(p[25]), (nb, 6), f8))      # work
 else:  # pragma: no cover
-    _kernel = _kernel_py
-    _kernel_packed = None
+    kernel = kernel_py
+    kernel_packed = None
+
+_default_kernel = kernel   # apply()'s ``kernel`` argument shadows the module-level name
+
+# The names before they were public (batch and the tests used them): kept until every caller has switched.
+_kernel_py, _kernel, _kernel_packed = kernel_py, kernel, kernel_packed
 
 
 class FluidForces:
@@ -429,7 +434,7 @@ class FluidForces:
                 d.qfrc_passive if qfrc is None else qfrc, self.wrench, self._work)
 
     def _pack(self, d, args) -> np.ndarray | None:
-        """The packed argument of :func:`_kernel_packed` for ``args`` bound to ``d`` (or None).
+        """The packed argument of :func:`kernel_packed` for ``args`` bound to ``d`` (or None).
 
         It holds raw data addresses, valid while the arrays are alive: the ``MjData`` is kept in
         ``_bound_data``, the other arrays in ``_bound_args`` and ``_static``. The MjData arrays
@@ -438,7 +443,7 @@ class FluidForces:
         only if one of them is replaced. Anything unusual, or a missing numba, returns None and
         the caller uses the dispatcher path.
         """
-        if _kernel_packed is None or not isinstance(d, mujoco.MjData):
+        if kernel_packed is None or not isinstance(d, mujoco.MjData):
             return None
         nb, nv = self.model.nbody, self.model.nv
         if args[0].shape[0] != nb or args[4].shape[0] != nv or args[19].shape[0] != nv:
@@ -468,18 +473,18 @@ class FluidForces:
                 self._pack_tried = False
                 # First call on this MjData: the dispatcher. Packing (~10 us) pays off only when the
                 # same MjData comes back, so code alternating between MjData never pays for it.
-                _kernel(*self._bound_args)
+                _default_kernel(*self._bound_args)
                 return
             if self._packed is None and not self._pack_tried:
                 self._pack_tried = True
                 self._packed = self._pack(d, self._bound_args)
             if self._packed is not None:
-                _kernel_packed(self._packed)
+                kernel_packed(self._packed)
             else:
-                _kernel(*self._bound_args)
+                _default_kernel(*self._bound_args)
             return
         self._gravity = np.array(self.model.opt.gravity, float)
-        (kernel or _kernel)(*self._bind(d, qfrc))
+        (kernel or _default_kernel)(*self._bind(d, qfrc))
 
     def generalized(self, d: mujoco.MjData, kernel=None) -> np.ndarray:
         """The fluid generalised force (nv,) at ``d``'s current state (``d`` must be forwarded)."""
@@ -490,7 +495,7 @@ class FluidForces:
     def callback(self, previous=None):
         """An ``mjcb_passive`` function for this model; other models are passed on to ``previous``."""
         model = self.model
-        packed_kernel = _kernel_packed
+        packed_kernel = kernel_packed
 
         def cb(m, d):
             if m is model:

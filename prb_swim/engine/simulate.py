@@ -6,20 +6,17 @@ none), drives the motor from the spec's waveform, checks every step for divergen
 """
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from prb_swim.engine import hydro
-from prb_swim.engine.build import RodModel, build
 from prb_swim.core.errors import SimulationDiverged
-from prb_swim.core.io import write_csv_columns
+from prb_swim.core.tables import read_table, write_table
+from prb_swim.engine import hydro
+from prb_swim.engine.build import RodModel, bend_angles, build, retimed
 from prb_swim.engine.stepping import guarded
-
-
 
 @dataclass
 class Trajectory:
@@ -88,37 +85,22 @@ class Trajectory:
         if not np.all(np.isfinite(data)):
             raise SimulationDiverged(float(self.t[np.argmax(~np.all(np.isfinite(data), axis=1))]),
                                      "non-finite values in the trajectory", "try a smaller timestep")
-        write_csv_columns(path, cols)
+        write_table(path, cols)
 
 
 def read_csv(path: str) -> dict:
-    """Read a trajectory CSV back as name -> (T,) arrays (errors name the file)."""
-    from prb_swim.core.errors import InputError
+    """Read a trajectory CSV back as name -> (T,) float arrays, in the file's column order.
 
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    if len(rows) < 2:
-        raise InputError(f"{path}: needs a header and at least one row")
-    head = rows[0]
-    try:
-        arr = np.array([[float(x) for x in r] for r in rows[1:]])
-    except ValueError:
-        raise InputError(f"{path}: non-numeric value in the data rows") from None
-    if arr.shape[1] != len(head):
-        raise InputError(f"{path}: rows do not match the header")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{path}: contains NaN or infinite values")
-    return {h: arr[:, i] for i, h in enumerate(head)}
+    Read by :func:`prb_swim.core.tables.read_table` (``#`` comments, a UTF-8 BOM accepted); errors
+    name the file and the column: a missing file, no data row, a ragged row, a non-numeric or
+    non-finite value."""
+    table = read_table(path, what="trajectory")
+    return {name: table[name] for name in table.names}
 
 
 def curvature_angles(rm: RodModel, kappa: float) -> np.ndarray:
     """Rod joint angles [rad] bending ``rm``'s rod uniformly by ``kappa`` [1/m] (see
     :func:`prb_swim.engine.build.bend_angles`)."""
-    from prb_swim.engine.build import bend_angles
-
     return bend_angles(rm.spec, rm.geometry, rm.joint_names, kappa)
 
 
@@ -213,8 +195,6 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     spec = rm.spec
     m = rm.model
     if timestep is not None and timestep != m.opt.timestep:
-        from prb_swim.engine.build import retimed
-
         m = retimed(m, spec, timestep)
         rm = RodModel(**{**rm.__dict__, "model": m})
     dt = m.opt.timestep

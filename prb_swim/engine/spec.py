@@ -7,18 +7,20 @@ Validation happens here, before MuJoCo is touched, and every error names the off
 from __future__ import annotations
 
 import copy
-import json
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from prb_swim.core.errors import InputError, SpecError
+from prb_swim.core.records import load_record
 from prb_swim.engine import materials as _materials
-from prb_swim.core.errors import SpecError
 from prb_swim.engine.materials import Material
+# the override and TOML helpers live in overrides.py; spec re-exports them (callers import them from here)
+from prb_swim.engine.overrides import (apply_overrides, overrides_for, parse_value, read_toml,  # noqa: F401
+                                      toml_literal)
 
 MOUNT_TYPES = ("clamped", "hinge", "slider", "gantry", "arm", "free", "hull")
 FLUID_MODELS = ("none", "drag", "stokes", "mujoco")
@@ -27,7 +29,7 @@ INTEGRATORS = {"euler": "mjINT_EULER", "rk4": "mjINT_RK4", "implicit": "mjINT_IM
                "implicitfast": "mjINT_IMPLICITFAST"}
 
 
-class _Table:
+class Table:
     """A TOML table being read: remembers which keys were consumed so unknown ones are errors."""
 
     def __init__(self, data: Any, path: str):
@@ -54,7 +56,7 @@ class _Table:
             if required:
                 raise SpecError(self.key(name), "is required")
             return default
-        return _number(self.data[name], self.key(name), positive=positive, nonnegative=nonnegative)
+        return number(self.data[name], self.key(name), positive=positive, nonnegative=nonnegative)
 
     def integer(self, name: str, default: int | None = None, *, minimum: int | None = None,
                 required: bool = False) -> int | None:
@@ -93,11 +95,11 @@ class _Table:
         v = self.data[name]
         if not isinstance(v, (list, tuple)) or len(v) != n:
             raise SpecError(self.key(name), f"must be a list of {n} numbers, got {v!r}")
-        return tuple(_number(x, self.key(name), positive=positive) for x in v)
+        return tuple(number(x, self.key(name), positive=positive) for x in v)
 
-    def table(self, name: str, default: dict | None = None) -> "_Table":
+    def table(self, name: str, default: dict | None = None) -> "Table":
         self.used.add(name)
-        return _Table(self.data.get(name, {} if default is None else default), self.key(name))
+        return Table(self.data.get(name, {} if default is None else default), self.key(name))
 
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self.used)
@@ -105,7 +107,7 @@ class _Table:
             raise SpecError(self.key(unknown[0]), "unknown key")
 
 
-def _number(v: Any, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+def number(v: Any, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise SpecError(key, f"must be a number, got {v!r}")
     v = float(v)
@@ -404,7 +406,7 @@ class Spec:
 
 
 # --------------------------------------------------------------------------------------------------
-def _parse_section(t: _Table) -> Section:
+def _parse_section(t: Table) -> Section:
     shape = t.choice("shape", ("circle", "rectangle"))
     if shape == "circle":
         if t.has("diameter"):
@@ -429,7 +431,7 @@ def _parse_material(value: Any, key: str) -> Material:
             return _materials.lookup(value)
         except KeyError as exc:
             raise SpecError(key, exc.args[0]) from None
-    t = _Table(value, key)
+    t = Table(value, key)
     if t.has("name"):
         base = _parse_material(t.raw("name"), t.key("name"))
         e = t.number("youngs_modulus", base.youngs_modulus, positive=True)
@@ -452,16 +454,16 @@ def _parse_material(value: Any, key: str) -> Material:
     return Material(youngs_modulus=e, shear_modulus=g, density=rho)
 
 
-def _per_joint(t: _Table, name: str, n: int, *, nonnegative=True, positive=False):
+def _per_joint(t: Table, name: str, n: int, *, nonnegative=True, positive=False):
     v = t.raw(name)
     if v is None:
         return None
     key = t.key(name)
     if isinstance(v, (int, float)) and not isinstance(v, bool):
-        return (_number(v, key, nonnegative=nonnegative, positive=positive),) * n
+        return (number(v, key, nonnegative=nonnegative, positive=positive),) * n
     if not isinstance(v, list) or len(v) != n:
         raise SpecError(key, f"must be a number or a list of {n} numbers (one per joint)")
-    return tuple(_number(x, key, nonnegative=nonnegative, positive=positive) for x in v)
+    return tuple(number(x, key, nonnegative=nonnegative, positive=positive) for x in v)
 
 
 RECORD_PARAMETERS = {"stiffness": ("stiffness", "N m/rad"), "joint_damping": ("damping", "N m s/rad")}
@@ -477,13 +479,10 @@ def _record_value(ref: Any, key: str, spec_key: str, base_dir: str, link_length:
     on 17 mm links); ``"per_length"`` keeps the bending rigidity k l (and c l) of the fitted strip,
     scaling by l_fit / l with l_fit the record's ``extra.link_length_m``.
     """
-    from prb_swim.core.errors import InputError
-    from prb_swim.core.records import load_record  # records imports nothing from spec
-
     default_param, unit = RECORD_PARAMETERS[spec_key]
     if isinstance(ref, str):
         ref = {"fit_record": ref}
-    t = _Table(ref, key)
+    t = Table(ref, key)
     path = t.raw("fit_record")
     if not isinstance(path, str) or not path:
         raise SpecError(t.key("fit_record"), "must be the path of a fit record (JSON)")
@@ -514,7 +513,7 @@ def _record_value(ref: Any, key: str, spec_key: str, base_dir: str, link_length:
     return float(value)
 
 
-def _parse_segment(t: _Table, name: str, base_dir: str = "") -> Segment:
+def _parse_segment(t: Table, name: str, base_dir: str = "") -> Segment:
     length = t.number("length", positive=True, required=True)
     links = t.integer("links", required=True)
     if links < 1:
@@ -552,7 +551,7 @@ def _parse_segment(t: _Table, name: str, base_dir: str = "") -> Segment:
     tdamp = _per_joint(t, "torsion_damping", links)
     rc = t.raw("rest_curvature", 0.0)
     if isinstance(rc, (int, float)) and not isinstance(rc, bool):
-        k = _number(rc, t.key("rest_curvature"))
+        k = number(rc, t.key("rest_curvature"))
         rest = (k, 0.0) if (bending == "spatial" or axis == "y") else (0.0, k)
     else:
         rest = t.vector("rest_curvature", 2)
@@ -577,7 +576,7 @@ def _parse_segment(t: _Table, name: str, base_dir: str = "") -> Segment:
 DISTRIBUTIONS = ("scale", "uniform", "linear", "logarithmic", "exponential")
 
 
-def _parse_distribution(t: _Table) -> dict:
+def _parse_distribution(t: Table) -> dict:
     kind = t.choice("kind", DISTRIBUTIONS)
     out = {"kind": kind}
     if kind == "scale":
@@ -618,7 +617,7 @@ def distribution_values(dist: dict, s: np.ndarray, length: float) -> np.ndarray:
     raise SpecError("stiffness_distribution.kind", f"cannot evaluate {kind!r} here")
 
 
-def _parse_head(t: _Table) -> Head:
+def _parse_head(t: Table) -> Head:
     shape = t.choice("shape", HEAD_SHAPES)
     length = t.number("length", positive=True, required=shape != "sphere")
     diameter = t.number("diameter", positive=True, required=shape != "box")
@@ -637,7 +636,7 @@ def _parse_head(t: _Table) -> Head:
         cd = [cd] * 3
     if not isinstance(cd, list) or len(cd) != 3:
         raise SpecError(t.key("cd"), "must be a number or a list of 3 numbers")
-    cdv = tuple(_number(x, t.key("cd"), nonnegative=True) for x in cd)
+    cdv = tuple(number(x, t.key("cd"), nonnegative=True) for x in cd)
     cr = t.number("cr", 0.0, nonnegative=True)
     t.finish()
     head = Head(shape=shape, length=length, diameter=diameter or 0.0, width=width, height=height,
@@ -650,7 +649,7 @@ def _parse_head(t: _Table) -> Head:
     return Head(**{**head.__dict__, "mass": mass})
 
 
-def _parse_mount(t: _Table) -> Mount:
+def _parse_mount(t: Table) -> Mount:
     kind = t.choice("type", MOUNT_TYPES)
     m = Mount(
         type=kind,
@@ -671,7 +670,7 @@ def _parse_mount(t: _Table) -> Mount:
     return m
 
 
-def _parse_motor(t: _Table, default_axis) -> Motor:
+def _parse_motor(t: Table, default_axis) -> Motor:
     control = t.choice("control", ("position", "velocity", "torque"), "position")
     axis = t.vector("axis", 3, default_axis)
     if np.linalg.norm(axis) == 0:
@@ -695,7 +694,7 @@ def _parse_motor(t: _Table, default_axis) -> Motor:
     return m
 
 
-def _parse_fluid(t: _Table) -> Fluid:
+def _parse_fluid(t: Table) -> Fluid:
     model = t.choice("model", FLUID_MODELS, "none")
     if model == "none":
         t.finish()
@@ -727,11 +726,11 @@ def _parse_fluid(t: _Table) -> Fluid:
 
 def open_top(data: dict, source: str, default_name: str):
     """Start validating a spec file's top level: (a deep copy of ``data``, the directory relative
-    paths are read from, the top :class:`_Table`, the validated ``name`` (default: the file's stem,
+    paths are read from, the top :class:`Table`, the validated ``name`` (default: the file's stem,
     else ``default_name``))."""
     data = copy.deepcopy(data)
     base_dir = os.path.dirname(os.path.abspath(source)) if source else os.getcwd()
-    top = _Table(data, "")
+    top = Table(data, "")
     name = top.raw("name", os.path.splitext(os.path.basename(source))[0] if source else default_name)
     if not isinstance(name, str) or not name:
         raise SpecError("name", "must be a non-empty string")
@@ -758,7 +757,7 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
             raise SpecError("rod.segments", "must be a non-empty list of tables")
         segments = []
         for i, s in enumerate(segs_raw):
-            st = _Table(s, f"rod.segments.{i}")
+            st = Table(s, f"rod.segments.{i}")
             sname = st.raw("name", f"seg{i}")
             segments.append(_parse_segment(st, str(sname), base_dir))
     else:
@@ -795,7 +794,7 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
         if not isinstance(v, list):
             raise SpecError("simulation.initial_joint_angles", "must be a list of angles [rad]")
         sim = Simulation(**{**sim.__dict__,
-                            "initial_joint_angles": tuple(_number(x, "simulation.initial_joint_angles") for x in v)})
+                            "initial_joint_angles": tuple(number(x, "simulation.initial_joint_angles") for x in v)})
     if sim_t.has("initial_curvature"):
         if sim.initial_joint_angles is not None:
             raise SpecError("simulation.initial_curvature", "give initial_curvature or initial_joint_angles, not both")
@@ -827,68 +826,6 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
                 length_constraint=lc, tip=tip)
 
 
-def parse_value(text: str) -> Any:
-    """Parse a ``--set`` value as a TOML literal (number, bool, string, list, inline table)."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def apply_overrides(data: dict, overrides) -> dict:
-    """Return a copy of ``data`` with dotted ``KEY=VALUE`` overrides applied.
-
-    ``rod.links=40`` sets data["rod"]["links"]; a numeric part indexes a list
-    (``rod.segments.1.links=30``). Missing tables are created; unknown keys are caught by validation.
-    """
-    data = copy.deepcopy(data)
-    for item in overrides or ():
-        if "=" not in item:
-            raise SpecError(item, "an override must look like KEY=VALUE")
-        key, text = item.split("=", 1)
-        parts = key.strip().split(".")
-        if not all(parts):
-            raise SpecError(key, "bad dotted key")
-        node: Any = data
-        for j, p in enumerate(parts[:-1]):
-            where = ".".join(parts[: j + 1])
-            if isinstance(node, list):
-                if not p.isdigit() or int(p) >= len(node):
-                    raise SpecError(where, "no such list element")
-                node = node[int(p)]
-            elif isinstance(node, dict):
-                if p not in node:
-                    node[p] = {}
-                node = node[p]
-            else:
-                raise SpecError(where, "is not a table")
-        last = parts[-1]
-        if isinstance(node, list):
-            if not last.isdigit() or int(last) >= len(node):
-                raise SpecError(key, "no such list element")
-            node[int(last)] = parse_value(text.strip())
-        elif isinstance(node, dict):
-            node[last] = parse_value(text.strip())
-        else:
-            raise SpecError(key, "is not a table")
-    return data
-
-
-def read_toml(path: str) -> dict:
-    """Read a TOML file; errors name the file."""
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise SpecError(path, "no such file") from None
-    except IsADirectoryError:
-        raise SpecError(path, "is a directory") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(path, f"broken TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise SpecError(path, "is not a UTF-8 text file") from None
-
-
 def load_spec(path_or_data, overrides=()) -> Spec:
     """Load a spec from a TOML path (or a dict), apply dotted overrides, and validate it."""
     if isinstance(path_or_data, Spec):
@@ -901,28 +838,5 @@ def load_spec(path_or_data, overrides=()) -> Spec:
     return parse_spec(apply_overrides(data, overrides), source=os.fspath(path_or_data))
 
 
-def toml_literal(v) -> str:
-    """``v`` (str, bool, int, float, list, dict) as a TOML literal, for a ``KEY=VALUE`` override."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)      # a valid TOML basic string
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(toml_literal(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{json.dumps(str(k), ensure_ascii=False)} = {toml_literal(x)}"
-                                for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} value {v!r} as a spec override")
-
-
-def overrides_for(values: dict) -> list:
-    """``values`` (dotted key -> Python value) as ``KEY=VALUE`` spec overrides."""
-    return [f"{k}={toml_literal(v)}" for k, v in values.items()]
+#: The names before they were public (vehicle and the microswimmer used them): kept until they switch.
+_Table, _number = Table, number

@@ -49,6 +49,7 @@ from typing import Callable
 
 import numpy as np
 
+from prb_swim.core.pool import Pool, check_workers
 from prb_swim.core.records import FitRecord, Param
 
 
@@ -477,21 +478,36 @@ def _least_squares_has_workers() -> bool:
 
 
 def _fd_points(z, diff_step, lo, hi) -> list:
-    """The forward-difference points of ``least_squares``' 2-point Jacobian at ``z`` (SciPy's rule:
-    the relative step ``diff_step``, else sqrt(eps), times max(1, |z|) or |z|, turned back at a
-    bound), bit for bit as SciPy builds them, so the points evaluated ahead are the ones it asks for."""
-    z = np.asarray(z, float)
-    try:
-        from scipy.optimize._numdiff import _adjust_scheme_to_bounds, _compute_absolute_step
+    """The forward-difference points of ``least_squares``' 2-point Jacobian at ``z``, built by SciPy's
+    documented rule so the points evaluated ahead are exactly the ones it asks for:
 
-        h = _compute_absolute_step(diff_step, z, z, "2-point")
-        h, _ = _adjust_scheme_to_bounds(z, h, 1, "1-sided", lo, hi)
-    except (ImportError, TypeError):  # pragma: no cover (a SciPy without these helpers: the same rule, by hand)
-        sign = (z >= 0).astype(float) * 2 - 1
-        eps = np.finfo(float).eps ** 0.5
-        h = (diff_step * sign * np.abs(z)) if diff_step is not None else eps * sign * np.maximum(1.0, np.abs(z))
-        h = np.where(((z + h) - z) == 0, eps * sign * np.maximum(1.0, np.abs(z)), h)
-        h = np.where((z + h < lo) | (z + h > hi), -h, h)
+    * the step is ``diff_step * sign(z) * |z|`` (``sign(0) = +1``), or, without ``diff_step`` or
+      where that step vanishes in floating point, ``sqrt(eps) * sign(z) * max(1, |z|)``;
+    * near a bound, a step that would leave the bounds is turned around if it fits on the other
+      side, else replaced by the distance to the farther bound.
+    """
+    z = np.asarray(z, float)
+    lo = np.broadcast_to(np.asarray(lo, float), z.shape)
+    hi = np.broadcast_to(np.asarray(hi, float), z.shape)
+    sign = (z >= 0).astype(float) * 2 - 1
+    rstep = np.finfo(float).eps ** 0.5
+    default = rstep * sign * np.maximum(1.0, np.abs(z))
+    if diff_step is None:
+        h = default
+    else:
+        h = diff_step * sign * np.abs(z)
+        h = np.where((z + h) - z == 0, default, h)
+    if not np.all((lo == -np.inf) & (hi == np.inf)):
+        h = h.copy()
+        below, above = z - lo, hi - z
+        x = z + h
+        violated = (x < lo) | (x > hi)
+        fitting = np.abs(h) <= np.maximum(below, above)
+        h[violated & fitting] *= -1
+        forward = (above >= below) & ~fitting
+        h[forward] = above[forward]
+        backward = (above < below) & ~fitting
+        h[backward] = -below[backward]
     pts = []
     for i in range(z.size):
         x1 = np.copy(z)
@@ -501,23 +517,21 @@ def _fd_points(z, diff_step, lo, hi) -> list:
 
 
 class _PoolMap:
-    """``evaluate_many`` over a process pool ("spawn") of ``workers`` processes mapping ``residual``."""
+    """``evaluate_many`` over a :class:`prb_swim.core.pool.Pool` of ``workers`` processes mapping
+    ``residual`` (started on the first call, kept for the fit, stopped by :meth:`close`)."""
 
     def __init__(self, residual, workers: int):
-        self.residual, self.workers, self._ex = residual, workers, None
+        self.residual, self.workers, self._pool = residual, workers, None
 
     def __call__(self, values_list):
-        if self._ex is None:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
-
-            self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
-        return list(self._ex.map(self.residual, values_list))
+        if self._pool is None:
+            self._pool = Pool(self.workers)
+        return self._pool.map(self.residual, values_list)
 
     def close(self):
-        if self._ex is not None:
-            self._ex.shutdown(wait=True, cancel_futures=True)
-            self._ex = None
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
 
 
 def _evaluate_many_of(residual, evaluate_many, workers):
@@ -531,8 +545,6 @@ def _evaluate_many_of(residual, evaluate_many, workers):
         if callable(hook):
             return hook
     if workers is not None:
-        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"workers must be a positive integer, got {workers!r}")
-        if workers > 1:
+        if check_workers(workers) > 1:
             return _PoolMap(residual, workers)
     return None

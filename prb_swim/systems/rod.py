@@ -36,8 +36,9 @@ def evaluate_rod(base: str, values: dict) -> dict:
     """The evaluator of a rod spec (``system = "rod"``): apply ``values`` as overrides, simulate for
     the spec's ``simulation.duration`` and reduce the second half of the run to:
 
-    - ``speed`` [m/s]: forward (head-first, -x) speed of the head or carriage, a regression of its
-      x position (:func:`prb_swim.engine.metrics.mean_speed`); 0 on a fixed mount. (A rod's rest axis runs
+    - ``speed`` [m/s]: forward (head-first, -x) speed of the head or carriage, the regression slope
+      of its position along -x (:func:`prb_swim.engine.metrics.forward_speed`, the one speed
+      metric); 0 on a fixed mount. (A rod's rest axis runs
       along +x from its base, so forward is -x: the way positive ``thrust`` pushes.)
     - ``thrust`` [N]: mean of -base_force_x (the force the rod pushes its holder forward with),
       over whole motor cycles (:func:`prb_swim.engine.metrics.cycle_mean`), else the plain time mean.
@@ -72,8 +73,8 @@ def rod_metrics(spec, tr) -> dict:
             raise InputError("simulation.duration: too short to average over its second half")
         return float(np.trapezoid(xh, th) / (th[-1] - th[0]))
 
-    fit = metrics.mean_speed(t, tr.head_pos[:, 0], (t0, t1))
+    speed, _ = metrics.forward_speed(t, tr.head_pos, window=(t0, t1))
     tip = tr.tip_pos[half]
     amp = 0.5 * max(float(np.ptp(tip[:, 1])), float(np.ptp(tip[:, 2])))
-    return {"speed": -float(fit.velocity[0]), "thrust": mean(-tr.base_force[:, 0]),
+    return {"speed": speed, "thrust": mean(-tr.base_force[:, 0]),
             "power": mean(tr.motor_power), "tip_amplitude": amp}

@@ -1,0 +1,107 @@
+"""Spec overrides and TOML files: ``KEY=VALUE`` overrides (read and written), reading a TOML spec.
+
+A dotted key addresses a value of the spec's TOML (``rod.links=40``; a numeric part indexes a list,
+``rod.segments.1.links=30``); the value is a TOML literal. :func:`overrides_for` writes Python values
+back as such overrides (the sweep's design points). Errors are :class:`~prb_swim.core.errors.SpecError`
+naming the key or file.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import tomllib
+from typing import Any
+
+from prb_swim.core.errors import SpecError
+
+__all__ = ["parse_value", "apply_overrides", "read_toml", "toml_literal", "overrides_for"]
+
+
+def parse_value(text: str) -> Any:
+    """Parse a ``--set`` value as a TOML literal (number, bool, string, list, inline table)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict, overrides) -> dict:
+    """Return a copy of ``data`` with dotted ``KEY=VALUE`` overrides applied.
+
+    ``rod.links=40`` sets data["rod"]["links"]; a numeric part indexes a list
+    (``rod.segments.1.links=30``). Missing tables are created; unknown keys are caught by validation.
+    """
+    data = copy.deepcopy(data)
+    for item in overrides or ():
+        if "=" not in item:
+            raise SpecError(item, "an override must look like KEY=VALUE")
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        if not all(parts):
+            raise SpecError(key, "bad dotted key")
+        node: Any = data
+        for j, p in enumerate(parts[:-1]):
+            where = ".".join(parts[: j + 1])
+            if isinstance(node, list):
+                if not p.isdigit() or int(p) >= len(node):
+                    raise SpecError(where, "no such list element")
+                node = node[int(p)]
+            elif isinstance(node, dict):
+                if p not in node:
+                    node[p] = {}
+                node = node[p]
+            else:
+                raise SpecError(where, "is not a table")
+        last = parts[-1]
+        if isinstance(node, list):
+            if not last.isdigit() or int(last) >= len(node):
+                raise SpecError(key, "no such list element")
+            node[int(last)] = parse_value(text.strip())
+        elif isinstance(node, dict):
+            node[last] = parse_value(text.strip())
+        else:
+            raise SpecError(key, "is not a table")
+    return data
+
+
+def read_toml(path: str) -> dict:
+    """Read a TOML file; errors name the file."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise SpecError(path, "no such file") from None
+    except IsADirectoryError:
+        raise SpecError(path, "is a directory") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(path, f"broken TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise SpecError(path, "is not a UTF-8 text file") from None
+
+
+def toml_literal(v) -> str:
+    """``v`` (str, bool, int, float, list, dict) as a TOML literal, for a ``KEY=VALUE`` override."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)      # a valid TOML basic string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_literal(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{json.dumps(str(k), ensure_ascii=False)} = {toml_literal(x)}"
+                                for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} value {v!r} as a spec override")
+
+
+def overrides_for(values: dict) -> list:
+    """``values`` (dotted key -> Python value) as ``KEY=VALUE`` spec overrides."""
+    return [f"{k}={toml_literal(v)}" for k, v in values.items()]
