@@ -13,7 +13,7 @@ reconstruction's error. The synthesis steps at half the fit's timestep. Run from
 root:
 
     python scripts/make_flagellum_markers.py
-    prb-swim fit drag-lift models/data/flagellum_markers.csv --spec models/flagellum_smooth_sil_940.toml \\
+    prb-swim fit drag-lift models/flagellum_smooth_sil_940.toml models/data/flagellum_markers.csv \\
         --fraction 0.85 --links 4 --out fits/flagellum_markers.json
 """
 import math

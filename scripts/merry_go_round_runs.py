@@ -4,7 +4,7 @@
         The 16 Table IV cases simulated with a KNOWN rig (canister drag coefficient and arm damping
         below, --links filament links), plus seeded Gaussian noise: the speeds file that
         `prb-swim fit speeds --fit rig` must recover the rig from.
-    python scripts/merry_go_round_runs.py sensitivity [--workers 2]
+    python scripts/merry_go_round_runs.py sensitivity [--workers 1]
         The rig's unknowns that decide the rigid module's sign: the ABS (and a Dragon Skin) speed
         at omega_max against the arm radius R_a and the arm inertia, and both motor directions.
 
@@ -89,9 +89,9 @@ def main(argv=None) -> int:
     s.add_argument("--links", type=int, default=6)
     s.add_argument("--noise", type=float, default=0.02)
     s.add_argument("--seed", type=int, default=1)
-    s.add_argument("--workers", type=int, default=2)
+    s.add_argument("--workers", type=int, default=1)
     v = sub.add_parser("sensitivity")
-    v.add_argument("--workers", type=int, default=2)
+    v.add_argument("--workers", type=int, default=1)
     v.add_argument("--links", type=int, default=None)
     a = p.parse_args(argv)
     if a.cmd == "synthetic":

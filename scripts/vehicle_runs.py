@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 
+from prb_swim.media.flagellum_plots import plot_trajectory
 from prb_swim.systems.flagellum import module as fl
 from prb_swim.systems.flagellum import vehicle as V
 
@@ -117,7 +118,7 @@ def main(argv=None) -> int:
         if args.out_dir:
             os.makedirs(args.out_dir, exist_ok=True)
             r.to_csv(os.path.join(args.out_dir, f"{name}.csv"))
-            V.plot_trajectory([r], os.path.join(args.out_dir, f"{name}.png"), title=f"{vm.spec.name}: {name}")
+            plot_trajectory([r], os.path.join(args.out_dir, f"{name}.png"), title=f"{vm.spec.name}: {name}")
     return 0
 
 

@@ -8,7 +8,6 @@ and filament coefficients recovered from noisy synthetic speeds made with known 
 """
 from __future__ import annotations
 
-import argparse
 import filecmp
 import math
 import os
@@ -18,7 +17,10 @@ import pytest
 
 from prb_swim.systems.flagellum import module as flagellum
 from prb_swim.systems.flagellum import merry_go_round as mg
+from prb_swim.cli.common import spec_of, write_output
+from prb_swim.cli.main import main, parser
 from prb_swim.core.errors import InputError
+from prb_swim.core.tables import read_table
 from prb_swim.core.records import load_record, save_record
 from prb_swim.engine.spec import load_spec
 
@@ -139,28 +141,58 @@ def test_speeds_round_trip(tmp_path):
     assert (back.material, back.fraction, back.speed) == (d.material, d.fraction, d.speed)
 
 
-def _cli(add, argv):
-    p = argparse.ArgumentParser()
-    add(p)
-    return p.parse_args(argv)
+def test_cli_rejects_bad_input_before_simulating(tmp_path, capsys):
+    def fails(argv, needle):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert needle in err and "Traceback" not in err, err
 
-
-def test_cli_rejects_bad_input_before_simulating(tmp_path):
-    with pytest.raises(InputError, match="workers"):
-        mg.run_reproduce_cli(_cli(mg.add_reproduce_arguments, ["--spec", SPEC, "--workers", "0"]))
-    with pytest.raises(InputError, match="output directory"):
-        mg.run_reproduce_cli(_cli(mg.add_reproduce_arguments,
-                                  ["--spec", SPEC, "--out", str(tmp_path / "no" / "t.csv")]))
-    with pytest.raises(InputError, match="arm mount"):
-        mg.run_reproduce_cli(_cli(mg.add_reproduce_arguments, ["--spec", MODULE]))
-    with pytest.raises(InputError, match="no such"):
-        mg.run_fit_speeds_cli(_cli(mg.add_fit_speeds_arguments, [str(tmp_path / "none.csv"), "--spec", SPEC, "--fit",
-                                                                 "rig", "--out", str(tmp_path / "r.json")]))
-    with pytest.raises(InputError, match="unknown rig parameter"):
-        mg.run_fit_speeds_cli(_cli(mg.add_fit_speeds_arguments, [TABLE_IV, "--column", "speed_exp_m_s", "--spec", SPEC,
-                                                                 "--fit", "rig", "--parameters", "arm_colour",
-                                                                 "--out", str(tmp_path / "r.json")]))
+    fails(["reproduce", "table-iv", SPEC, "--workers", "0"], "workers")
+    fails(["reproduce", "table-iv", SPEC, "--out", str(tmp_path / "no" / "t.csv")], "output directory")
+    fails(["reproduce", "table-iv", MODULE], "arm mount")
+    fails(["reproduce", "table-iv", "--spec", MODULE], "arm mount")       # the old spelling, deprecated
+    fails(["fit", "speeds", SPEC, str(tmp_path / "none.csv"), "--fit", "rig", "--out", str(tmp_path / "r.json")],
+          "no such")
+    fails(["fit", "speeds", SPEC, TABLE_IV, "--column", "speed_exp_m_s", "--fit", "rig", "--parameters",
+           "arm_colour", "--out", str(tmp_path / "r.json")], "unknown rig parameter")
+    # the old order (speeds first, --spec), with a deprecation line
+    fails(["fit", "speeds", TABLE_IV, "--column", "speed_exp_m_s", "--spec", SPEC, "--fit", "rig", "--parameters",
+           "arm_colour", "--out", str(tmp_path / "r.json")], "unknown rig parameter")
     assert not os.listdir(tmp_path)
+
+
+def test_reproduce_cli_parses_spec_first_and_defaults():
+    p = parser()
+    a = p.parse_args(["reproduce", "table-iv"])
+    assert a.workers == 1 and spec_of(a) == mg.default_spec()
+    a = p.parse_args(["reproduce", "table-iv", SPEC, "--workers", "2"])
+    assert a.workers == 2 and spec_of(a) == SPEC
+    a = p.parse_args(["fit", "speeds", TABLE_IV, "--fit", "rig", "--out", "x.json"])
+    assert a.speeds == TABLE_IV and spec_of(a) == mg.default_spec() and a.workers == 1
+    a = p.parse_args(["fit", "speeds", SPEC, TABLE_IV, "--fit", "rig", "--out", "x.json"])
+    assert a.speeds == TABLE_IV and spec_of(a) == SPEC
+
+
+def test_table_iv_columns_and_csv(tmp_path):
+    """The table's CSV (--out) from made-up results: one row per case, in Table IV's order."""
+    paper = flagellum.table_iv()
+    rows = []
+    for m, f, exp, model in paper:
+        r = mg.ArmResult(material=m, fraction=f, direction=1, links=2, cd=1.0, cl=-0.1, speed=exp * 1.1,
+                         stderr=1e-4, arm_speed=0.1, radius=0.5, window=(1.0, 2.0), turns=3,
+                         half_speeds=(exp, exp), steady=True, warning="", initial_speed=0.0, timestep=1e-4,
+                         wall_time=0.0)
+        rows.append(mg.TableIVRow(material=m, fraction=f, speed=r.speed, paper_exp=exp, paper_model=model,
+                                  error=r.speed - exp, error_pct=10.0, steady=True, warning="", result=r))
+    res = mg.TableIV(rows=rows, mean_abs_error=0.0, mean_abs_error_pct=10.0, paper_model_mean_abs_error=0.0,
+                     signs_match=True, workers=1, wall_time=0.0, setting={})
+    cols = mg.table_iv_columns(res)
+    out = tmp_path / "t.csv"
+    write_output(str(out), cols)
+    back = read_table(out)
+    assert len(back) == 16 and back.text("material") == [m for m, *_ in paper]
+    np.testing.assert_allclose(back["speed_m_s"], [1.1 * e for _, _, e, _ in paper], rtol=1e-9)
+    assert list(back["steady"]) == [1.0] * 16
 
 
 # -------------------------------------------------------------------------------------- recoveries

@@ -10,7 +10,6 @@ timestep.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import os
 
@@ -18,11 +17,12 @@ import numpy as np
 import pytest
 
 from prb_swim.systems.flagellum import module as fl
-from prb_swim.core.errors import InputError, PrbSwimError, SpecError
+from prb_swim.core.errors import InputError, SpecError
 from prb_swim.core.records import load_record
-from prb_swim.systems.flagellum.drag_lift import (Markers, ShapeProblem, add_drag_lift_arguments, default_arc_lengths,
-                                fit_drag_lift, marker_positions, read_markers, rotate_about, run_cli,
-                                synthesize, trajectory_markers, write_markers)
+from prb_swim.cli.main import main
+from prb_swim.systems.flagellum.drag_lift import (Markers, ShapeProblem, default_arc_lengths, fit_drag_lift,
+                                                  marker_positions, read_markers, rotate_about, synthesize,
+                                                  trajectory_markers, write_markers)
 from prb_swim.engine.simulate import simulate
 from prb_swim.engine.spec import load_spec
 
@@ -200,7 +200,7 @@ ROW2 = ",".join(["0.1"] + ["0.01"] * 18)
     ("# arc_lengths = 0.1, x\nt,m1_x,m1_y,m1_z\n0,1,2,3\n1,1,2,3\n", "arc_lengths"),
     ("# arc_lengths = 0.2, 0.1\nt,m1_x,m1_y,m1_z,m2_x,m2_y,m2_z\n0,1,2,3,1,2,3\n1,1,2,3,1,2,3\n", "increase"),
     (HEAD6 + ",m1_w\n" + ROW + ",0\n" + ROW2 + ",0\n", "'m1_w'"),
-    (HEAD6 + ",m1_x\n" + ROW + ",0\n" + ROW2 + ",0\n", "'m1_x'"),
+    (HEAD6 + ",m1_x\n" + ROW + ",0\n" + ROW2 + ",0\n", "m1_x"),
     ("t,a,b\n0,1,2\n1,1,2\n", "no marker columns"),
 ])
 def test_bad_marker_files_raise_input_error_naming_file_and_column(tmp_path, text, needle):
@@ -264,20 +264,14 @@ def test_multistart_recovers_far_coefficients_in_the_other_direction():
 
 # ---------------------------------------------------------------------------------------------
 # CLI
-def _args(argv):
-    p = argparse.ArgumentParser()
-    add_drag_lift_arguments(p)
-    return p.parse_args(argv)
-
-
 def test_cli_writes_the_record_and_plot(tmp_path, capsys):
     t = np.arange(0.8, 1.6, 0.08)
     md = synthesize(SPEC, 0.8, -0.25, t, fraction=1.0, links=2, noise=0.002, seed=1)
     data = tmp_path / "m.csv"
     write_markers(data, md)
     out, png = tmp_path / "fit.json", tmp_path / "fit.png"
-    rc = run_cli(_args([str(data), "--spec", SPEC, "--out", str(out), "--plot", str(png), "--fraction", "1.0",
-                        "--links", "2", "--starts", "1", "--fix-azimuth"]))
+    rc = main(["fit", "drag-lift", SPEC, str(data), "--out", str(out), "--plot", str(png), "--fraction", "1.0",
+               "--links", "2", "--starts", "1", "--fix-azimuth"])
     assert rc == 0 and out.exists() and png.exists()
     rec = load_record(out)
     assert rec.kind == "drag-lift" and set(rec.parameters) == {"cd", "cl"}
@@ -291,29 +285,31 @@ def test_cli_writes_the_record_and_plot(tmp_path, capsys):
 @pytest.mark.parametrize("extra, needle", [
     (["--starts", "0"], "--starts"), (["--fraction", "-1"], "--fraction"), (["--links", "0"], "--links"),
 ])
-def test_cli_rejects_bad_options(tmp_path, extra, needle):
+def test_cli_rejects_bad_options(tmp_path, capsys, extra, needle):
     out = tmp_path / "fit.json"
-    with pytest.raises(InputError, match=needle):
-        run_cli(_args([EXAMPLE, "--spec", SPEC, "--out", str(out)] + extra))
+    assert main(["fit", "drag-lift", SPEC, EXAMPLE, "--out", str(out)] + extra) == 2
+    assert needle in capsys.readouterr().err
     assert not out.exists()
 
 
-def test_cli_bad_input_is_input_error_without_output(tmp_path):
+def test_cli_bad_input_is_input_error_without_output(tmp_path, capsys):
     bad = _write(tmp_path, HEAD6 + "\n" + ROW + "\n" + ROW2.replace("0.01", "nan", 1) + "\n")
     out = tmp_path / "fit.json"
-    for argv in ([bad, "--spec", SPEC, "--out", str(out)],
-                 [str(tmp_path / "missing.csv"), "--spec", SPEC, "--out", str(out)],
-                 [EXAMPLE, "--spec", SPEC, "--out", str(tmp_path / "no" / "dir.json")]):
-        with pytest.raises(PrbSwimError):
-            run_cli(_args(argv))
+    for argv in ([SPEC, bad, "--out", str(out)],
+                 [SPEC, str(tmp_path / "missing.csv"), "--out", str(out)],
+                 [SPEC, EXAMPLE, "--out", str(tmp_path / "no" / "dir.json")],
+                 [EXAMPLE, "--out", str(out)]):                    # no spec
+        assert main(["fit", "drag-lift"] + argv) == 2
+        err = capsys.readouterr().err
+        assert "error" in err and "Traceback" not in err
     assert sorted(os.listdir(tmp_path)) == ["bad.csv"]          # no output, no temporary left
 
 
 def test_main_exit_code_2_on_bad_markers(tmp_path, capsys):
-    from prb_swim.cli.main import main
-
+    """The old spelling (markers first, --spec) still parses, with a deprecation line."""
     bad = _write(tmp_path, HEAD6 + "\n" + ROW + "\n")
     out = tmp_path / "fit.json"
     assert main(["fit", "drag-lift", bad, "--spec", SPEC, "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert bad in err and "Traceback" not in err and not out.exists()
+    assert "deprecated" in err

@@ -16,8 +16,8 @@ Filaments of 4 links and 2-3 s runs keep it fast (~1 s wall per simulated 2 s).
 """
 from __future__ import annotations
 
-import argparse
 import copy
+import json
 import math
 import os
 import tomllib
@@ -30,7 +30,8 @@ from prb_swim.systems.flagellum import module as fl
 from prb_swim.engine import hydro
 from prb_swim.systems.flagellum import vehicle as V
 from prb_swim.engine.build import build
-from prb_swim.core.errors import InputError, SpecError
+from prb_swim.cli.main import main
+from prb_swim.core.errors import SimulationDiverged, SpecError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "flagellum_vehicle.toml")
@@ -325,23 +326,56 @@ def test_steering_turns_with_the_running_motors_reaction(vm, runs):
 # Outputs and command line
 
 def test_cli_writes_csv_and_plot_and_rejects_bad_input(tmp_path, capsys):
-    p = argparse.ArgumentParser()
-    V.add_vehicle_arguments(p)
     out, png = tmp_path / "run.csv", tmp_path / "traj.png"
-    args = p.parse_args([SPEC, "--mode", "steer", "--duration", "0.3", "--settle", "0.1", "--out", str(out),
-                         "--plot", str(png)] + sum((["--set", s] for s in FAST), []))
-    assert V.run_vehicle_cli(args) == 0
+    sets = sum((["--set", s] for s in FAST), [])
+    rc = main(["flagellum", "vehicle", SPEC, "--mode", "steer", "--duration", "0.3", "--settle", "0.1",
+               "--out", str(out), "--plot", str(png)] + sets)
+    assert rc == 0
     text = capsys.readouterr().out
     assert "mean speed" in text and "turn rate" in text
     header = out.read_text().splitlines()[0].split(",")
     assert header[:4] == ["t", "x", "y", "z"] and "upper_left_torque" in header
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    bad = p.parse_args([SPEC, "--duration", "-1"])
-    with pytest.raises(InputError, match="duration"):
-        V.run_vehicle_cli(bad)
-    bad = p.parse_args([SPEC, "--out", str(tmp_path / "missing" / "x.csv")])
-    with pytest.raises(InputError, match="output directory"):
-        V.run_vehicle_cli(bad)
-    bad = p.parse_args([SPEC, "--set", "shell.semi_axes=[0.1, 0.1]"])
-    with pytest.raises(SpecError, match="shell.semi_axes"):
-        V.run_vehicle_cli(bad)
+    # the CSV is the run's samples, as VehicleRun.to_csv writes them
+    r = V.run(V.build_vehicle(SPEC, FAST), "steer", 0.3, settle=0.1)
+    r.to_csv(tmp_path / "direct.csv")
+    assert out.read_text() == (tmp_path / "direct.csv").read_text()
+    assert main(["flagellum", "vehicle", SPEC, "--duration", "-1"]) == 2
+    assert "duration" in capsys.readouterr().err
+    assert main(["flagellum", "vehicle", SPEC, "--out", str(tmp_path / "missing" / "x.csv")]) == 2
+    assert "output directory" in capsys.readouterr().err
+    assert main(["flagellum", "vehicle", SPEC, "--set", "shell.semi_axes=[0.1, 0.1]"]) == 2
+    assert "shell.semi_axes" in capsys.readouterr().err
+
+
+def test_cli_old_spec_option_and_json_summary(tmp_path, capsys):
+    """``--spec SPEC`` still works (with a deprecation line); a .json --out is the run's summary."""
+    out = tmp_path / "run.json"
+    rc = main(["flagellum", "vehicle", "--spec", SPEC, "--mode", "hold", "--duration", "0.2", "--settle", "0.05",
+               "--out", str(out), "--quiet"] + sum((["--set", s] for s in FAST), []))
+    assert rc == 0
+    cap = capsys.readouterr()
+    assert "deprecated" in cap.err and cap.out == ""
+    summary = json.loads(out.read_text())
+    assert summary["mode"] == "hold" and summary["turns"] >= 0
+
+
+def test_run_states_match_the_run():
+    """The full-state sampling for rendering steps the same loop as run(): same shell path."""
+    vm = V.build_vehicle(SPEC, FAST)
+    r = V.run(vm, "straight", 0.4, sample_rate=50.0, settle=0.1)
+    m, t, q = V.run_states(vm, "straight", 0.4, sample_rate=50.0)
+    np.testing.assert_array_equal(t, r.t)
+    root = m.joint("root").qposadr[0]
+    np.testing.assert_array_equal(q[:, root:root + 3], r.pos)
+    assert q.shape == (len(t), m.nq)
+
+
+def test_divergence_raises_with_the_time():
+    """A far too long step blows the run up: SimulationDiverged (the stepping module's rule)."""
+    vm = V.build_vehicle(SPEC, FAST + ["simulation.timestep=0.05"])
+    vm.model.opt.timestep = 0.05
+    vm.timestep = 0.05
+    with pytest.raises(SimulationDiverged) as exc:
+        V.run(vm, "straight", 2.0)
+    assert exc.value.time > 0

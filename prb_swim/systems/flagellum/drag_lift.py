@@ -8,7 +8,7 @@ confidence intervals), and the match is scored the way Table III scores it.
 
 Marker file (CSV)
 -----------------
-* Lines starting with ``#`` are comments. One comment may give the markers' arc lengths s [m]
+* Read by :func:`prb_swim.core.tables.read_table`. Lines starting with ``#`` are comments. One comment may give the markers' arc lengths s [m]
   along the module, measured from the rod base (the motor end of the hook), base to tip::
 
       # arc_lengths = 0.025, 0.05, 0.125, 0.2, 0.275, 0.35
@@ -31,7 +31,7 @@ Marker file (CSV)
   the steady regime) by the fitted ``azimuth``.
 * Anything malformed (missing file, no header, a missing or duplicate column, too few columns or
   rows, a non-number, NaN, t not increasing, an arc length off the module) raises
-  :class:`~prb_swim.core.errors.InputError` naming the file, and the column or line.
+  :class:`~prb_swim.core.errors.InputError` naming the file, and the column or data row.
 
 Model and residual
 ------------------
@@ -67,11 +67,23 @@ import re
 import time
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
+import scipy.interpolate
 
 from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
-from prb_swim.core.io import check_output_dirs
+from prb_swim.core.tables import read_table, write_table
+from prb_swim.engine.build import RodModel, retimed
+from prb_swim.engine.simulate import simulate
+from prb_swim.engine.spec import load_spec
 from prb_swim.fitting.fitter import FitResult, Parameter, fit
+from prb_swim.systems.flagellum import module as fl
+from prb_swim.systems.flagellum.module import filament_index
+
+__all__ = ["KIND", "N_DEFAULT_MARKERS", "MIN_ROWS", "CD_BOUNDS", "CL_BOUNDS", "RIGID", "MIN_SAMPLE_RATE",
+           "body_of_arc_length", "marker_positions", "trajectory_markers", "rotate_about", "default_arc_lengths",
+           "Markers", "read_markers", "write_markers", "ShapeProblem", "parameters", "fit_drag_lift",
+           "synthesize"]
 
 KIND = "drag-lift"
 N_DEFAULT_MARKERS = 6
@@ -150,8 +162,6 @@ def rotate_about(points: np.ndarray, origin, axis, angle: float) -> np.ndarray:
 def default_arc_lengths(spec) -> np.ndarray:
     """The default six marker arc lengths [m]: hook middle and end, filament quarter points and tip
     (segment "hook" or the one before the filament; see the module docstring)."""
-    from prb_swim.systems.flagellum.module import filament_index
-
     kf = filament_index(spec)
     segs = spec.segments
     kh = next((k for k, sg in enumerate(segs) if sg.name == "hook"), kf - 1)
@@ -184,67 +194,56 @@ class Markers:
         return len(self.t)
 
 
-def _parse_arc_lengths(path: str, lineno: int, text: str) -> np.ndarray:
+def _parse_arc_lengths(path: str, text: str) -> np.ndarray:
     items = [x.strip() for x in text.split(",")]
     try:
         vals = np.array([float(x) for x in items], float)
     except ValueError:
-        raise InputError(f"{path}: line {lineno}: arc_lengths must be comma-separated numbers [m], "
+        raise InputError(f"{path}: arc_lengths must be comma-separated numbers [m], "
                          f"got {text.strip()!r}") from None
     if not np.all(np.isfinite(vals)) or np.any(vals < 0):
-        raise InputError(f"{path}: line {lineno}: arc_lengths must be finite and >= 0 [m]")
+        raise InputError(f"{path}: arc_lengths must be finite and >= 0 [m]")
     if np.any(np.diff(vals) <= 0):
-        raise InputError(f"{path}: line {lineno}: arc_lengths must increase (markers numbered base to tip)")
+        raise InputError(f"{path}: arc_lengths must increase (markers numbered base to tip)")
     return vals
 
 
 def read_markers(path) -> Markers:
-    """Read and validate a marker CSV (format in the module docstring); InputError names the file."""
-    from prb_swim.core.io import read_text
-
+    """Read and validate a marker CSV (format in the module docstring) with
+    :func:`prb_swim.core.tables.read_table`; InputError names the file (and the column or data row)."""
     path = os.fspath(path)
-    text = read_text(path, "marker file")
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such marker file")
+    table = read_table(path, min_rows=MIN_ROWS, what="marker file")
     arc, comments = None, []
-    header, header_line, rows = None, 0, []
-    for lineno, line in enumerate(text.splitlines(), 1):
-        stripped = line.strip()
-        if not stripped:
-            continue
-        if stripped.startswith("#"):
-            body = stripped.lstrip("#").strip()
-            m = re.match(r"(?i)^arc[_ ]lengths?\s*[=:]\s*(.*)$", body)
-            if m:
-                if arc is not None:
-                    raise InputError(f"{path}: line {lineno}: arc_lengths given twice")
-                arc = _parse_arc_lengths(path, lineno, m.group(1))
-            else:
-                comments.append(body)
-            continue
-        if header is None:
-            header = [c.strip().lower() for c in stripped.split(",")]
-            header_line = lineno
-            continue
-        rows.append((lineno, stripped.split(",")))
-    if header is None:
-        raise InputError(f"{path}: no header line (expected t, m1_x, m1_y, m1_z, ...)")
+    for c in table.comments:
+        body = c.lstrip("#").strip()
+        m = re.match(r"(?i)^arc[_ ]lengths?\s*[=:]\s*(.*)$", body)
+        if m:
+            if arc is not None:
+                raise InputError(f"{path}: arc_lengths given twice")
+            arc = _parse_arc_lengths(path, m.group(1))
+        else:
+            comments.append(body)
     seen = {}
-    for j, name in enumerate(header):
-        if name in seen:
-            raise InputError(f"{path}: column {name!r} appears twice in the header (line {header_line})")
-        seen[name] = j
+    for name in table.names:
+        low = name.lower()
+        if low in seen:
+            raise InputError(f"{path}: column {low!r} appears twice in the header")
+        seen[low] = name
     if "t" not in seen:
         raise InputError(f"{path}: no 't' column (time since the motor started [s]) in the header")
     markers = {}
-    for name, j in seen.items():
-        m = _COL.match(name)
+    for low in seen:
+        m = _COL.match(low)
         if not m:
             continue
         idx, comp = int(m.group(1)), m.group(2)
         if comp not in ("x", "y", "z"):
-            raise InputError(f"{path}: column {name!r}: marker columns are m<i>_x, m<i>_y, m<i>_z")
+            raise InputError(f"{path}: column {low!r}: marker columns are m<i>_x, m<i>_y, m<i>_z")
         if idx < 1:
-            raise InputError(f"{path}: column {name!r}: markers are numbered from 1")
-        markers.setdefault(idx, {})[comp] = j
+            raise InputError(f"{path}: column {low!r}: markers are numbered from 1")
+        markers.setdefault(idx, {})[comp] = low
     if not markers:
         raise InputError(f"{path}: no marker columns (expected m1_x, m1_y, m1_z, ... [m])")
     K = max(markers)
@@ -257,47 +256,44 @@ def read_markers(path) -> Markers:
                          f"the {N_DEFAULT_MARKERS} markers at the default arc lengths (columns m1_x ... m6_z)")
     if arc is not None and len(arc) != K:
         raise InputError(f"{path}: arc_lengths lists {len(arc)} values for {K} markers")
-    if len(rows) < MIN_ROWS:
-        raise InputError(f"{path}: needs at least {MIN_ROWS} data rows, got {len(rows)}")
-    names = {j: n for n, j in seen.items()}
-    data = np.empty((len(rows), len(header)))
-    for r, (lineno, fields) in enumerate(rows):
-        if len(fields) != len(header):
-            raise InputError(f"{path}: line {lineno}: {len(fields)} fields, the header has {len(header)} columns")
-        for j, f in enumerate(fields):
+
+    def column(low):
+        out = np.empty(len(table))
+        for r, f in enumerate(table.text(seen[low])):
             try:
                 v = float(f)
             except ValueError:
                 v = None
             if v is None or not math.isfinite(v):
-                raise InputError(f"{path}: line {lineno}, column {names[j]!r}: "
-                                 f"{'not a number' if v is None else 'NaN or infinite'} ({f.strip()!r})")
-            data[r, j] = v
-    t = data[:, seen["t"]]
+                raise InputError(f"{path}: data row {r + 1}, column {low!r}: "
+                                 f"{'not a number' if v is None else 'NaN or infinite'} ({f!r})")
+            out[r] = v
+        return out
+
+    t = column("t")
     if t[0] < 0:
         raise InputError(f"{path}: column 't': times are since the motor started, must be >= 0 (got {t[0]:g})")
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
-        raise InputError(f"{path}: line {rows[bad[0] + 1][0]}, column 't': times must increase strictly")
-    pos = np.empty((len(rows), K, 3))
+        raise InputError(f"{path}: data row {bad[0] + 2}, column 't': times must increase strictly")
+    pos = np.empty((len(table), K, 3))
     for i in range(1, K + 1):
         for c, comp in enumerate("xyz"):
-            pos[:, i - 1, c] = data[:, markers[i][comp]]
+            pos[:, i - 1, c] = column(markers[i][comp])
     return Markers(path=path, t=t, pos=pos, arc_lengths=arc, comments=comments)
 
 
 def write_markers(path, markers: Markers, comments=()) -> None:
-    """Write ``markers`` as a marker CSV (with its ``# arc_lengths`` line), atomically."""
-    from prb_swim.core.io import atomic_write_text
-
-    lines = [f"# {c}" for c in comments]
+    """Write ``markers`` as a marker CSV (with its ``# arc_lengths`` line; values to 6 decimals [s, m]),
+    atomically (:func:`prb_swim.core.tables.write_table`)."""
+    comments = list(comments)
     if markers.arc_lengths is not None:
-        lines.append("# arc_lengths = " + ", ".join(f"{s:.6g}" for s in markers.arc_lengths))
-    K = markers.n_markers
-    lines.append(",".join(["t"] + [f"m{i}_{c}" for i in range(1, K + 1) for c in "xyz"]))
-    for k, tk in enumerate(markers.t):
-        lines.append(",".join([f"{tk:.6f}"] + [f"{v:.6f}" for v in markers.pos[k].ravel()]))
-    atomic_write_text(os.fspath(path), "\n".join(lines) + "\n")
+        comments.append("arc_lengths = " + ", ".join(f"{s:.6g}" for s in markers.arc_lengths))
+    cols = {"t": [f"{tk:.6f}" for tk in markers.t]}
+    for i in range(markers.n_markers):
+        for c, comp in enumerate("xyz"):
+            cols[f"m{i + 1}_{comp}"] = [f"{v:.6f}" for v in markers.pos[:, i, c]]
+    write_table(os.fspath(path), cols, comments=comments)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -319,9 +315,6 @@ class ShapeProblem:
 
     def __init__(self, spec, markers: Markers, *, fraction=None, direction=None, links=None, overrides=(),
                  sample_rate=None, timestep_factor: float = 1.0):
-        from prb_swim.systems.flagellum import module as fl
-        from prb_swim.engine.spec import load_spec
-
         self.base_spec = load_spec(spec)
         sp = self.base_spec
         if sp.mount.type != "clamped":
@@ -352,8 +345,6 @@ class ShapeProblem:
                              f"{self.length:g} m (hook + filament)")
         self.arc_lengths = np.minimum(arc, self.length)
         self.axis = fl.module_axis(rm)
-        import mujoco
-
         d = mujoco.MjData(rm.model)
         mujoco.mj_kinematics(rm.model, d)
         self.base = d.site_xpos[mujoco.mj_name2id(rm.model, mujoco.mjtObj.mjOBJ_SITE, "site_base")].copy()
@@ -369,8 +360,6 @@ class ShapeProblem:
         self.sim_wall = 0.0
 
     def _has_material(self) -> bool:
-        from prb_swim.systems.flagellum import module as fl
-
         try:
             fl.filament_material(self.spec)
             return True
@@ -379,9 +368,6 @@ class ShapeProblem:
 
     def model(self, cd: float, cl: float):
         """The prepared RodModel at (cd, cl) (cl for the positive direction), at this problem's step."""
-        from prb_swim.systems.flagellum import module as fl
-        from prb_swim.engine.build import RodModel, retimed
-
         ov = fl.module_overrides(self.base_spec, fraction=self.fraction, direction=self.direction, links=self.links,
                                  coefficients_from=(cd, cl), extra=self.overrides)
         rm = fl.prepare(self.base_spec, ov)
@@ -394,10 +380,6 @@ class ShapeProblem:
         key = (round(float(cd), 14), round(float(cl), 14))
         if key in self._cache:
             return self._cache[key]
-        import scipy.interpolate
-
-        from prb_swim.engine.simulate import simulate
-
         t0 = time.perf_counter()
         rm = self.model(cd, cl)
         tr = simulate(rm, self.duration, sample_rate=self.sample_rate)
@@ -453,8 +435,6 @@ def parameters(fit_azimuth: bool = True, x0=None, bounds=None) -> list:
 
 def _table_ii_start(prob: ShapeProblem):
     """Table II's (cd, cl) for the filament material at the nearest tabulated speed (or None)."""
-    from prb_swim.systems.flagellum import module as fl
-
     if prob.material == "?":
         return None, None
     f = min(fl.FRACTIONS, key=lambda x: abs(x - prob.fraction))
@@ -506,7 +486,7 @@ def fit_drag_lift(markers, spec, *, fraction=None, direction=None, links=None, o
     extra = {
         "material": prob.material, "fraction": prob.fraction, "direction": prob.direction,
         "motor_speed_rad_s": prob.omega, "motor_period_s": prob.period,
-        "links": prob.spec.segments[_filament(prob.spec)].links, "timestep_s": prob.timestep,
+        "links": prob.spec.segments[filament_index(prob.spec)].links, "timestep_s": prob.timestep,
         "simulated_duration_s": prob.duration, "sample_rate_hz": prob.sample_rate,
         "markers": md.n_markers, "frames": len(md), "arc_lengths_m": prob.arc_lengths.tolist(),
         "window_s": [float(md.t[0]), float(md.t[-1])],
@@ -535,12 +515,6 @@ def fit_drag_lift(markers, spec, *, fraction=None, direction=None, links=None, o
     return res
 
 
-def _filament(spec) -> int:
-    from prb_swim.systems.flagellum.module import filament_index
-
-    return filament_index(spec)
-
-
 # --------------------------------------------------------------------------------------------------
 # synthetic markers (tests, scripts/make_flagellum_markers.py)
 def synthesize(spec, cd: float, cl: float, t, *, fraction=None, direction=None, links=None, overrides=(),
@@ -560,171 +534,3 @@ def synthesize(spec, cd: float, cl: float, t, *, fraction=None, direction=None, 
     if noise > 0:
         pos = pos + np.random.default_rng(seed).normal(0.0, noise, pos.shape)
     return Markers(path=path, t=t, pos=pos, arc_lengths=prob.arc_lengths.copy())
-
-
-# --------------------------------------------------------------------------------------------------
-# report, plot, CLI
-def _ci(res, name, scale=1.0, fmt=".4g"):
-    ci = res.ci95.get(name)
-    if ci is None:
-        return "95% CI not estimable"
-    return f"95% CI [{ci[0] * scale:{fmt}}, {ci[1] * scale:{fmt}}]"
-
-
-def report_lines(res: FitResult) -> list:
-    """The CLI's summary of a drag-lift fit."""
-    ex = res.extra
-    v = res.values
-    lines = [f"  setting: {ex['material']} at {ex['fraction']:.4g} omega_max ({ex['motor_speed_rad_s']:+.4g} rad/s, "
-             f"direction {ex['direction']:+d}), filament {ex['links']} links, dt {ex['timestep_s']:.3g} s",
-             f"  markers: {ex['markers']} at s = " + ", ".join(f"{s * 1e3:.4g}" for s in ex["arc_lengths_m"])
-             + f" mm; {ex['frames']} frames over t = {ex['window_s'][0]:.4g}..{ex['window_s'][1]:.4g} s "
-               f"(turns {ex['window_turns'][0]:.2f}..{ex['window_turns'][1]:.2f})"]
-    for p in res.params:
-        flag = "  (at a bound)" if p.name in res.at_bound else ""
-        if p.name == "azimuth":
-            lines.append(f"  {'azimuth':<8} {math.degrees(v['azimuth']):+.4g} deg{'':<10} "
-                         f"{_ci(res, 'azimuth', 180 / math.pi)} deg{flag}")
-        else:
-            lines.append(f"  {p.name:<8} {v[p.name]:+.4g}{'':<14} {_ci(res, p.name)}{flag}")
-    e = ex["errors_at_fit"]
-    tipname = "tip" if e["last_marker_is_tip"] else "last marker"
-    lines.append(f"  Table III-style errors at the fit: mean {e['mean_error_pct']:.3g} %, {tipname} "
-                 f"{e['tip_error_pct']:.3g} % of {e['length_m'] * 1e3:.4g} mm (per marker: "
-                 + ", ".join(f"{x:.2g}" for x in e["per_marker_error_pct"]) + " %)")
-    r = ex["errors_at_rigid_start"]
-    lines.append(f"  at 001's rigid start (1.1, -0.1): mean {r['mean_error_pct']:.3g} %, {tipname} {r['tip_error_pct']:.3g} %")
-    if "table_ii" in ex:
-        tb = ex["table_ii"]
-        lines.append(f"  at Table II ({tb['fraction']:.2f} omega_max: cd {tb['cd']:g}, cl {tb['cl']:g}): mean "
-                     f"{tb['errors']['mean_error_pct']:.3g} %, {tipname} {tb['errors']['tip_error_pct']:.3g} %")
-    lines.append(f"  RMSE {res.rmse * 1e3:.3g} mm per coordinate; correlation(cd, cl) {res.corr[0, 1]:+.2f}; "
-                 f"nfev {res.nfev}, {ex['simulations']} simulations ({ex['simulation_wall_s']:.1f} s), "
-                 f"{len(res.starts)} starts (best: {res.best_start}), wall time {res.wall_time:.1f} s")
-    for n in ex.get("notes", []):
-        lines.append(f"  note: {n}")
-    return lines
-
-
-def plot_fit(res: FitResult, path: str, title: str = "") -> None:
-    """Measured (dots) against fitted (lines) marker paths, top and side view, and the residual
-    distance of every marker over time; written atomically to ``path`` (PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from prb_swim.core.io import atomic_path
-
-    prob: ShapeProblem = res.problem
-    md = prob.markers
-    pred = prob.predict(res.values)
-    meas = md.pos
-    ax_ = prob.axis
-    # side view: radial distance from the axis against the depth along it
-    rel_m, rel_p = meas - prob.base, pred - prob.base
-    ax_m, ax_p = rel_m @ ax_, rel_p @ ax_
-    r_m = np.linalg.norm(rel_m - ax_m[..., None] * ax_, axis=-1)
-    r_p = np.linalg.norm(rel_p - ax_p[..., None] * ax_, axis=-1)
-    dist = np.linalg.norm(pred - meas, axis=2)
-    K = md.n_markers
-    colors = plt.cm.viridis(np.linspace(0, 0.9, K))
-    fig, ax = plt.subplots(1, 3, figsize=(14, 4.6), constrained_layout=True)
-    for k in range(K):
-        lab = f"m{k + 1} (s = {prob.arc_lengths[k] * 1e3:.0f} mm)"
-        ax[0].plot(meas[:, k, 0] * 1e3, meas[:, k, 1] * 1e3, ".", ms=3, color=colors[k])
-        ax[0].plot(pred[:, k, 0] * 1e3, pred[:, k, 1] * 1e3, "-", lw=1, color=colors[k], label=lab)
-        ax[1].plot(r_m[:, k] * 1e3, -ax_m[:, k] * 1e3, ".", ms=3, color=colors[k])
-        ax[1].plot(r_p[:, k] * 1e3, -ax_p[:, k] * 1e3, "o", ms=7, mfc="none", mew=1.2, color="k", zorder=3)
-        ax[2].plot(md.t, dist[:, k] * 1e3, "-", lw=1, color=colors[k], label=lab)
-    ax[1].plot(np.r_[0.0, r_p.mean(0)] * 1e3, np.r_[0.0, -ax_p.mean(0)] * 1e3, "-", color="0.5", lw=1, zorder=2,
-               label="fitted shape (turn mean)")
-    ax[1].legend(fontsize=7)
-    ax[0].set_aspect("equal", adjustable="datalim")
-    ax[0].set_xlabel("x [mm]")
-    ax[0].set_ylabel("y [mm]")
-    ax[0].set_title("top view: measured (dots), fitted (lines)", fontsize=9)
-    ax[0].legend(fontsize=7)
-    ax[1].set_xlabel("distance from the module axis [mm]")
-    ax[1].set_ylabel("along the axis from the base (negative: towards the tip) [mm]")
-    ax[1].set_title("side view (radius, axial): measured dots, fitted black circles", fontsize=9)
-    ax[2].set_xlabel("t [s] since the motor started")
-    ax[2].set_ylabel("|simulated - measured| [mm]")
-    ax[2].set_title("residual distance per marker", fontsize=9)
-    e = res.extra["errors_at_fit"]
-    v = res.values
-    fig.suptitle(title or f"drag-lift fit ({res.extra['material']}, {res.extra['fraction']:.3g} omega_max): "
-                          f"C_D = {v['cd']:.3g}, C_L = {v['cl']:.3g}; mean error {e['mean_error_pct']:.2g} %, "
-                          f"tip {e['tip_error_pct']:.2g} % of the module length", fontsize=10)
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
-def add_drag_lift_arguments(parser) -> None:
-    """Arguments of ``prb-swim fit drag-lift`` on an argparse (sub)parser."""
-    parser.add_argument("markers", help="marker CSV: t [s], m1_x, m1_y, m1_z, ... [m] (see README)")
-    parser.add_argument("--spec", required=True, help="module spec of the static test (models/flagellum_<material>.toml)")
-    parser.add_argument("--out", required=True, help="fit record to write (fits/NAME.json)")
-    parser.add_argument("--plot", help="PNG of the measured against the fitted marker paths and residuals")
-    parser.add_argument("--fraction", type=float, default=None,
-                        help="motor speed as a fraction of omega_max = 51 r/min (default: the spec's speed)")
-    parser.add_argument("--direction", type=int, choices=(1, -1), default=None,
-                        help="motor direction +1 or -1 (default: the sign of the spec's speed)")
-    parser.add_argument("--links", type=int, default=None, help="filament links (default: the spec's)")
-    parser.add_argument("--starts", type=int, default=3, help="multistart count (default 3)")
-    parser.add_argument("--seed", type=int, default=0, help="Latin-hypercube seed of the starts (default 0)")
-    parser.add_argument("--fix-azimuth", action="store_true",
-                        help="do not fit the heading about the module axis (the markers are registered to the model)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a spec value by its dotted key, e.g. rod.segments.1.links=8 (repeatable)")
-
-
-def run_cli(args) -> int:
-    """``prb-swim fit drag-lift MARKERS --spec SPEC --out REC.json [--plot PNG] [--fraction F]
-    [--direction +-1] [--links N] [--starts N] [--seed S] [--fix-azimuth] [--set ...]``."""
-    from prb_swim.core.records import provenance, save_record
-    from prb_swim.engine.spec import load_spec
-
-    starts = getattr(args, "starts", 3)
-    if starts is None or starts < 1:
-        raise InputError(f"--starts: must be at least 1, got {starts}")
-    frac = getattr(args, "fraction", None)
-    if frac is not None and not (math.isfinite(frac) and frac > 0):
-        raise InputError(f"--fraction: must be a positive number, got {frac}")
-    direction = getattr(args, "direction", None)
-    if direction is not None and direction not in (1, -1):
-        raise InputError(f"--direction: must be +1 or -1, got {direction}")
-    links = getattr(args, "links", None)
-    if links is not None and links < 1:
-        raise InputError(f"--links: must be at least 1, got {links}")
-    plot = getattr(args, "plot", None)
-    check_output_dirs(args.out, plot)
-    overrides = list(getattr(args, "set", None) or [])
-    md = read_markers(args.markers)              # bad data fails here, before any simulation
-    spec = load_spec(args.spec, overrides)
-    fit_az = not getattr(args, "fix_azimuth", False)
-    res = fit_drag_lift(md, spec, fraction=frac, direction=direction, links=links, starts=starts,
-                        seed=getattr(args, "seed", 0), fit_azimuth=fit_az)
-    argv = ["prb-swim", "fit", "drag-lift", args.markers, "--spec", args.spec, "--out", args.out]
-    argv += (["--plot", plot] if plot else []) + (["--fraction", repr(frac)] if frac is not None else [])
-    argv += (["--direction", str(direction)] if direction is not None else [])
-    argv += (["--links", str(links)] if links is not None else [])
-    argv += ["--starts", str(starts), "--seed", str(getattr(args, "seed", 0))]
-    argv += ["--fix-azimuth"] if not fit_az else []
-    for item in overrides:
-        argv += ["--set", item]
-    prob = res.problem
-    prov = provenance(data_path=args.markers, spec_path=args.spec, argv=argv, spec_data=prob.spec.raw)
-    prov["overrides"] = overrides
-    record = res.to_record(KIND, prov)
-    print(f"fit drag-lift: {args.markers} with {spec.name} (static test)")
-    for ln in report_lines(res):
-        print(ln)
-    if not res.success:
-        raise InputError(f"{args.markers}: the fit did not converge ({res.message})")
-    if plot:
-        plot_fit(res, plot)
-    save_record(record, args.out)
-    print(f"  wrote {args.out}" + (f" and {plot}" if plot else ""))
-    return 0

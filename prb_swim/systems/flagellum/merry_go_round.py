@@ -11,7 +11,7 @@ every rig figure came from: the paper gives none).
   motor turns after the spin-up, signed + in the direction the soft modules push (canister first),
   with a steadiness check on the two halves of the window. The sign is never imposed: it is
   whatever direction the simulated thrust turns the arm.
-- :func:`run_cases`: many cases on a process pool (results in the order asked).
+- :func:`run_cases`: many cases on a :class:`prb_swim.core.pool.Pool` (results in the order asked).
 - :func:`reproduce_table_iv`: the 16 cases of Table IV against the paper's experiment and model.
 - :func:`fit_speeds`: calibrate the rig (canister drag, arm damping) or the filament's C_D, C_L on
   measured speeds (a CSV: material, omega_fraction, speed_m_s), through :mod:`prb_swim.fitting.fitter`.
@@ -21,19 +21,33 @@ omega_max = 51 r/min; ``direction`` (+1/-1) the motor's turning sense.
 """
 from __future__ import annotations
 
-import csv
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
-from prb_swim.systems.flagellum import module as flagellum
-from prb_swim.core.errors import InputError, SimulationDiverged, require_positive
-from prb_swim.core.io import check_output_dirs
+from prb_swim.core.errors import InputError, SimulationDiverged
 from prb_swim.core.io import DATA_DIR
+from prb_swim.core.pool import Pool
+from prb_swim.core.records import FitRecord, Param, provenance
+from prb_swim.core.tables import read_table, write_table
+from prb_swim.engine import metrics
+from prb_swim.engine.simulate import simulate
+from prb_swim.engine.spec import load_spec
+from prb_swim.fitting.fitter import Parameter
+from prb_swim.fitting.fitter import fit as lsq
+from prb_swim.systems.flagellum import module as flagellum
+
+__all__ = ["SPEC_PATH", "PACKAGE_SPEC", "RIGID_LINKS", "STEADY_TOLERANCE", "STEADY_FLOOR", "KIND_RIG",
+           "KIND_COEFFICIENTS", "SPEED_COLUMNS", "default_spec", "load_rig_spec", "ArmResult", "soft_sign",
+           "case_overrides", "arm_speed", "run_case", "CasePool", "run_cases", "TableIVRow", "TableIV",
+           "table_iv_cases", "reproduce_table_iv", "rig_setting", "table_iv_columns", "SpeedData",
+           "read_speeds", "write_speeds", "RIG_PARAMETERS", "DEFAULT_RIG", "CD_BOUNDS", "CL_BOUNDS",
+           "COEFFICIENT_MODES", "rig_overrides", "model_speeds", "SpeedsFit", "fit_speeds", "load_rig",
+           "fit_record"]
 
 #: the repo's rig spec, relative to the working directory (the CLI default)
 SPEC_PATH = os.path.join("models", "flagellum_merry_go_round.toml")
@@ -57,15 +71,16 @@ def default_spec() -> str:
     return SPEC_PATH if os.path.exists(SPEC_PATH) else PACKAGE_SPEC
 
 
-def _load(spec, overrides=()):
-    from prb_swim.engine.spec import load_spec
-
+def load_rig_spec(spec, overrides=()):
+    """The rig spec ``spec`` (path, dict or Spec; None: :func:`default_spec`) with ``overrides``,
+    checked to be a merry-go-round (an arm mount and the canister as its [head]); InputError if not."""
     s = load_spec(default_spec() if spec is None else spec, list(overrides))
     if s.mount.type != "arm":
         raise InputError("mount.type: the merry-go-round needs an arm mount (models/flagellum_merry_go_round.toml)")
     if s.head is None:
         raise InputError("head: the merry-go-round needs the canister as the spec's [head]")
     return s
+
 
 
 @dataclass
@@ -121,8 +136,6 @@ def soft_sign(rm) -> float:
 
     Raises InputError when the module axis is not tangent to the circle (it must be, for its thrust
     to turn the arm)."""
-    import mujoco
-
     d = mujoco.MjData(rm.model)
     mujoco.mj_kinematics(rm.model, d)
     head = d.xpos[rm.body_id("head")]
@@ -145,7 +158,7 @@ def case_overrides(spec, material, fraction, direction=1, links=None, coefficien
     """Spec overrides for one case: :func:`prb_swim.systems.flagellum.module.module_overrides`. ``links`` sets the
     filament links of the soft (silicone) modules (default: the spec's), ``rigid_links`` those of
     the rigid ABS one (default :data:`RIGID_LINKS`; None: the spec's)."""
-    s = _load(spec)
+    s = load_rig_spec(spec)
     mat = flagellum.canonical_material(material) if material else flagellum.filament_material(s)
     if mat == "ABS":
         links = rigid_links
@@ -179,11 +192,8 @@ def arm_speed(spec=None, material=None, fraction=None, direction=1, links=None, 
     Returns:
         :class:`ArmResult`. Raises SimulationDiverged if the run blows up, InputError on a bad case.
     """
-    from prb_swim.engine import metrics
-    from prb_swim.engine.simulate import simulate
-
     t_wall = time.perf_counter()
-    s = _load(spec)
+    s = load_rig_spec(spec)
     ov = case_overrides(s, material, fraction, direction, links, coefficients_from, overrides, rigid_links)
     rm = flagellum.prepare(s, ov)
     sp = rm.spec
@@ -251,55 +261,47 @@ def arm_speed(spec=None, material=None, fraction=None, direction=1, links=None, 
 
 
 # ------------------------------------------------------------------------------------- many cases
-def _run_case(kwargs: dict) -> ArmResult:
-    """One case in a worker process (module level, so it pickles)."""
+def run_case(kwargs: dict) -> ArmResult:
+    """One case, :func:`arm_speed` ``(**kwargs)`` (module level, so a spawned worker can unpickle it)."""
     return arm_speed(**kwargs)
 
 
 class CasePool:
-    """Runs :func:`arm_speed` cases on ``workers`` processes (serially when ``workers`` <= 1).
+    """Runs :func:`arm_speed` cases on ``workers`` processes (inline when ``workers`` <= 1).
 
-    Results come back in the order of the cases asked for, whatever order the workers finish in.
-    The workers live for the pool's ``with`` block, so a fit pays their start-up once. On POSIX
-    they are forked (no re-import of ``__main__``, compiled kernels inherited) when the first cases
-    are mapped, between simulations: no MuJoCo callback is installed then (``hydro.installed``
-    restores the slot after every run), so none is inherited; elsewhere they are spawned.
+    A thin use of :class:`prb_swim.core.pool.Pool` (spawned workers that exit with their parent,
+    cancelled on an error or interrupt): results come back in the order of the cases asked for,
+    whatever order the workers finish in. The workers live for the pool's ``with`` block, so a fit
+    pays their start-up once. The cases (dicts of :func:`arm_speed` keyword arguments) must pickle.
     """
 
     def __init__(self, workers: int = 2):
-        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise InputError(f"workers: must be a positive integer, got {workers!r}")
-        self.workers = workers
-        self._ex = None
+        self.pool = Pool(workers)
+        self.workers = self.pool.workers
 
     def __enter__(self):
-        if self.workers > 1:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
-
-            method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-            self._ex = ProcessPoolExecutor(max_workers=self.workers,
-                                           mp_context=multiprocessing.get_context(method))
+        self.pool.__enter__()
         return self
 
     def __exit__(self, *exc):
-        if self._ex is not None:
-            self._ex.shutdown(wait=True, cancel_futures=True)
-            self._ex = None
-        return False
+        return self.pool.__exit__(*exc)
 
-    def map(self, cases: list) -> list:
+    def map(self, cases: list, progress=None) -> list:
+        """:func:`arm_speed` of each case, in order; ``progress(done, total, note)`` after each."""
         cases = list(cases)
-        if self._ex is None or len(cases) < 2:
-            return [_run_case(c) for c in cases]
-        return list(self._ex.map(_run_case, cases))
+        out = [None] * len(cases)
+        for n, (i, r) in enumerate(self.pool.as_completed(run_case, cases), start=1):
+            out[i] = r
+            if progress is not None:
+                progress(n, len(cases), f"{r.material} {r.fraction:.2f}")
+        return out
 
 
-def run_cases(cases: list, workers: int = 2) -> list:
+def run_cases(cases: list, workers: int = 2, progress=None) -> list:
     """:func:`arm_speed` for each dict of keyword arguments in ``cases``, on a pool of ``workers``
-    processes; results in the order of ``cases``."""
+    processes; results in the order of ``cases``. ``progress(done, total, note)``: optional."""
     with CasePool(workers) as pool:
-        return pool.map(cases)
+        return pool.map(cases, progress)
 
 
 # -------------------------------------------------------------------------------------- Table IV
@@ -338,25 +340,27 @@ class TableIV:
 
 def table_iv_cases(spec=None, links=None, duration=None, overrides=(), direction=1, rigid_links=RIGID_LINKS) -> list:
     """The 16 cases of Table IV (its order) as :func:`arm_speed` keyword dicts."""
-    s = _load(spec, overrides)
+    s = load_rig_spec(spec, overrides)
     return [dict(spec=s, material=mat, fraction=fr, direction=direction, links=links, duration=duration,
                  rigid_links=rigid_links) for mat, fr, _, _ in flagellum.table_iv()]
 
 
 def reproduce_table_iv(spec=None, workers: int = 2, links=None, duration=None, overrides=(),
-                       direction: int = 1, rigid_links=RIGID_LINKS) -> TableIV:
+                       direction: int = 1, rigid_links=RIGID_LINKS, progress=None) -> TableIV:
     """Run the 16 Table IV cases (Table II coefficients, the rig of ``spec``) and compare.
-    ``links``/``rigid_links``: filament links of the soft/rigid modules (:func:`case_overrides`)."""
+    ``links``/``rigid_links``: filament links of the soft/rigid modules (:func:`case_overrides`);
+    ``progress(done, total, note)``: told of every finished case (optional)."""
     t0 = time.perf_counter()
     paper = flagellum.table_iv()
-    results = run_cases(table_iv_cases(spec, links, duration, overrides, direction, rigid_links), workers)
+    results = run_cases(table_iv_cases(spec, links, duration, overrides, direction, rigid_links), workers,
+                        progress)
     rows = []
     for (mat, fr, exp, model), r in zip(paper, results):
         err = r.speed - exp
         rows.append(TableIVRow(material=mat, fraction=fr, speed=r.speed, paper_exp=exp, paper_model=model,
                                error=err, error_pct=100.0 * err / abs(exp), steady=r.steady, warning=r.warning,
                                result=r))
-    s = _load(spec, overrides)
+    s = load_rig_spec(spec, overrides)
     return TableIV(rows=rows, mean_abs_error=float(np.mean([abs(x.error) for x in rows])),
                    mean_abs_error_pct=float(np.mean([abs(x.error_pct) for x in rows])),
                    paper_model_mean_abs_error=float(np.mean([abs(x.paper_model - x.paper_exp) for x in rows])),
@@ -366,7 +370,7 @@ def reproduce_table_iv(spec=None, workers: int = 2, links=None, duration=None, o
 
 def rig_setting(spec) -> dict:
     """The rig figures a result depends on (for printing and records)."""
-    s = _load(spec)
+    s = load_rig_spec(spec)
     return {"spec": s.name, "radius_m": s.mount.radius, "arm_inertia_kg_m2": s.mount.inertia,
             "arm_damping_N_m_s_rad": s.mount.damping, "arm_frictionloss_N_m": s.mount.frictionloss,
             "canister_cd": list(s.head.cd), "canister_mass_kg": s.head.mass, "canister_cr": s.head.cr,
@@ -374,84 +378,18 @@ def rig_setting(spec) -> dict:
             "timestep_s": s.simulation.timestep, "duration_s": s.simulation.duration}
 
 
-def table_iv_lines(res: TableIV) -> list:
-    st = res.setting
-    out = [f"001 Table IV, merry-go-round speeds [m/s] (R_a {st['radius_m']:g} m, arm inertia "
-           f"{st['arm_inertia_kg_m2']:g} kg m^2, canister cd {st['canister_cd'][0]:g}, arm damping "
-           f"{st['arm_damping_N_m_s_rad']:g} N m s/rad; Table II C_D, C_L)",
-           f"  {'material':<15} {'omega':>5} {'links':>5} {'ours':>8} {'exp.':>7} {'model':>7} "
-           f"{'ours-exp':>9} {'[%]':>7}  steady"]
-    for x in res.rows:
-        out.append(f"  {x.material:<15} {x.fraction:5.2f} {x.result.links:5d} {x.speed:+8.4f} {x.paper_exp:+7.3f} "
-                   f"{x.paper_model:+7.3f} {x.error:+9.4f} {x.error_pct:+7.1f}  {'yes' if x.steady else 'NO'}")
-    out.append(f"  mean |ours - exp.| {res.mean_abs_error:.4f} m/s ({res.mean_abs_error_pct:.1f} %); the paper's "
-               f"model: {res.paper_model_mean_abs_error:.4f} m/s")
-    soft = [x.speed for x in res.rows if x.material != "ABS"]
-    rigid = [x.speed for x in res.rows if x.material == "ABS"]
-    out.append(f"  signs: soft modules {'all positive' if min(soft) > 0 else 'NOT all positive'}, ABS "
-               f"{'all negative' if max(rigid) < 0 else 'NOT all negative'} (the experiment: soft +, ABS -)")
-    for x in res.rows:
-        if x.warning:
-            out.append(f"  warning: {x.material} {x.fraction:.2f}: {x.warning}")
-    out.append(f"  16 simulations on {res.workers} worker(s), wall time {res.wall_time:.1f} s")
-    return out
-
-
-def table_iv_csv(res: TableIV) -> str:
-    import io
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["material", "omega_fraction", "links", "speed_m_s", "paper_exp_m_s", "paper_model_m_s",
-                "error_m_s", "error_pct", "stderr_m_s", "first_half_m_s", "second_half_m_s", "steady"])
-    for x in res.rows:
-        r = x.result
-        w.writerow([x.material, f"{x.fraction:.2f}", r.links, f"{x.speed:.6g}", x.paper_exp, x.paper_model,
-                    f"{x.error:.6g}", f"{x.error_pct:.4g}", f"{r.stderr:.3g}", f"{r.half_speeds[0]:.6g}",
-                    f"{r.half_speeds[1]:.6g}", int(x.steady)])
-    return buf.getvalue()
-
-
-def _colours():
-    return {"Dragon Skin 30": "tab:blue", "Mold Star 30": "tab:orange", "Smooth-Sil 940": "tab:green",
-            "ABS": "tab:red"}
-
-
-def plot_table_iv(res: TableIV, path: str) -> None:
-    """Speeds against motor speed (ours, the paper's experiment and model) and the arm's spin-up at
-    omega_max (cf. 001 Fig. 12), written atomically to ``path`` (PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from prb_swim.core.io import atomic_path
-
-    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
-    col = _colours()
-    for mat in flagellum.MATERIALS:
-        rows = [x for x in res.rows if x.material == mat]
-        if not rows:
-            continue
-        fr = [x.fraction for x in rows]
-        ax[0].plot(fr, [x.speed * 1e3 for x in rows], "o-", color=col[mat], label=f"{mat}: ours")
-        ax[0].plot(fr, [x.paper_exp * 1e3 for x in rows], "s--", mfc="none", color=col[mat], label="001 exp.")
-        ax[0].plot(fr, [x.paper_model * 1e3 for x in rows], "x:", color=col[mat], label="001 model")
-        top = max(rows, key=lambda x: x.fraction).result
-        ax[1].plot(top.t, top.tangential * 1e3, color=col[mat], lw=0.8, label=f"{mat}, {top.fraction:.2f} omega_max")
-        ax[1].axhline(top.speed * 1e3, color=col[mat], ls="--", lw=0.8)
-    ax[0].axhline(0, color="k", lw=0.5)
-    ax[0].set_xlabel("motor speed / omega_max")
-    ax[0].set_ylabel("canister speed [mm/s] (+ canister first)")
-    ax[0].legend(fontsize=7, ncol=2)
-    ax[1].axhline(0, color="k", lw=0.5)
-    ax[1].set_xlabel("t [s]")
-    ax[1].set_ylabel("tangential speed [mm/s]")
-    ax[1].set_title("arm spin-up (dashed: steady speed)", fontsize=9)
-    ax[1].legend(fontsize=7)
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+def table_iv_columns(res: TableIV) -> dict:
+    """The table as columns {name: (16,) values} (speeds [m/s], error_pct [%], steady 0/1), for
+    :func:`prb_swim.core.tables.write_table`."""
+    rows = res.rows
+    return {"material": [x.material for x in rows], "omega_fraction": [x.fraction for x in rows],
+            "links": [x.result.links for x in rows], "speed_m_s": [x.speed for x in rows],
+            "paper_exp_m_s": [x.paper_exp for x in rows], "paper_model_m_s": [x.paper_model for x in rows],
+            "error_m_s": [x.error for x in rows], "error_pct": [x.error_pct for x in rows],
+            "stderr_m_s": [x.result.stderr for x in rows],
+            "first_half_m_s": [x.result.half_speeds[0] for x in rows],
+            "second_half_m_s": [x.result.half_speeds[1] for x in rows],
+            "steady": [int(x.steady) for x in rows]}
 
 
 # ------------------------------------------------------------------------------- measured speeds
@@ -475,36 +413,27 @@ def read_speeds(path, column: str = "speed_m_s") -> SpeedData:
     """Read measured merry-go-round speeds: a CSV (``#`` lines are comments) whose header names
     ``material``, ``omega_fraction`` and ``column`` (default ``speed_m_s`` [m/s], + canister first;
     ``speed_exp_m_s`` reads 001 Table IV's experiment from prb_swim/data/flagellum_merry_go_round_speeds.csv).
-    Other columns are ignored; repeated cases are separate runs.
+    Column names are case-insensitive; other columns are ignored; repeated cases are separate runs.
 
-    Raises InputError naming the file and row on a missing file or column, an unknown material, a
-    fraction outside Table II's 0.75-1.00, or a non-numeric or non-finite value."""
-    from prb_swim.core.io import read_text
-
+    Read by :func:`prb_swim.core.tables.read_table`. Raises InputError naming the file and row on a
+    missing file or column, an unknown material, a fraction outside Table II's 0.75-1.00, or a
+    non-numeric or non-finite value."""
     path = os.fspath(path)
-    text = read_text(path, "speeds file")
-    rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)
-            and not r[0].lstrip().startswith("#")]
-    if not rows:
-        raise InputError(f"{path}: empty (needs a header with material, omega_fraction, {column})")
-    head = [h.strip().lower() for h in rows[0]]
+    table = read_table(path, what="speeds file")
+    names = {n.lower(): n for n in table.names}
     for c in ("material", "omega_fraction", column.lower()):
-        if c not in head:
-            raise InputError(f"{path}: missing column {c!r} (header: {', '.join(head)})")
-    if len(rows) < 2:
-        raise InputError(f"{path}: no data rows")
-    im, ifr, iv = head.index("material"), head.index("omega_fraction"), head.index(column.lower())
+        if c not in names:
+            raise InputError(f"{path}: missing column {c!r} (header: {', '.join(names)})")
     mats, frs, vs = [], [], []
-    for n, r in enumerate(rows[1:], start=1):
-        if len(r) != len(head):
-            raise InputError(f"{path}: data row {n} has {len(r)} fields, the header {len(head)}")
+    for n, r in enumerate(table.rows, start=1):
+        m = r[names["material"]]
         try:
-            mat = flagellum.canonical_material(r[im].strip())
+            mat = flagellum.canonical_material(m)
         except InputError:
-            raise InputError(f"{path}: data row {n}: unknown material {r[im].strip()!r} "
+            raise InputError(f"{path}: data row {n}: unknown material {m!r} "
                              f"(one of {', '.join(flagellum.MATERIALS)})") from None
         try:
-            fr, v = float(r[ifr]), float(r[iv])
+            fr, v = float(r[names["omega_fraction"]]), float(r[names[column.lower()]])
         except ValueError:
             raise InputError(f"{path}: data row {n}: non-numeric omega_fraction or {column}") from None
         if not (math.isfinite(fr) and math.isfinite(v)):
@@ -517,13 +446,12 @@ def read_speeds(path, column: str = "speed_m_s") -> SpeedData:
 
 
 def write_speeds(path, data: SpeedData, header: str = "") -> None:
-    """Write speeds in :func:`read_speeds`'s format (``header``: comment lines), atomically."""
-    from prb_swim.core.io import atomic_write_text
-
-    lines = [f"# {ln}" if ln else "#" for ln in header.splitlines()]
-    lines.append(",".join(SPEED_COLUMNS))
-    lines += [f"{m},{f:.2f},{v:.6g}" for m, f, v in zip(data.material, data.fraction, data.speed)]
-    atomic_write_text(os.fspath(path), "\n".join(lines) + "\n")
+    """Write speeds in :func:`read_speeds`'s format (``header``: comment lines), atomically
+    (:func:`prb_swim.core.tables.write_table`; fractions to 2 decimals, speeds to 6 digits)."""
+    write_table(os.fspath(path), {"material": list(data.material),
+                                  "omega_fraction": [f"{f:.2f}" for f in data.fraction],
+                                  "speed_m_s": [f"{v:.6g}" for v in data.speed]},
+                comments=header.splitlines())
 
 
 # ------------------------------------------------------------------------------------------ fits
@@ -547,7 +475,7 @@ CL_BOUNDS = (-2.0, 1.0)
 
 
 def _rig_value(spec, name):
-    s = _load(spec)
+    s = load_rig_spec(spec)
     return {"canister_cd": s.head.cd[0], "arm_damping": s.mount.damping,
             "arm_friction": s.mount.frictionloss}[name]
 
@@ -568,7 +496,7 @@ def model_speeds(spec, data: SpeedData, pool: CasePool, *, rig: dict | None = No
     ``rig`` overrides, and ``coefficients`` {(material, fraction) or material: (cd, cl)} (Table II
     where absent).
     ``guess``: the arms' starting speeds [m/s], one per case (default: the measured speeds)."""
-    s = _load(spec)
+    s = load_rig_spec(spec)
     extra = rig_overrides(rig or {})
     coefficients = coefficients or {}
     guess = data.speed if guess is None else guess
@@ -652,12 +580,9 @@ def fit_speeds(data, spec=None, *, fit: str = "rig", parameters=DEFAULT_RIG, coe
     (:func:`case_overrides`). ``max_nfev``: per start, scipy's count (finite-difference
     evaluations come on top). ``log``: optional ``f(str)`` told of every residual evaluation.
     """
-    from prb_swim.fitting.fitter import Parameter
-    from prb_swim.fitting.fitter import fit as lsq
-
     t_wall = time.perf_counter()
     meas = read_speeds(data) if isinstance(data, (str, os.PathLike)) else data
-    s = _load(spec, overrides)
+    s = load_rig_spec(spec, overrides)
     if fit not in ("rig", "coefficients"):
         raise InputError(f"--fit: must be 'rig' or 'coefficients', got {fit!r}")
     if starts < 1:
@@ -756,15 +681,13 @@ def fit_speeds(data, spec=None, *, fit: str = "rig", parameters=DEFAULT_RIG, coe
 
 def load_rig(spec, rig: dict):
     """``spec`` with the rig parameters ``rig`` applied."""
-    return _load(spec, rig_overrides(rig))
+    return load_rig_spec(spec, rig_overrides(rig))
 
 
 def fit_record(res: SpeedsFit, data_path=None, spec_path=None, spec_data=None, argv=None):
     """The fit as a :class:`~prb_swim.core.records.FitRecord` (kind merry_go_round_rig or
     merry_go_round_coefficients). Coefficient parameters are named ``cd``/``cl`` (shared) or
     ``cd_<material>``/``cl_<material>``; the statistics are of the whole data set."""
-    from prb_swim.core.records import FitRecord, Param, provenance
-
     params = {}
     groups = {}
     for g, f in res.fits.items():
@@ -807,170 +730,3 @@ def fit_record(res: SpeedsFit, data_path=None, spec_path=None, spec_data=None, a
     return FitRecord(kind=kind, parameters=params, statistics=stats,
                      provenance=provenance(data_path=data_path, spec_path=spec_path, argv=argv, spec_data=spec_data),
                      extra=extra)
-
-
-def fit_lines(res: SpeedsFit) -> list:
-    st = res.setting
-    out = [f"fit speeds ({res.mode}{', ' + res.coefficients_mode if res.coefficients_mode else ''}): "
-           f"{len(res.data)} speeds from {res.data.path}; R_a {st['radius_m']:g} m, "
-           f"{st['links_override'] or st['filament_links']} filament links (ABS {st['rigid_links']})"]
-    for g, f in res.fits.items():
-        label = "" if g in ("rig", "shared") else f"{g}: "
-        for p in f.params:
-            ci = f.ci95[p.name]
-            cis = "CI not estimable" if ci is None else f"95% CI [{ci[0]:.4g}, {ci[1]:.4g}]"
-            flag = "  (at a bound)" if p.name in f.at_bound else ""
-            ref = ""
-            if res.mode == "coefficients":
-                mats = [g] if g != "shared" else list(res.table_ii)
-                tv = np.mean([res.table_ii[m][0 if p.name == "cd" else 1] for m in mats])
-                ref = f"  (Table II mean {tv:+.3g})" if p.name == "cl" else f"  (Table II mean {tv:.3g})"
-            out.append(f"  {label}{p.name:<12} {f.values[p.name]:.5g} {p.unit:<10} {cis}{flag}{ref}")
-        if len(f.params) == 2 and np.all(np.isfinite(f.corr)):
-            out.append(f"  {label}correlation {f.corr[0, 1]:+.3f}; rmse {f.rmse * 1e3:.3g} mm/s; "
-                       f"{len(f.starts)} starts, nfev {f.nfev}")
-        else:
-            out.append(f"  {label}rmse {f.rmse * 1e3:.3g} mm/s; {len(f.starts)} starts, nfev {f.nfev}")
-    out.append(f"  {'material':<15} {'omega':>5} {'measured':>9} {'fitted':>9} {'resid.':>8}")
-    for m, f, v, x in zip(res.data.material, res.data.fraction, res.data.speed, res.simulated):
-        out.append(f"  {m:<15} {f:5.2f} {v:+9.4f} {x.speed:+9.4f} {x.speed - v:+8.4f}"
-                   + ("" if x.steady else "  (not steady)"))
-    out.append(f"  rmse {res.rmse * 1e3:.3g} mm/s over all cases; {res.simulations} simulations, "
-               f"wall time {res.wall_time:.0f} s")
-    return out
-
-
-def plot_fit(res: SpeedsFit, path: str) -> None:
-    """Measured and fitted speeds against motor speed, per material (PNG, atomically)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from prb_swim.core.io import atomic_path
-
-    fig, ax = plt.subplots(figsize=(6.5, 4.5), constrained_layout=True)
-    col = _colours()
-    for mat in res.data.materials():
-        idx = [i for i, m in enumerate(res.data.material) if m == mat]
-        fr = [res.data.fraction[i] for i in idx]
-        ax.plot(fr, [res.data.speed[i] * 1e3 for i in idx], "s", mfc="none", color=col[mat], label=f"{mat}: measured")
-        order = np.argsort(fr)
-        ax.plot(np.array(fr)[order], np.array([res.simulated[i].speed * 1e3 for i in idx])[order], "o-",
-                color=col[mat], label="fitted model")
-    ax.axhline(0, color="k", lw=0.5)
-    ax.set_xlabel("motor speed / omega_max")
-    ax.set_ylabel("canister speed [mm/s]")
-    ax.set_title(f"merry-go-round fit ({res.mode}), rmse {res.rmse * 1e3:.3g} mm/s", fontsize=9)
-    ax.legend(fontsize=7, ncol=2)
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
-# ------------------------------------------------------------------------------------------- CLI
-def _positive_int(name, v):
-    if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
-        raise InputError(f"--{name}: must be a positive integer, got {v}")
-
-
-def add_reproduce_arguments(parser) -> None:
-    """Arguments of ``prb-swim reproduce table-iv``."""
-    parser.add_argument("--spec", default=None,
-                        help=f"merry-go-round rig spec (default: {SPEC_PATH}, else the package's copy)")
-    parser.add_argument("--workers", type=int, default=2, help="parallel simulations (default 2)")
-    parser.add_argument("--links", type=int, default=None,
-                        help="filament links of the soft modules (default: the spec's)")
-    parser.add_argument("--rigid-links", type=int, default=RIGID_LINKS,
-                        help=f"filament links of the rigid ABS module (default {RIGID_LINKS})")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="simulated time per case [s] (default: the spec's)")
-    parser.add_argument("--out", help="write the table as CSV")
-    parser.add_argument("--plot", help="PNG of the speeds against motor speed and the arms' spin-up")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a rig spec value (e.g. mount.radius=0.4; repeatable)")
-
-
-def run_reproduce_cli(args) -> int:
-    """``prb-swim reproduce table-iv [--spec SPEC] [--workers N] [--out CSV] [--plot PNG] [--links N]``."""
-    _positive_int("workers", args.workers)
-    _positive_int("links", args.links)
-    _positive_int("rigid-links", args.rigid_links)
-    require_positive("duration", args.duration)
-    check_output_dirs(args.out, args.plot)
-    spec = args.spec or default_spec()
-    _load(spec, list(args.set or ()))                 # a bad spec fails before any simulation
-    res = reproduce_table_iv(spec, workers=args.workers, links=args.links, duration=args.duration,
-                             overrides=list(args.set or ()), rigid_links=args.rigid_links)
-    for ln in table_iv_lines(res):
-        print(ln)
-    if args.out:
-        from prb_swim.core.io import atomic_write_text
-
-        atomic_write_text(args.out, table_iv_csv(res))
-    if args.plot:
-        plot_table_iv(res, args.plot)
-    written = [p for p in (args.out, args.plot) if p]
-    if written:
-        print(f"  wrote {' and '.join(written)}")
-    return 0
-
-
-def add_fit_speeds_arguments(parser) -> None:
-    """Arguments of ``prb-swim fit speeds``."""
-    parser.add_argument("speeds", help="CSV: material, omega_fraction, speed_m_s [m/s] (one row per run)")
-    parser.add_argument("--spec", default=None,
-                        help=f"merry-go-round rig spec (default: {SPEC_PATH}, else the package's copy)")
-    parser.add_argument("--fit", choices=("rig", "coefficients"), required=True,
-                        help="rig: canister drag / arm damping shared by all cases; coefficients: filament C_D, C_L")
-    parser.add_argument("--out", required=True, help="fit record to write (fits/NAME.json)")
-    parser.add_argument("--plot", help="PNG of measured and fitted speeds")
-    parser.add_argument("--workers", type=int, default=2, help="parallel simulations (default 2)")
-    parser.add_argument("--parameters", default=",".join(DEFAULT_RIG),
-                        help=f"rig parameters to fit, comma-separated (of {', '.join(RIG_PARAMETERS)}; "
-                             f"default {','.join(DEFAULT_RIG)})")
-    parser.add_argument("--coefficients", choices=COEFFICIENT_MODES, default="lift",
-                        help="coefficients fit: lift (default): one C_L per material, C_D at Table II's mean; "
-                             "per-material: one C_D, C_L pair per material; shared: one pair for all")
-    parser.add_argument("--column", default="speed_m_s",
-                        help="the speeds' column (default speed_m_s; speed_exp_m_s for 001 Table IV's CSV)")
-    parser.add_argument("--links", type=int, default=None,
-                        help="filament links of the soft modules (default: the spec's)")
-    parser.add_argument("--rigid-links", type=int, default=RIGID_LINKS,
-                        help=f"filament links of the rigid ABS module (default {RIGID_LINKS})")
-    parser.add_argument("--duration", type=float, default=None, help="simulated time per case [s]")
-    parser.add_argument("--starts", type=int, default=2, help="multistart count (default 2)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a rig spec value (repeatable)")
-
-
-def run_fit_speeds_cli(args) -> int:
-    """``prb-swim fit speeds SPEEDS.csv --spec SPEC --fit rig|coefficients --out fits/NAME.json
-    [--plot PNG] [--workers N]``: fit, print, and write the record (and plot) only when all succeeded."""
-    from prb_swim.core.records import save_record
-
-    _positive_int("workers", args.workers)
-    _positive_int("links", args.links)
-    _positive_int("starts", args.starts)
-    _positive_int("rigid-links", args.rigid_links)
-    require_positive("duration", args.duration)
-    check_output_dirs(args.out, args.plot)
-    data = read_speeds(args.speeds, args.column)        # bad data fails here, before any simulation
-    spec_path = args.spec or default_spec()
-    spec = _load(spec_path, list(args.set or ()))
-    names = [x.strip() for x in str(args.parameters).split(",") if x.strip()]
-    def progress(msg):
-        print(msg, file=sys.stderr, flush=True)
-
-    res = fit_speeds(data, spec, fit=args.fit, parameters=names, coefficients=args.coefficients, log=progress,
-                     workers=args.workers, links=args.links, rigid_links=args.rigid_links, duration=args.duration,
-                     starts=args.starts)
-    rec = fit_record(res, data_path=args.speeds, spec_path=spec_path, spec_data=spec.raw,
-                     argv=["prb-swim"] + sys.argv[1:])
-    for ln in fit_lines(res):
-        print(ln)
-    if args.plot:
-        plot_fit(res, args.plot)
-    save_record(rec, args.out)
-    print(f"  wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
-    return 0

@@ -22,27 +22,36 @@ motor speed over omega_max = 51 r/min, ``direction`` is +1 or -1.
 """
 from __future__ import annotations
 
-import csv
-import io
 import math
 import os
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
+import scipy.optimize
 
 from prb_swim.core.errors import InputError
 from prb_swim.core.io import DATA_DIR
+from prb_swim.core.tables import read_table
+from prb_swim.engine import metrics
+from prb_swim.engine.build import RodModel, build, retimed
+from prb_swim.engine.simulate import simulate
+from prb_swim.engine.spec import load_spec
+from prb_swim.engine.stability import stable_timestep
+
+__all__ = ["OMEGA_MAX", "FRACTIONS", "MATERIALS", "table_ii", "table_iv", "slug", "canonical_material",
+           "coefficients", "motor_speed", "filament_index", "filament_material", "module_overrides",
+           "nice_floor", "prepare", "module_axis", "module_frame", "apparent_weight", "StaticResult",
+           "static_test", "SwimResult", "swim", "convergence", "hull_damping_for_speed"]
 
 OMEGA_MAX = 51.0 * 2.0 * math.pi / 60.0          # rad/s: MX28-AT at 11.1 V (001 Sec. IV-B)
 FRACTIONS = (0.75, 0.85, 0.95, 1.00)
 MATERIALS = ("Dragon Skin 30", "Mold Star 30", "Smooth-Sil 940", "ABS")
-_DATA = os.path.join(DATA_DIR)
 
 
 def _rows(name: str) -> list[dict]:
-    with open(os.path.join(_DATA, name), encoding="utf-8") as fh:
-        text = "".join(line for line in fh if not line.startswith("#"))
-    return list(csv.DictReader(io.StringIO(text)))
+    """The rows ({column: text}) of the package's paper table ``prb_swim/data/<name>``."""
+    return read_table(os.path.join(DATA_DIR, name), what="paper table").rows
 
 
 def table_ii() -> dict:
@@ -121,8 +130,6 @@ def module_overrides(spec, *, material: str | None = None, fraction: float | Non
     follows the motor direction: C_L(-omega) = -C_L(omega) (the circulation reverses with the
     rotation, 001 eq. 30), which makes the two directions mirror images.
     """
-    from prb_swim.engine.spec import load_spec
-
     spec = load_spec(spec)
     k = filament_index(spec)
     out = []
@@ -152,7 +159,7 @@ def module_overrides(spec, *, material: str | None = None, fraction: float | Non
     return out + list(extra)
 
 
-def _nice_floor(x: float) -> float:
+def nice_floor(x: float) -> float:
     """The largest 1, 2 or 5 x 10^k not above ``x``."""
     e = math.floor(math.log10(x))
     for m in (5.0, 2.0, 1.0):
@@ -167,22 +174,17 @@ def prepare(spec, overrides=()):
 
     Returns the :class:`~prb_swim.engine.build.RodModel` (retimed if needed).
     """
-    from prb_swim.engine.build import RodModel, build, retimed
-    from prb_swim.engine.stability import stable_timestep
-
     rm = build(spec, overrides)
     limit = stable_timestep(rm.model, 1.0)
     dt = rm.model.opt.timestep
     if math.isfinite(limit) and dt > 0.8 * limit:
-        m = retimed(rm.model, rm.spec, _nice_floor(0.5 * limit))
+        m = retimed(rm.model, rm.spec, nice_floor(0.5 * limit))
         rm = RodModel(**{**rm.__dict__, "model": m})
     return rm
 
 
 def module_axis(rm) -> np.ndarray:
     """World direction (3,) of the module axis (motor -> filament) at t = 0."""
-    import mujoco
-
     d = mujoco.MjData(rm.model)
     mujoco.mj_kinematics(rm.model, d)
     bid = rm.body_id("rod_base")
@@ -202,9 +204,6 @@ def apparent_weight(rm) -> np.ndarray:
 def _run_module(spec, material, fraction, direction, links, coefficients_from, duration, settle, overrides):
     """Build and run a module rig; returns (rm, trajectory, motor frequency [Hz], settle time [s],
     (t0, t1, n): the whole motor turns after it)."""
-    from prb_swim.engine import metrics
-    from prb_swim.engine.simulate import simulate
-
     ov = module_overrides(spec, material=material, fraction=fraction, direction=direction, links=links,
                           coefficients_from=coefficients_from, extra=overrides)
     rm = prepare(spec, ov)
@@ -273,9 +272,6 @@ def static_test(spec, *, material=None, fraction=None, direction=1, links=None, 
     ``settle`` [s]: the transient left out of the means (default: half the duration); the means
     are over the whole motor turns after it. Other arguments as :func:`module_overrides`.
     """
-    from prb_swim.engine import metrics
-    from prb_swim.engine.spec import load_spec
-
     spec = load_spec(spec)
     if spec.mount.type not in ("clamped",):
         raise InputError("mount.type: the static test needs a clamped canister (a flagellum_<material>.toml spec)")
@@ -346,9 +342,6 @@ def swim(spec, *, material=None, fraction=None, direction=1, links=None, coeffic
     ``settle`` [s]: the transient left out (default: half the duration). Other arguments as
     :func:`module_overrides`.
     """
-    from prb_swim.engine import metrics
-    from prb_swim.engine.spec import load_spec
-
     spec = load_spec(spec)
     if spec.mount.type not in ("slider", "hull"):
         raise InputError(f"mount.type: swimming needs a slider or hull mount, got {spec.mount.type!r}"
@@ -402,219 +395,14 @@ def convergence(spec, links=(2, 3, 4, 6, 8, 12, 16, 24), *, tolerance=0.02, **kw
     return {"rows": rows, "converged_from": conv, "tolerance": tolerance}
 
 
-def _module_frame(axis):
-    """Two unit vectors across ``axis`` and the axis itself: columns (lateral 1, lateral 2, axial)."""
+def module_frame(axis) -> np.ndarray:
+    """(3, 3): two unit vectors across ``axis`` (3,) and the axis itself, as columns (lateral 1,
+    lateral 2, axial): the frame the static test's wrench is plotted in."""
     a = np.asarray(axis, float) / np.linalg.norm(axis)
     ref = np.array([1.0, 0, 0]) if abs(a[0]) < 0.9 else np.array([0, 1.0, 0])
     e1 = ref - (ref @ a) * a
     e1 /= np.linalg.norm(e1)
     return np.column_stack([e1, np.cross(a, e1), a])
-
-
-def plot_static(results, path: str) -> None:
-    """Fig. 9-style plot: base forces and torques against time, one colour per module, whole-turn
-    means dashed. Components in the module frame (two lateral, then axial = the module axis,
-    motor -> filament). Written atomically (PNG)."""
-    from prb_swim.media.plot import atomic_path, plt
-
-    fig, ax = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True, constrained_layout=True)
-    names = ("lateral 1", "lateral 2", "axial")
-    for k, r in enumerate(results):
-        E = _module_frame(r.axis)
-        c = plt.cm.tab10(k)
-        for row, (series, mean, unit) in enumerate(((r.force, r.mean_force, "N"), (r.torque, r.mean_torque, "N m"))):
-            local = series @ E
-            mloc = mean @ E
-            for j in range(3):
-                a = ax[row, j]
-                a.plot(r.t, local[:, j], color=c, lw=0.8, label=f"{r.material} ({r.fraction:.2f} omega_max)" if row == j == 0 else None)
-                a.hlines(mloc[j], r.window[0], r.window[1], colors=[c], linestyles="--", lw=1.4)
-                a.set_title(f"{'force' if row == 0 else 'torque'} {names[j]} [{unit}]", fontsize=9)
-    for row in range(2):
-        for j in range(3):
-            # scale to the running regime, not the start-up spike (motor spinning up from rest)
-            vals = np.concatenate([((r.force if row == 0 else r.torque)[r.t > 0.1 * r.t[-1]] @ _module_frame(r.axis))[:, j]
-                                   for r in results])
-            if vals.size:
-                lo, hi = float(vals.min()), float(vals.max())
-                pad = 0.1 * max(hi - lo, 1e-9)
-                ax[row, j].set_ylim(lo - pad, hi + pad)
-    for a in ax[1]:
-        a.set_xlabel("t [s]")
-    ax[0, 0].legend(fontsize=7)
-    fig.suptitle("Static test: wrench the module exerts on the held canister (dashed: whole-turn means)", fontsize=10)
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
-def plot_swim(results, path: str) -> None:
-    """Canister position along the forward direction against time (one line per run), the fitted
-    steady speed over its window dashed; for a hull also the top-view path. PNG, atomic."""
-    from prb_swim.media.plot import atomic_path, plt
-
-    hull = any(r.traj is not None and r.meta.get("mount") == "hull" for r in results)
-    fig, ax = plt.subplots(1, 2 if hull else 1, figsize=(12 if hull else 7, 4.5), constrained_layout=True, squeeze=False)
-    for k, r in enumerate(results):
-        tr = r.traj
-        c = plt.cm.tab10(k % 10)
-        x = (tr.head_pos - tr.head_pos[0]) @ r.forward
-        ax[0, 0].plot(tr.t, x, color=c, lw=1, label=f"{r.material} {r.fraction:.2f}: {r.speed * 100:.2f} cm/s")
-        t0, t1 = r.window
-        xm = np.interp(t0, tr.t, x)
-        ax[0, 0].plot([t0, t1], [xm, xm + r.speed * (t1 - t0)], "--", color=c, lw=1.5)
-        if hull:
-            ax[0, 1].plot(tr.head_pos[:, 0], tr.head_pos[:, 1], color=c, lw=1)
-    ax[0, 0].set_xlabel("t [s]")
-    ax[0, 0].set_ylabel("canister displacement, forward [m]")
-    ax[0, 0].legend(fontsize=8)
-    if hull:
-        ax[0, 1].set_aspect("equal", adjustable="datalim")
-        ax[0, 1].set_xlabel("x [m]")
-        ax[0, 1].set_ylabel("y [m]")
-        ax[0, 1].set_title("top view", fontsize=9)
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
-def plot_convergence(result: dict, path: str) -> None:
-    """Steady slide speed against the filament link count (PNG, atomic)."""
-    from prb_swim.media.plot import atomic_path, plt
-
-    rows = result["rows"]
-    n = [r["links"] for r in rows]
-    v = [r["speed"] * 100 for r in rows]
-    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
-    ax.plot(n, v, "o-")
-    if result["converged_from"] is not None:
-        ax.axvline(result["converged_from"], ls="--", color="gray",
-                   label=f"changes < {result['tolerance'] * 100:.0f} % from {result['converged_from']} links")
-        ax.legend(fontsize=8)
-    ax.set_xlabel("filament links")
-    ax.set_ylabel("steady speed [cm/s]")
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
-# --- command line ------------------------------------------------------------------------------------
-
-def add_arguments(sub) -> None:
-    """Add the ``flagellum`` subcommands (static, slide, free, convergence) to argparse ``sub``."""
-    def common(q, default_duration):
-        q.add_argument("spec", help="module spec (TOML), e.g. models/flagellum_dragon_skin_30.toml")
-        q.add_argument("--material", action="append", default=None,
-                       help="filament material (repeatable; 'all' = the four of Table I); default: the spec's")
-        q.add_argument("--fraction", type=float, action="append", default=None,
-                       help="motor speed / (51 r/min) (repeatable; default: the spec's)")
-        q.add_argument("--direction", type=int, default=1, choices=(1, -1), help="turning direction")
-        q.add_argument("--links", type=int, help="filament link count (default: the spec's)")
-        q.add_argument("--coefficients", default="table-ii", choices=("table-ii", "spec"),
-                       help="C_D, C_L from 001 Table II for the material and speed, or the spec's")
-        q.add_argument("--duration", type=float, default=default_duration, help="simulated time [s]")
-        q.add_argument("--settle", type=float, help="transient left out of the means [s] (default: half)")
-        q.add_argument("--out", help="write the results (CSV; JSON if the name ends in .json)")
-        q.add_argument("--plot", help="PNG plot")
-        q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="spec override")
-
-    common(sub.add_parser("static", help="base wrench with the canister held (001 Sec. IV-B, Fig. 9)"), None)
-    common(sub.add_parser("slide", help="steady speed on a 1-DOF slide (000 Sec. III-A)"), None)
-    fr = sub.add_parser("free", help="free swimming on a surface hull (001 Sec. V-B)")
-    common(fr, None)
-    fr.add_argument("--match-speed", type=float, metavar="M_PER_S",
-                    help="also find the hull drag (mount.damping [N s/m]) that gives this speed, e.g. 0.025")
-    c = sub.add_parser("convergence", help="steady slide speed against the filament link count")
-    common(c, None)
-    c.add_argument("--counts", default="2,3,4,6,8,12,16,24", help="link counts, comma-separated")
-    c.add_argument("--tolerance", type=float, default=0.02, help="relative change called converged")
-
-
-def _cases(args):
-    mats = args.material or [None]
-    if any(m and m.lower() == "all" for m in mats):
-        mats = list(MATERIALS)
-    fracs = args.fraction or [None]
-    return [(m, f) for m in mats for f in fracs]
-
-
-def _write_rows(path, rows):
-    import json
-
-    from prb_swim.core.io import atomic_write_text
-
-    if path.endswith(".json"):
-        atomic_write_text(path, json.dumps(rows, indent=2, default=float) + "\n")
-        return
-    keys = list(rows[0])
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(keys)
-    for r in rows:
-        w.writerow([f"{v:.8g}" if isinstance(v, float) else v for v in (r.get(k) for k in keys)])
-    atomic_write_text(path, buf.getvalue())
-
-
-def run_cli(args) -> int:
-    """``prb-swim flagellum static|slide|free|convergence``: print a table, optionally write/plot it."""
-    from prb_swim.core.errors import require_positive
-    from prb_swim.core.io import check_output_dirs
-
-    check_output_dirs(args.out, args.plot)
-    for name in ("duration", "settle"):
-        require_positive(name, getattr(args, name))
-    kw = dict(direction=args.direction, links=args.links, coefficients_from=args.coefficients,
-              duration=args.duration, settle=args.settle, overrides=args.set)
-    cmd = args.flagellum_command
-    if cmd == "convergence":
-        try:
-            counts = [int(x) for x in args.counts.split(",") if x.strip()]
-        except ValueError:
-            raise InputError(f"--counts: not a comma-separated list of integers: {args.counts!r}") from None
-        (m, f), = _cases(args)[:1]
-        kw.pop("links")
-        res = convergence(args.spec, counts, tolerance=args.tolerance, material=m, fraction=f, **kw)
-        print(f"{'links':>6} {'speed [cm/s]':>13} {'change':>8} {'vs finest':>10} {'settled':>8} {'dt [s]':>8}")
-        for r in res["rows"]:
-            ch = "" if r["change"] != r["change"] else f"{r['change'] * 100:.2f}%"
-            st = abs(r["speed_second_half"] - r["speed_first_half"]) / max(abs(r["speed"]), 1e-12)
-            print(f"{r['links']:>6d} {r['speed'] * 100:>13.4f} {ch:>8} {r['error_vs_finest'] * 100:>+9.2f}%"
-                  f" {st * 100:>7.2f}% {r['timestep']:>8.2g}")
-        print(f"speed changes by less than {args.tolerance * 100:g} % from {res['converged_from']} links on"
-              if res["converged_from"] else "not converged over these counts")
-        if args.out:
-            _write_rows(args.out, res["rows"])
-        if args.plot:
-            plot_convergence(res, args.plot)
-        return 0
-    results = []
-    for m, f in _cases(args):
-        if cmd == "static":
-            r = static_test(args.spec, material=m, fraction=f, **kw)
-            results.append(r)
-            print(f"{r.material:>15} {r.fraction:.2f} dir {r.direction:+d}: axial force {r.axial_force:+.5f} N"
-                  f" (weight {r.weight @ r.axis:+.5f} N, thrust {r.thrust:+.5f} N), axial torque"
-                  f" {r.axial_torque:+.5f} N m; lateral means |F| {r.lateral_force:.2e} N"
-                  f" (RMS {r.lateral_force_rms:.3g} N), |T| {r.lateral_torque:.2e} N m over {r.turns} turns")
-        else:
-            r = swim(args.spec, material=m, fraction=f, **kw)
-            r.meta["mount"] = "hull" if cmd == "free" else "slider"
-            results.append(r)
-            extra = f", yaw rate {math.degrees(r.yaw_rate):+.3f} deg/s" if cmd == "free" else ""
-            print(f"{r.material:>15} {r.fraction:.2f} dir {r.direction:+d}: speed {r.speed * 100:+.3f} cm/s"
-                  f" (+- {r.stderr * 100:.3f}; halves {r.speed_first_half * 100:.3f} / {r.speed_second_half * 100:.3f};"
-                  f" lateral {r.lateral_speed * 100:.3f}){extra} over {r.turns} turns")
-    if cmd == "free" and getattr(args, "match_speed", None) is not None:
-        (m, f), = _cases(args)[:1]
-        h = hull_damping_for_speed(args.spec, args.match_speed, material=m, fraction=f, **kw)
-        print(f"hull drag for {args.match_speed * 100:g} cm/s: damping {h['damping']:.4g} N s/m, i.e."
-              f" {h['hull_drag']:.4g} N at {h['speed'] * 100:.3f} cm/s ({h['simulations']} simulations;"
-              f" {h['speed_without_hull'] * 100:.3f} cm/s without it)")
-    if args.out:
-        _write_rows(args.out, [r.row() for r in results])
-    if args.plot:
-        (plot_static if cmd == "static" else plot_swim)(results, args.plot)
-    return 0
 
 
 def hull_damping_for_speed(spec, target: float, *, rtol: float = 0.01, max_simulations: int = 12, **kwargs) -> dict:
@@ -625,8 +413,6 @@ def hull_damping_for_speed(spec, target: float, *, rtol: float = 0.01, max_simul
     found by Brent's method on the speed error. Returns {"damping", "speed", "hull_drag" [N] = damping
     x speed, "speed_without_hull", "simulations"}. ``kwargs`` go to :func:`swim`.
     """
-    import scipy.optimize
-
     if not (target > 0 and math.isfinite(target)):
         raise InputError(f"--match-speed: must be a positive speed [m/s], got {target}")
     extra = list(kwargs.pop("overrides", ()))

@@ -1,6 +1,7 @@
 """The four-flagella vehicle of 001 Sec. VI: a free-floating shell carrying four flagellar modules.
 
-Spec: ``models/flagellum_vehicle.toml`` (strict TOML, every key documented there): the shell (an
+Spec: ``models/flagellum_vehicle.toml`` (strict TOML, every key documented there; parsed by
+:mod:`prb_swim.systems.flagellum.vehicle_spec`, whose names this module re-exports): the shell (an
 ellipsoid: its mass, centre of mass, inertia, 001 eq. 24 drag, eqs. 20-21 added mass), the module
 spec it carries (a ``flagellum_<material>.toml``; only its rod, motor and fluid are used) and the
 ``[[modules]]`` (where each sits on the shell, its motor axis, turning direction, at-rest phase and
@@ -33,8 +34,6 @@ from __future__ import annotations
 
 import copy
 import math
-import os
-import re
 import time
 import types
 from dataclasses import dataclass, field
@@ -42,211 +41,25 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from prb_swim.systems.flagellum import module as flagellum
-from prb_swim.engine import hydro
-from prb_swim.engine import metrics
+from prb_swim.core.errors import InputError, SpecError
+from prb_swim.core.tables import write_table
+from prb_swim.engine import hydro, metrics
 from prb_swim.engine.build import RodModel, build, physical_inertia
-from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
-from prb_swim.systems.flagellum.module import _nice_floor
 from prb_swim.engine.geometry import prolate_added_mass
-from prb_swim.core.io import atomic_path, check_output_dirs, write_csv_columns
-from prb_swim.engine.spec import Spec, _number, _Table, apply_overrides, load_spec, open_top, parse_spec, read_toml
+from prb_swim.engine.spec import Spec, load_spec, parse_spec
+from prb_swim.engine.stability import stable_timestep
+from prb_swim.engine.stepping import advance, guarded
+from prb_swim.systems.flagellum import module as flagellum
+from prb_swim.systems.flagellum.vehicle_spec import (SPEC_PATH, ModuleMount, ShellSpec, VehicleSpec, default_spec,
+                                                     is_vehicle_spec, load_vehicle, parse_vehicle)
+
+__all__ = ["MODES", "SPEC_PATH", "default_spec", "ShellSpec", "ModuleMount", "VehicleSpec", "parse_vehicle",
+           "load_vehicle", "mount_frame", "ModuleInfo", "is_vehicle_spec", "VehicleModel", "build_vehicle",
+           "balance", "compile_balanced", "shell_element", "module_coefficients", "fluid_elements",
+           "forces_for", "VehicleRun", "initial_angles", "running_modules", "prepare_run", "start_data",
+           "run", "run_states"]
 
 MODES = ("straight", "steer", "hold")
-_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_INERTIA")
-_MAX_SPEED = 1e5
-_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-
-
-# --------------------------------------------------------------------------------------------------
-# Spec
-
-@dataclass(frozen=True)
-class ShellSpec:
-    """The shell: an ellipsoid with semi-axes (a, b, c) [m] along its x (centre line), y, z.
-
-    mass [kg] or None (neutral buoyancy of the whole vehicle); com (3,) [m, shell frame] or None
-    (balanced: vehicle com = vehicle centre of buoyancy + com_offset); inertia (3,) [kg m^2] about
-    the com or None (uniform solid ellipsoid); cd (3,) drag coefficients on the areas normal to x, y,
-    z; cr (3,) rotational coefficients about x, y, z (001 eq. 24); added_mass: 001 eqs. 20-21.
-    """
-
-    semi_axes: tuple
-    mass: float | None
-    com: tuple | None
-    com_offset: tuple
-    inertia: tuple | None
-    cd: tuple
-    cr: tuple
-    added_mass: bool
-
-    @property
-    def volume(self) -> float:
-        a, b, c = self.semi_axes
-        return 4.0 / 3.0 * math.pi * a * b * c
-
-    @property
-    def areas(self) -> tuple:
-        """(A_x, A_y, A_z) [m^2]: projected areas normal to x (frontal), y and z."""
-        a, b, c = self.semi_axes
-        return math.pi * b * c, math.pi * a * c, math.pi * a * b
-
-    @property
-    def radius(self) -> float:
-        """R_b [m]: the equatorial radius (001 eq. 24)."""
-        return 0.5 * (self.semi_axes[1] + self.semi_axes[2])
-
-
-@dataclass(frozen=True)
-class ModuleMount:
-    """One module on the shell (see the spec file for the meaning of each field)."""
-
-    name: str
-    azimuth_deg: float
-    inclination_deg: float
-    position: tuple | None
-    direction: int
-    phase_deg: float
-    steer: bool
-
-
-@dataclass(frozen=True)
-class VehicleSpec:
-    """A validated vehicle spec. ``module`` is the module spec's absolute path."""
-
-    name: str
-    source: str
-    module: str
-    module_set: tuple
-    filament_links: int | None
-    shell: ShellSpec
-    modules: tuple
-    held_phase_deg: float
-    hold_kp: float
-    hold_kv: float
-    held_cl: float
-    timestep: float | None
-    duration: float
-    sample_rate: float
-    settle: float
-    raw: dict = field(repr=False, compare=False, default_factory=dict)
-
-
-def _vec_or_word(t: _Table, name: str, word: str, n: int, positive: bool = False):
-    """A key that is either the string ``word`` (-> None) or a list of ``n`` numbers."""
-    t.used.add(name)
-    v = t.data.get(name, word)
-    if isinstance(v, str):
-        if v != word:
-            raise SpecError(t.key(name), f"must be {word!r} or a list of {n} numbers, got {v!r}")
-        return None
-    if not isinstance(v, list) or len(v) != n:
-        raise SpecError(t.key(name), f"must be {word!r} or a list of {n} numbers, got {v!r}")
-    return tuple(_number(x, t.key(name), positive=positive) for x in v)
-
-
-def _parse_shell(t: _Table) -> ShellSpec:
-    semi = t.vector("semi_axes", 3, positive=True)
-    if semi is None:
-        raise SpecError(t.key("semi_axes"), "is required (ellipsoid semi-axes [m] along x, y, z)")
-    t.used.add("mass")
-    mv = t.data.get("mass", "neutral")
-    if isinstance(mv, str):
-        if mv != "neutral":
-            raise SpecError(t.key("mass"), f"must be 'neutral' or a positive number [kg], got {mv!r}")
-        mass = None
-    else:
-        mass = _number(mv, t.key("mass"), positive=True)
-    com = _vec_or_word(t, "com", "balanced", 3)
-    inertia = _vec_or_word(t, "inertia", "uniform", 3, positive=True)
-    sh = ShellSpec(semi_axes=semi, mass=mass, com=com,
-                   com_offset=t.vector("com_offset", 3, (0.0, 0.0, 0.0)),
-                   inertia=inertia,
-                   cd=_nonneg3(t, "cd", (0.45, 0.5, 0.5)),
-                   cr=_nonneg3(t, "cr", (0.0, 0.05, 0.05)),
-                   added_mass=t.boolean("added_mass", True))
-    t.finish()
-    return sh
-
-
-def _nonneg3(t: _Table, name: str, default) -> tuple:
-    v = t.vector(name, 3, default)
-    for x in v:
-        if x < 0:
-            raise SpecError(t.key(name), f"must be non-negative, got {list(v)}")
-    return v
-
-
-def _parse_module(t: _Table) -> ModuleMount:
-    name = t.raw("name")
-    if not isinstance(name, str) or not _NAME.match(name):
-        raise SpecError(t.key("name"), f"must be a name of letters, digits and _ (got {name!r})")
-    az = t.number("azimuth_deg", required=True)
-    inc = t.number("inclination_deg", 45.0)
-    if not 0.0 <= inc <= 180.0:
-        raise SpecError(t.key("inclination_deg"), f"must be within 0-180 deg, got {inc:g}")
-    pos = t.vector("position", 3)
-    d = t.integer("direction", required=True)
-    if d not in (1, -1):
-        raise SpecError(t.key("direction"), f"must be +1 or -1, got {d}")
-    m = ModuleMount(name=name, azimuth_deg=az, inclination_deg=inc, position=pos, direction=d,
-                    phase_deg=t.number("phase_deg", 0.0), steer=t.boolean("steer", False))
-    t.finish()
-    return m
-
-
-def parse_vehicle(data: dict, *, source: str = "") -> VehicleSpec:
-    """Validate a vehicle spec given as nested dicts (as from TOML). SpecError names the bad key."""
-    data, base, top, name = open_top(data, source, "vehicle")
-    mod = top.raw("module")
-    if not isinstance(mod, str) or not mod:
-        raise SpecError("module", "is required: the module spec (TOML path, relative to the vehicle file)")
-    mod_path = mod if os.path.isabs(mod) else os.path.join(base, mod)
-    if not os.path.isfile(mod_path):
-        raise SpecError("module", f"{mod_path}: no such file")
-    ms = top.raw("module_set", [])
-    if not isinstance(ms, list) or not all(isinstance(x, str) and "=" in x for x in ms):
-        raise SpecError("module_set", "must be a list of \"KEY=VALUE\" strings (module spec overrides)")
-    links = top.integer("filament_links", None, minimum=1)
-    if not top.has("shell"):
-        raise SpecError("shell", "is required")
-    shell = _parse_shell(top.table("shell"))
-    mods_raw = top.raw("modules")
-    if not isinstance(mods_raw, list) or not mods_raw:
-        raise SpecError("modules", "must be a non-empty list of [[modules]] tables")
-    mods = tuple(_parse_module(_Table(m, f"modules.{i}")) for i, m in enumerate(mods_raw))
-    names = [m.name for m in mods]
-    if len(set(names)) != len(names):
-        raise SpecError("modules", "module names must be unique")
-    st = top.table("steering")
-    held_phase = st.number("held_phase_deg", 0.0)
-    kp = st.number("hold_kp", 20.0, positive=True)
-    kv = st.number("hold_kv", 0.2, nonnegative=True)
-    held_cl = st.number("held_cl", 0.0)
-    st.finish()
-    sim = top.table("simulation")
-    dt = sim.number("timestep", None, positive=True)
-    dur = sim.number("duration", 20.0, positive=True)
-    sr = sim.number("sample_rate", 100.0, positive=True)
-    settle = sim.number("settle", 5.0, nonnegative=True)
-    sim.finish()
-    top.finish()
-    return VehicleSpec(name=name, source=source, module=os.path.abspath(mod_path), module_set=tuple(ms),
-                       filament_links=links, shell=shell, modules=mods, held_phase_deg=held_phase,
-                       hold_kp=kp, hold_kv=kv, held_cl=held_cl, timestep=dt, duration=dur, sample_rate=sr,
-                       settle=settle, raw=data)
-
-
-def load_vehicle(path_or_data, overrides=()) -> VehicleSpec:
-    """Load a vehicle spec from a TOML path (or a dict) with dotted ``KEY=VALUE`` overrides."""
-    if isinstance(path_or_data, VehicleSpec):
-        if not overrides:
-            return path_or_data
-        return parse_vehicle(apply_overrides(path_or_data.raw, overrides), source=path_or_data.source)
-    if isinstance(path_or_data, dict):
-        return parse_vehicle(apply_overrides(path_or_data, overrides))
-    path = os.fspath(path_or_data)
-    return parse_vehicle(apply_overrides(read_toml(path), overrides), source=path)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -300,15 +113,6 @@ class ModuleInfo:
     motor_qadr: int
     motor_dof: int
     actuator: int
-
-
-def is_vehicle_spec(path) -> bool:
-    """True if the TOML file at ``path`` is a vehicle spec (it has ``[shell]`` and ``[[modules]]``)."""
-    try:
-        data = read_toml(os.fspath(path))
-    except SpecError:
-        return False
-    return isinstance(data, dict) and "shell" in data and "modules" in data
 
 
 @dataclass
@@ -376,8 +180,6 @@ def build_vehicle(path, overrides=()) -> VehicleModel:
     once per ``[[modules]]`` entry. If the timestep exceeds 0.8 of the stiffest mode's limit (2 /
     omega_max), a 1-2-5 step at or below half the limit is used instead (as flagellum.prepare).
     """
-    from prb_swim.engine.stability import stable_timestep
-
     vs = load_vehicle(path, overrides)
     mspec = _module_spec(vs)
     rm = build(mspec)
@@ -416,7 +218,7 @@ def build_vehicle(path, overrides=()) -> VehicleModel:
     dt = float(model.opt.timestep)
     limit = stable_timestep(model, 1.0)
     if math.isfinite(limit) and dt > 0.8 * limit:
-        dt = _nice_floor(0.5 * limit)
+        dt = flagellum.nice_floor(0.5 * limit)
         ms.option.timestep = dt
     infos = []
     for mnt, (pos, R) in zip(vs.modules, frames):
@@ -672,7 +474,7 @@ class VehicleRun:
 
     def to_csv(self, path: str) -> None:
         """Write the samples as CSV (header row, SI units, ``t`` first), atomically."""
-        write_csv_columns(path, self.columns())
+        write_table(path, self.columns())
 
 
 def _angles(quat: np.ndarray):
@@ -760,18 +562,16 @@ def prepare_run(vm: VehicleModel, mode: str, fraction: float):
     return m, forces_for(m, fe), q0, running, targets, bal
 
 
-def run(vehicle: VehicleModel, mode: str = "straight", duration: float | None = None, fraction: float = 1.0, *,
-        settle: float | None = None, sample_rate: float | None = None) -> VehicleRun:
-    """Simulate the vehicle from rest at the world origin in ``mode`` for ``duration`` [s].
+def start_data(vm: VehicleModel, model: mujoco.MjModel, q0, targets) -> mujoco.MjData:
+    """Fresh ``MjData`` of ``model`` (from :func:`prepare_run`) at rest at the world origin, motors at
+    their initial angles ``q0`` (K,) [rad] and controls at ``targets`` (K,)."""
+    d = mujoco.MjData(model)
+    d.qpos[[mod.motor_qadr for mod in vm.modules]] = q0
+    d.ctrl[[mod.actuator for mod in vm.modules]] = targets
+    return d
 
-    ``fraction``: motor speed / (51 r/min) of the running modules (Table II covers 0.75-1.00; in
-    "hold" it only picks the C_D of the still filaments). ``settle`` [s]: the start-up left out of
-    the metrics (default: the spec's, or half the run if that leaves less than one motor turn).
 
-    Raises:
-        SimulationDiverged: NaN, a MuJoCo warning, a reset or runaway speeds (naming the time).
-    """
-    vm = vehicle
+def _check_run(vm: VehicleModel, duration, fraction, sample_rate):
     if not (isinstance(fraction, (int, float)) and math.isfinite(fraction) and fraction > 0):
         raise InputError(f"fraction: must be a positive number, got {fraction!r}")
     duration = vm.spec.duration if duration is None else duration
@@ -780,70 +580,96 @@ def run(vehicle: VehicleModel, mode: str = "straight", duration: float | None = 
     sample_rate = vm.spec.sample_rate if sample_rate is None else sample_rate
     if not (sample_rate > 0 and math.isfinite(sample_rate)):
         raise InputError(f"sample_rate: must be positive, got {sample_rate}")
+    return duration, sample_rate
+
+
+def _stepped(vm: VehicleModel, mode: str, fraction: float, duration: float, sample_rate: float, record,
+             progress=None):
+    """The vehicle's stepping loop on :mod:`prb_swim.engine.stepping` (its one divergence rule).
+
+    Runs ``round(duration / dt)`` steps, calling ``record(d)`` at t = 0 (after ``mj_forward``) and
+    after every whole sample interval (``round(1 / (sample_rate dt))`` steps); a last partial
+    interval is stepped but not recorded. Returns (model, q0, running, targets, balance)."""
     m, forces, q0, running, targets, bal = prepare_run(vm, mode, fraction)
     dt = m.opt.timestep
     every = max(1, int(round(1.0 / (sample_rate * dt))))
     n_steps = int(round(duration / dt))
-    n_samples = n_steps // every + 1
+    d = start_data(vm, m, q0, targets)
+    with hydro.installed(forces), guarded(m, d) as guard:
+        mujoco.mj_forward(m, d)
+        guard.check(0.0)
+        record(d)
+        done = 0
+        while n_steps - done >= every:
+            advance(m, d, every, guard=guard, check_every=every)
+            done += every
+            record(d)
+            if progress is not None:
+                progress(done, n_steps, "")
+        if done < n_steps:
+            advance(m, d, n_steps - done, guard=guard, check_every=every)
+    return m, q0, running, targets, bal
+
+
+def run(vehicle: VehicleModel, mode: str = "straight", duration: float | None = None, fraction: float = 1.0, *,
+        settle: float | None = None, sample_rate: float | None = None, progress=None) -> VehicleRun:
+    """Simulate the vehicle from rest at the world origin in ``mode`` for ``duration`` [s].
+
+    ``fraction``: motor speed / (51 r/min) of the running modules (Table II covers 0.75-1.00; in
+    "hold" it only picks the C_D of the still filaments). ``settle`` [s]: the start-up left out of
+    the metrics (default: the spec's, or half the run if that leaves less than one motor turn).
+    ``progress(done, total, note)``: told of the steps done after every sample (optional).
+
+    Raises:
+        SimulationDiverged: NaN, a MuJoCo warning, a reset or runaway speeds (naming the time;
+            the rule of :mod:`prb_swim.engine.stepping`).
+    """
+    vm = vehicle
+    duration, sample_rate = _check_run(vm, duration, fraction, sample_rate)
+    dt = vm.timestep
+    every = max(1, int(round(1.0 / (sample_rate * dt))))
+    n_samples = int(round(duration / dt)) // every + 1
     K = len(vm.modules)
     qadr = np.array([mod.motor_qadr for mod in vm.modules])
     dadr = np.array([mod.motor_dof for mod in vm.modules])
     acts = np.array([mod.actuator for mod in vm.modules])
-    d = mujoco.MjData(m)
-    d.qpos[qadr] = q0
-    d.ctrl[acts] = targets
+    root = int(vm.model.joint("root").qposadr[0])            # the shell's free joint: position, quaternion
     t = np.zeros(n_samples)
     qp = np.zeros((n_samples, 7))
     ma, msp, mt = (np.zeros((n_samples, K)) for _ in range(3))
-    warn_idx = [getattr(mujoco.mjtWarning, w) for w in _WARNINGS]
-    messages = []
+    k = 0
 
-    def check(t_now):
-        for w in warn_idx:
-            if d.warning[w].number > 0:
-                text = messages[-1].split(". The simulation")[0].strip() if messages else ""
-                raise SimulationDiverged(t_now, f"{mujoco.mjtWarning(w).name}: {text}".rstrip(": "),
-                                         "try a smaller simulation.timestep")
-        if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
-            raise SimulationDiverged(t_now, "NaN in the state", "try a smaller simulation.timestep")
-        if float(np.abs(d.qvel).max()) > _MAX_SPEED:
-            raise SimulationDiverged(t_now, f"speed above {_MAX_SPEED:g} (energy blow-up)",
-                                     "try a smaller simulation.timestep")
+    def record(d):
+        nonlocal k
+        t[k] = d.time
+        qp[k] = d.qpos[root:root + 7]
+        ma[k] = d.qpos[qadr]
+        msp[k] = d.qvel[dadr]
+        mt[k] = d.actuator_force[acts]
+        k += 1
 
-    def record(i):
-        t[i] = d.time
-        qp[i] = d.qpos[:7]
-        ma[i] = d.qpos[qadr]
-        msp[i] = d.qvel[dadr]
-        mt[i] = d.actuator_force[acts]
-
-    previous_warning = mujoco.get_mju_user_warning()
     wall0 = time.perf_counter()
-    mujoco.set_mju_user_warning(messages.append)
-    try:
-        with hydro.installed(forces):
-            mujoco.mj_forward(m, d)
-            check(0.0)
-            record(0)
-            k = 1
-            done = 0
-            while done < n_steps:
-                n = min(every, n_steps - done)
-                t_before = d.time
-                mujoco.mj_step(m, d, n)
-                done += n
-                if d.time < t_before:
-                    check(t_before)
-                    raise SimulationDiverged(t_before, "MuJoCo reset the simulation", "try a smaller timestep")
-                check(d.time)
-                if n == every and k < n_samples:
-                    record(k)
-                    k += 1
-    finally:
-        mujoco.set_mju_user_warning(previous_warning)
+    m, q0, running, targets, bal = _stepped(vm, mode, fraction, duration, sample_rate, record, progress)
     wall = time.perf_counter() - wall0
     t, qp, ma, msp, mt = t[:k], qp[:k], ma[:k], msp[:k], mt[:k]
-    return _metrics(vm, mode, fraction, running, q0, targets, t, qp, ma, msp, mt, settle, wall, bal, dt)
+    return _metrics(vm, mode, fraction, running, q0, targets, t, qp, ma, msp, mt, settle, wall, bal,
+                    m.opt.timestep)
+
+
+def run_states(vehicle: VehicleModel, mode: str = "straight", duration: float = 2.0, fraction: float = 1.0,
+               sample_rate: float = 30.0) -> tuple:
+    """(model, t (T,) [s], qpos (T, nq)): the full state of a :func:`run` sampled at ``sample_rate``
+    [Hz] (what rendering needs; :func:`run` records the shell and the motors only). Same loop and
+    divergence rule as :func:`run`."""
+    duration, sample_rate = _check_run(vehicle, duration, fraction, sample_rate)
+    ts, qs = [], []
+
+    def record(d):
+        ts.append(float(d.time))
+        qs.append(d.qpos.copy())
+
+    m, *_ = _stepped(vehicle, mode, fraction, duration, sample_rate, record)
+    return m, np.array(ts), np.array(qs)
 
 
 def _metrics(vm, mode, fraction, running, q0, targets, t, qp, ma, msp, mt, settle, wall, bal, dt) -> VehicleRun:
@@ -898,92 +724,3 @@ def _metrics(vm, mode, fraction, running, q0, targets, t, qp, ma, msp, mt, settl
                             "shell_mass": bal["mass"], "shell_com_x": float(bal["com"][0]),
                             "shell_com_z": float(bal["com"][2]), "vehicle_mass": bal["vehicle_mass"],
                             "spec": vm.spec.name})
-
-
-# --------------------------------------------------------------------------------------------------
-# Plot
-
-def plot_trajectory(runs, path: str, title: str = "") -> None:
-    """Top view (world x-y) of the shell's path for one or more runs, with heading arrows; PNG,
-    written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    if isinstance(runs, VehicleRun):
-        runs = [runs]
-    fig, ax = plt.subplots(figsize=(7, 6), constrained_layout=True)
-    for i, r in enumerate(runs):
-        c = plt.cm.tab10(i % 10)
-        lab = f"{r.mode} ({r.fraction:g} x omega_max): {r.speed * 100:.2f} cm/s"
-        if r.mode == "steer":
-            lab += f", {math.degrees(r.turn_rate):+.2f} deg/s"
-        ax.plot(r.pos[:, 0] * 100, r.pos[:, 1] * 100, "-", color=c, lw=1.2, label=lab)
-        n_arrows = 12
-        idx = np.unique(np.linspace(0, len(r.t) - 1, n_arrows).astype(int))
-        span = max(np.ptp(r.pos[:, 0]), np.ptp(r.pos[:, 1]), 0.05) * 100
-        L = 0.06 * span
-        ax.quiver(r.pos[idx, 0] * 100, r.pos[idx, 1] * 100, L * np.cos(r.yaw[idx]), L * np.sin(r.yaw[idx]),
-                  color=c, angles="xy", scale_units="xy", scale=1, width=0.004)
-        ax.plot(r.pos[0, 0] * 100, r.pos[0, 1] * 100, "o", color=c, ms=5)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [cm]")
-    ax.set_ylabel("y [cm]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    ax.set_title(title or "vehicle path (top view; arrows: heading)", fontsize=10)
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
-# --------------------------------------------------------------------------------------------------
-# Command line
-
-def add_vehicle_arguments(parser) -> None:
-    """Arguments of ``prb-swim flagellum vehicle`` on its (sub)parser."""
-    parser.add_argument("spec", help="vehicle spec (TOML), e.g. models/flagellum_vehicle.toml")
-    parser.add_argument("--mode", choices=MODES, default="straight",
-                        help="straight: all four motors; steer: the steer = true modules, the others held; "
-                             "hold: every motor held")
-    parser.add_argument("--duration", type=float, help="simulated time [s] (default: simulation.duration)")
-    parser.add_argument("--fraction", type=float, default=1.0, help="motor speed / (51 r/min) (default 1.0)")
-    parser.add_argument("--settle", type=float, help="start-up left out of the metrics [s] (default: the spec's)")
-    parser.add_argument("--out", help="write the run (CSV: t, shell position, attitude, motor angles and torques)")
-    parser.add_argument("--plot", help="PNG: top view of the path with heading arrows")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="vehicle spec override, e.g. filament_links=6 (repeatable)")
-
-
-def run_vehicle_cli(args) -> int:
-    """``prb-swim flagellum vehicle``: run, print the speed (and turn rate and radius), write outputs."""
-    check_output_dirs(args.out, args.plot)
-    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
-        raise InputError(f"--duration: must be a positive number of seconds, got {args.duration}")
-    if args.settle is not None and not (args.settle >= 0 and math.isfinite(args.settle)):
-        raise InputError(f"--settle: must be a non-negative number of seconds, got {args.settle}")
-    vm = build_vehicle(args.spec, args.set)
-    r = run(vm, args.mode, args.duration, args.fraction, settle=args.settle)
-    print(f"{vm.spec.name}: {r.mode} at {r.fraction:g} x 51 r/min, {len(vm.modules)} modules x "
-          f"{r.meta['links']} filament links, dt {r.meta['timestep']:g} s, {r.t[-1]:g} s simulated in "
-          f"{r.wall_time:.1f} s")
-    print(f"  mean speed {r.speed * 100:.3f} cm/s (+- {r.speed_stderr * 100:.3f};"
-          f" forward {r.forward_speed * 100:+.3f},"
-          f" lateral {r.lateral_speed * 100:+.3f}, vertical {r.vertical_speed * 100:+.3f}) over"
-          f" {r.window[0]:.2f}-{r.window[1]:.2f} s; distance / time {r.average_speed * 100:.3f} cm/s;"
-          f" path {r.path_length * 100:.1f} cm")
-    print(f"  roll rate {math.degrees(r.roll_rate):+.3f} deg/s, pitch rate {math.degrees(r.pitch_rate):+.3f} deg/s,"
-          f" max tilt {math.degrees(r.max_tilt):.2f} deg")
-    if r.mode == "steer":
-        fit = "" if math.isnan(r.turn_radius_fit) else f" (circle fit {r.turn_radius_fit * 100:.1f} cm)"
-        side = "left" if r.turn_rate > 0 else "right"
-        run_side = "left" if sum(m.position[1] for m, on in zip(vm.modules, r.running) if on) > 0 else "right"
-        print(f"  turn rate {math.degrees(r.turn_rate):+.3f} deg/s (turning {side}; the running modules are on"
-              f" the {run_side}), radius"
-              f" {r.turn_radius * 100:.1f} cm{fit}; held motors within {math.degrees(r.hold_error):.3g} deg")
-    if args.out:
-        r.to_csv(args.out)
-    if args.plot:
-        plot_trajectory([r], args.plot, title=f"{vm.spec.name}: {r.mode}")
-    return 0
