@@ -8,7 +8,7 @@ servo in water, quadratic drag, added mass and buoyancy through the callback, dt
 (10-30 deg), the joint damping (1e-4..1e-3 N m s/rad, log) and the drag coefficient (0.9-1.5); each
 point simulates ``--duration`` (1 s) and reduces the second half to the rod evaluator's metrics.
 
-Executors (each writes its own results CSV through prb_swim.scale.sweep.run_sweep):
+Executors (each writes its own results CSV through prb_swim.scale.run_sweep):
 
     serial      executor "process", 1 worker: every point in this process
     process-2   executor "process", a pool of 2 spawned processes
@@ -43,7 +43,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from prb_swim.scale import sweep as sw  # noqa: E402
+from prb_swim import scale as sw  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 BASE = os.path.join(ROOT, "models", "flapping_strip.toml")
@@ -73,19 +73,19 @@ def run(name: str, sweep: sw.Sweep, tmp: str):
                           dashboard_address=None, silence_logs=logging.ERROR,
                           scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"}) as cluster:
             t0 = time.perf_counter()
-            rows = sw.run_sweep(sweep, out, progress=False, executor="dask", scheduler=cluster.scheduler_address)
+            rows = sw.run_sweep(sweep, out, executor="dask", scheduler=cluster.scheduler_address)
             return time.perf_counter() - t0, rows
     kw = {"serial": dict(executor="process", workers=1), "process-2": dict(executor="process", workers=2),
           "batch": dict(executor="batch", workers=1), "batch-2": dict(executor="batch", workers=2),
           "dask-2": dict(executor="dask", workers=2)}[name]
     t0 = time.perf_counter()
-    rows = sw.run_sweep(sweep, out, progress=False, **kw)
+    rows = sw.run_sweep(sweep, out, **kw)
     return time.perf_counter() - t0, rows
 
 
 def run_threads(sweep: sw.Sweep, tmp: str):
     t0 = time.perf_counter()
-    rows = sw.run_sweep(sweep, os.path.join(tmp, "batch-threads.csv"), progress=False, executor="batch", threads=2)
+    rows = sw.run_sweep(sweep, os.path.join(tmp, "batch-threads.csv"), executor="batch", threads=2)
     return time.perf_counter() - t0, rows
 
 
@@ -127,7 +127,7 @@ def main(argv=None) -> int:
           f"{args.links} links, dt 1e-4 s, {args.duration:g} s each = {args.designs * args.duration:g} simulated s")
     # warm the numba caches (kernel and batched kernel) outside the timings
     sw.run_sweep(make_sweep(2, 0.01, args.links), os.path.join(tempfile.gettempdir(), "prb-warm.csv"),
-                 executor="batch", progress=False)
+                 executor="batch")
     results = {}
     with tempfile.TemporaryDirectory(prefix="prb-bench-sweep-") as tmp:
         for name in RUNS:

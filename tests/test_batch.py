@@ -24,7 +24,8 @@ from prb_swim.core.errors import InputError, SimulationDiverged
 from prb_swim.fitting.fitter import Parameter, fit
 from prb_swim.engine.simulate import simulate
 from prb_swim.engine.spec import load_spec
-from prb_swim.scale.sweep import rod_metrics
+from prb_swim.scale import batch_executor
+from prb_swim.systems.rod import rod_metrics
 
 BACKENDS = ["batch", "rollout"] if batch.batch_available() else ["rollout"]
 
@@ -182,7 +183,7 @@ def test_plan_groups_points_by_model_structure(tmp_path):
               {"motor.frequency": 4.0, "rod.links": 3}, {"rod.links": "many"},
               {"motor.frequency": 2.0, "rod.links": 3, "simulation.integrator": "rk4"},
               {"motor.frequency": 5.0, "rod.links": 4, "environment.fluid.cd": 2.0}]
-    groups, errors, built = batch.plan(str(base), values)
+    groups, errors, built = batch_executor.plan(str(base), values)
     assert sorted(map(sorted, groups)) == [[0, 2], [1, 5], [4]]
     assert list(errors) == [3] and errors[3].startswith("SpecError: rod.links")
     assert sorted(built) == [0, 1, 2, 4, 5]

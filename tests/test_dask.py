@@ -1,4 +1,4 @@
-"""The dask.distributed executor of prb_swim.scale.sweep, against a real LocalCluster on loopback.
+"""The dask.distributed executor of prb_swim.scale (executors.run_dask), against a real LocalCluster on loopback.
 
 One cluster of two worker processes (one thread each, no dashboard) serves the module through its
 scheduler address (the ``--scheduler`` path); one test lets run_sweep start and stop its own
@@ -14,8 +14,10 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 import test_sweep as ts  # noqa: E402  (the fake evaluator and helpers; workers import it by name)
-from prb_swim.scale import sweep as sw  # noqa: E402
+from prb_swim import scale as sw  # noqa: E402
+from prb_swim.cli.main import main  # noqa: E402
 from prb_swim.core.errors import InputError  # noqa: E402
+from prb_swim.scale import executors  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -79,7 +81,7 @@ def test_dask_runs_the_rod_sweep_like_the_others(tmp_path, cluster):
 def test_dask_local_cluster_by_default_and_the_cli(tmp_path, capsys):
     path = ts.fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0, 9.0]')
     out = tmp_path / "r.csv"
-    assert sw.run_cli(ts._args([path, "--out", str(out), "--executor", "dask", "--workers", "2"])) == 0
+    assert main(["sweep", path, "--out", str(out), "--executor", "dask", "--workers", "2"]) == 0
     cap = capsys.readouterr()
     assert "; dask: local cluster of 2 worker process(es)" in cap.err
     assert cap.out.startswith("sweep study: 3 points, 0 failed")
@@ -88,7 +90,7 @@ def test_dask_local_cluster_by_default_and_the_cli(tmp_path, capsys):
 
 
 def test_an_unreachable_scheduler_is_bad_input(tmp_path, monkeypatch):
-    monkeypatch.setattr(sw, "DASK_CONNECT_TIMEOUT", "1s")
+    monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT", "1s")
     path = ts.fake_sweep(tmp_path, '"geom.x" = [1.0]')
     with pytest.raises(InputError, match="--scheduler: cannot connect to tcp://127.0.0.1:9"):
         sw.run_sweep(path, tmp_path / "r.csv", executor="dask", scheduler="tcp://127.0.0.1:9", progress=False)

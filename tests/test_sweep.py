@@ -1,15 +1,14 @@
-"""Design sweeps (prb_swim.scale.sweep).
+"""Design sweeps (prb_swim.scale: designs, results, evaluators, executors, sweep; the CLI prb-swim sweep).
 
 Independent references: the full factorial written out by hand, the Latin hypercube's defining
-property (exactly one sample per stratum of every axis, in log for a log range), tomllib reading the
+property (exactly one sample per stratum of every axis, in log for a log range) and SciPy's
+qmc.LatinHypercube drawn directly, tomllib reading the
 override literals back, an uninterrupted run as the reference for a crashed-and-resumed one, serial
 against pooled runs, and for the rod evaluator physics: a fixed mount does not move, motor power is
 positive and grows with the flapping frequency, and so does thrust.
 """
 from __future__ import annotations
 
-import argparse
-import io
 import math
 import os
 import textwrap
@@ -17,9 +16,15 @@ import textwrap
 import numpy as np
 import pytest
 
-from prb_swim.scale import sweep as sw
-from prb_swim.core.errors import InputError, PrbSwimError, SpecError
-from prb_swim.engine.spec import parse_value
+from scipy.stats import qmc
+
+from prb_swim import scale as sw
+from prb_swim.cli.main import main
+from prb_swim.core.errors import InputError, SpecError
+from prb_swim.engine.spec import overrides_for, parse_value, toml_literal
+from prb_swim.scale import batch_executor, evaluators, executors
+from prb_swim.systems import registry
+from prb_swim.systems.rod import evaluate_rod
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLE = os.path.join(ROOT, "models", "sweep_example.toml")
@@ -91,12 +96,26 @@ def steady_clock(monkeypatch, step=0.25):
         t[0] += step
         return t[0]
 
-    monkeypatch.setattr(sw, "_clock", clock)
+    monkeypatch.setattr(evaluators, "clock", clock)
 
 
 def read(path) -> str:
     with open(path, encoding="utf-8", newline="") as fh:
         return fh.read()
+
+
+class Notes:
+    """A progress(done, total, note) callback that keeps every call."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, done, total, note=""):
+        self.calls.append((done, total, note))
+
+    @property
+    def notes(self) -> str:
+        return "\n".join(n for _, _, n in self.calls if n)
 
 
 # ------------------------------------------------------------------------------------ the design
@@ -136,6 +155,10 @@ def test_lhs_is_seeded_stratified_and_within_ranges(tmp_path):
     links = [p["rod.links"] for p in pts]
     assert all(type(n) is int for n in links) and sorted(set(links)) == [2, 3, 4, 5]
     assert all(links.count(n) == 5 for n in (2, 3, 4, 5))
+    # the points are SciPy's scrambled Latin hypercube of the same seed, mapped onto the axes
+    u = qmc.LatinHypercube(d=4, rng=3).random(20)
+    assert np.array_equal(x, np.clip(1.0 + 2.0 * u[:, 0], 1.0, 3.0))
+    assert shapes == ["a" if v < 0.5 else "b" for v in u[:, 2]]
 
 
 def test_random_design_is_seeded_and_within_ranges(tmp_path):
@@ -202,19 +225,27 @@ def test_bad_files_and_systems_name_the_file_or_key(tmp_path):
 
 
 def test_registry_names_and_import_strings(tmp_path, monkeypatch):
-    monkeypatch.setitem(sw.SYSTEMS, "fake", FAKE)
+    fake = registry.System("fake", "a test system", lambda data: False, build=None, evaluate=fake_eval)
+    monkeypatch.setitem(registry.SYSTEMS, "fake", fake)
     path = write_sweep(tmp_path, '[sweep]\nsystem = "fake"\nbase = "base.toml"\n[sweep.axes]\n"geom.x" = [4.0]\n')
     rows = sw.run_sweep(path, tmp_path / "r.csv", progress=False)
     assert rows[0]["b"] == pytest.approx(2.0 / 3.0) and rows[0]["error"] == ""
-    assert sw.resolve_system("rod") is sw.evaluate_rod
+    assert sw.resolve_system("rod") is evaluate_rod is registry.get("rod").evaluate
+    assert sw.resolve_system(FAKE) is fake_eval                   # an import string, through import_evaluator
+    assert sw.batchable("rod") and not sw.batchable("fake") and not sw.batchable(FAKE)
+    with pytest.raises(SpecError, match="sweep.system: system 'vehicle' has no sweep evaluator"):
+        sw.resolve_system("vehicle")
+    with pytest.raises(SpecError, match="sweep.system: must be one of microswimmer, rod, fake or"):
+        sw.load_sweep(write_sweep(tmp_path, '[sweep]\nsystem = "vehicle"\nbase = "base.toml"\n'
+                                            '[sweep.axes]\n"a.b" = [1]\n', name="vehicle.toml"))
 
 
 @pytest.mark.parametrize("value", ["plain", 'quo"te\\back\nslash é', 1, -3, 2.5, 1e-9, 1e300, True, False,
                                    [1, 2.5, "x"], {"shape": "rectangle", "width": 0.04}, [[1, 2], [3]]])
 def test_override_literals_read_back_as_toml(value):
-    lit = sw.toml_literal(value)
+    lit = toml_literal(value)
     assert parse_value(lit) == value and type(parse_value(lit)) is type(value)
-    assert sw.overrides_for({"a.b": value}) == [f"a.b={lit}"]
+    assert overrides_for({"a.b": value}) == [f"a.b={lit}"]
 
 
 # ------------------------------------------------------------------------------------ running
@@ -293,19 +324,21 @@ def test_rows_that_no_longer_match_the_design_are_rerun(tmp_path, capsys):
     sw.run_sweep(path, out, progress=False)
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, 2.5, 3.0]')        # same columns, one value changed
     CALLS.clear()
-    rows = sw.run_sweep(path, out, progress=False)
+    notes = Notes()
+    rows = sw.run_sweep(path, out, progress=notes)
     assert [c["geom.x"] for c in CALLS] == [2.5] and rows[1]["geom.x"] == 2.5
-    assert "dropping 1 row" in capsys.readouterr().err
+    assert "dropping 1 row" in notes.notes and "2 already in" in notes.notes
+    assert capsys.readouterr().err == ""                          # the library prints nothing
     assert read(out).splitlines()[2].startswith("1,2.5,")
 
 
-@pytest.mark.parametrize("header", ["point,geom.z,b,a,error,wall_time",           # other axes
-                                    "point,geom.x,c,error,wall_time",             # other metrics
-                                    "time,speed"])                                # not a sweep's file
-def test_a_results_file_of_another_sweep_is_left_untouched(tmp_path, header):
+@pytest.mark.parametrize("header,row", [("point,geom.z,b,a,error,wall_time", "0,1.0,2.0,3.0,,0.5"),  # other axes
+                                        ("point,geom.x,c,error,wall_time", "0,1.0,2.0,,0.5"),      # other metrics
+                                        ("time,speed", "0,1.0")])                  # not a sweep's file
+def test_a_results_file_of_another_sweep_is_left_untouched(tmp_path, header, row):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, 2.0]', 'metrics = ["b", "a"]' if "c" in header else "")
     out = tmp_path / "r.csv"
-    out.write_text(header + "\n0,1.0,2.0,3.0,,0.5\n")
+    out.write_text(header + "\n" + row + "\n")
     before = read(out)
     with pytest.raises(InputError, match="r.csv: not this sweep's results"):
         sw.run_sweep(path, out, progress=False)
@@ -326,26 +359,22 @@ def test_two_workers_write_the_same_results_as_one(tmp_path):
            [{k: v for k, v in r.items() if k != "wall_time"} for r in rows2]
 
 
-def test_progress_is_short_off_a_terminal_and_redraws_on_one(tmp_path, capsys):
+def test_progress_goes_to_the_callback_and_the_library_prints_nothing(tmp_path, capsys):
     path = fake_sweep(tmp_path, '"geom.x" = [' + ", ".join(f"{i}.0" for i in range(1, 51)) + "]")
-    sw.run_sweep(path, tmp_path / "r.csv")
-    err = capsys.readouterr().err.splitlines()
-    assert 3 <= len(err) <= 12 and "\r" not in "".join(err)
-    assert err[-1].startswith("sweep study: 50/50 (100%)") and "elapsed" in err[-1] and "ETA" in err[-1]
-    sw.run_sweep(path, tmp_path / "q.csv", progress=False)
-    assert capsys.readouterr().err == ""
-
-    class Tty(io.StringIO):
-        def isatty(self):
-            return True
-
-    s = Tty()
-    bar = sw.Progress("x", 4, 1, stream=s)
-    for _ in range(3):
-        bar.update()
-    bar.finish()
-    text = s.getvalue()
-    assert text.count("\r") == 4 and text.endswith("\n") and text.count("\n") == 1 and "4/4 (100%)" in text
+    notes = Notes()
+    sw.run_sweep(path, tmp_path / "r.csv", progress=notes)
+    cap = capsys.readouterr()
+    assert cap.err == "" and cap.out == ""
+    first, points = notes.calls[0], notes.calls[1:]
+    assert first == (0, 50, "sweep study: 50 points (grid, " + FAKE + ")")
+    assert points == [(i, 50, "") for i in range(1, 51)]
+    # resumed: the note says how many points the file holds; nothing reruns
+    notes = Notes()
+    sw.run_sweep(path, tmp_path / "r.csv", progress=notes)
+    assert notes.calls == [(50, 50, "sweep study: 50 points (grid, " + FAKE + "), 50 already in "
+                                    + str(tmp_path / "r.csv"))]
+    with pytest.raises(InputError, match="progress: must be a callback"):
+        sw.run_sweep(path, tmp_path / "q.csv", progress="yes")
 
 
 def test_bad_run_arguments(tmp_path):
@@ -360,34 +389,30 @@ def test_bad_run_arguments(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------- CLI
-def _args(argv):
-    p = argparse.ArgumentParser()
-    sw.add_sweep_arguments(p)
-    return p.parse_args(argv)
-
-
 def test_cli_runs_and_summarises(tmp_path, capsys):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, "bad"]')
     out = tmp_path / "r.csv"
-    assert sw.run_cli(_args([path, "--out", str(out), "--quiet"])) == 0
+    assert main(["sweep", path, "--out", str(out)]) == 0
     cap = capsys.readouterr()
-    assert cap.err == "" and cap.out.count("\n") == 1
+    assert cap.out.count("\n") == 1
     assert cap.out.startswith("sweep study: 2 points, 1 failed") and "wall time" in cap.out
+    assert cap.err.startswith("sweep study: 2 points (grid, ")          # the library's note, shown by the CLI
     CALLS.clear()
-    assert sw.run_cli(_args([path, "--out", str(out), "--quiet", "--retry-failed", "--workers", "1"])) == 0
+    assert main(["sweep", path, "--out", str(out), "--quiet", "--retry-failed", "--workers", "1"]) == 0
     assert [c["geom.x"] for c in CALLS] == ["bad"]
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err == ""                              # --quiet: nothing
 
 
 def test_cli_missing_sweep_file_is_bad_input(tmp_path, capsys):
     missing = str(tmp_path / "nothere.toml")
-    with pytest.raises(PrbSwimError) as e:
-        sw.run_cli(_args([missing, "--out", str(tmp_path / "r.csv")]))
-    assert "nothere.toml: no such file" in str(e.value) and "\n" not in str(e.value)
-    assert sw.main([missing, "--out", str(tmp_path / "r.csv")]) == 2
+    assert main(["sweep", missing, "--out", str(tmp_path / "r.csv")]) == 2
     err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "nothere.toml" in err
-    with pytest.raises(InputError, match="--workers"):
-        sw.run_cli(_args([missing, "--out", str(tmp_path / "r.csv"), "--workers", "0"]))
+    assert len(err.strip().splitlines()) == 1 and "nothere.toml: no such file" in err
+    assert main(["sweep", missing, "--out", str(tmp_path / "r.csv"), "--workers", "0"]) == 2
+    assert "--workers" in capsys.readouterr().err
+    assert main(["sweep", missing, "--out", str(tmp_path / "no" / "r.csv")]) == 2
+    assert "output directory" in capsys.readouterr().err
     assert not (tmp_path / "r.csv").exists()
 
 
@@ -411,14 +436,14 @@ def test_rod_example_sweep_is_physical(tmp_path):
 
 def test_evaluate_rod_metrics_and_errors():
     base = os.path.join(ROOT, "models", "flapping_strip.toml")
-    m = sw.evaluate_rod(base, {"simulation.duration": 0.5, "rod.links": 3, "motor.frequency": 4.0})
+    m = evaluate_rod(base, {"simulation.duration": 0.5, "rod.links": 3, "motor.frequency": 4.0})
     assert list(m) == ["speed", "thrust", "power", "tip_amplitude"]
     assert abs(m["speed"]) < 1e-9                                    # the hinge mount is fixed
     assert m["power"] > 0 and m["tip_amplitude"] > 0
     with pytest.raises(InputError, match="whole cycle"):              # the second half: 0.1 s < 1 / 2 Hz
-        sw.evaluate_rod(base, {"simulation.duration": 0.2, "rod.links": 3, "motor.frequency": 2.0})
+        evaluate_rod(base, {"simulation.duration": 0.2, "rod.links": 3, "motor.frequency": 2.0})
     with pytest.raises(SpecError, match="rod.links"):
-        sw.evaluate_rod(base, {"rod.links": "many"})
+        evaluate_rod(base, {"rod.links": "many"})
 
 
 # ------------------------------------------------------------------------------- the executors
@@ -446,15 +471,15 @@ def without_wall(text: str) -> list:
     return [ln.rsplit(",", 1)[0] for ln in text.splitlines()]
 
 
-def test_executors_give_the_same_results_on_a_rod_sweep(tmp_path, capsys):
+def test_executors_give_the_same_results_on_a_rod_sweep(tmp_path):
     """Serial, a process pool and the batched path (dask: tests/test_dask.py) on one small sweep:
     the same rows, the same failure (0.5 Hz: no whole cycle in the second half of 0.25 s)."""
     path = rod_sweep(tmp_path)
     serial = sw.run_sweep(path, tmp_path / "serial.csv", progress=False)
     pooled = sw.run_sweep(path, tmp_path / "pool.csv", workers=2, progress=False)
-    batched = sw.run_sweep(path, tmp_path / "batch.csv", executor="batch")
-    err = capsys.readouterr().err
-    assert "batch: 6 points in 1 batch(es) of one model structure" in err
+    notes = Notes()
+    batched = sw.run_sweep(path, tmp_path / "batch.csv", executor="batch", progress=notes)
+    assert "batch: 6 points in 1 batch(es) of one model structure" in notes.notes
     assert without_wall(read(tmp_path / "serial.csv")) == without_wall(read(tmp_path / "pool.csv"))
     assert [r["error"] for r in serial] == [""] * 2 + ["InputError: t: less than one whole cycle of 0.5 Hz "
                                                         "after t = 0.125 s"] * 2 + [""] * 2
@@ -470,13 +495,11 @@ def test_executors_give_the_same_results_on_a_rod_sweep(tmp_path, capsys):
 
 
 def test_batch_executor_resumes_after_a_crash(tmp_path, monkeypatch):
-    from prb_swim.engine import batch
-
     steady_clock(monkeypatch)
     path = rod_sweep(tmp_path)
     ref = tmp_path / "ref.csv"
     ref_rows = sw.run_sweep(path, ref, executor="batch", batch_size=2, progress=False)
-    real = batch.evaluate
+    real = batch_executor.evaluate
     calls = []
 
     def crash_on_second(*args, **kw):
@@ -485,13 +508,13 @@ def test_batch_executor_resumes_after_a_crash(tmp_path, monkeypatch):
             raise Crash("killed")
         return real(*args, **kw)
 
-    monkeypatch.setattr(batch, "evaluate", crash_on_second)
+    monkeypatch.setattr(batch_executor, "evaluate", crash_on_second)
     out = tmp_path / "out.csv"
     with pytest.raises(Crash):
         sw.run_sweep(path, out, executor="batch", batch_size=2, progress=False)
     assert len(read(out).splitlines()) == 1 + 2                  # the first batch of two is in the file
     calls.clear()
-    monkeypatch.setattr(batch, "evaluate", real)
+    monkeypatch.setattr(batch_executor, "evaluate", real)
     rows = sw.run_sweep(path, out, executor="batch", batch_size=2, progress=False)
     assert read(out) == read(ref) and rows == ref_rows
 
@@ -511,16 +534,17 @@ def test_process_pool_resumes_after_a_crash(tmp_path):
     assert without_wall(read(out)) == without_wall(read(ref))
 
 
-def test_batch_executor_falls_back_to_the_process_pool(tmp_path, capsys):
+def test_batch_executor_falls_back_to_the_process_pool(tmp_path):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, "bad", 4.0]')
-    rows = sw.run_sweep(path, tmp_path / "b.csv", executor="batch")
-    assert "has no batched evaluator; running its points on the process pool" in capsys.readouterr().err
+    notes = Notes()
+    rows = sw.run_sweep(path, tmp_path / "b.csv", executor="batch", progress=notes)
+    assert "has no batched evaluator; running its points on the process pool" in notes.notes
     ref = sw.run_sweep(path, tmp_path / "p.csv", progress=False)
     assert without_wall(read(tmp_path / "b.csv")) == without_wall(read(tmp_path / "p.csv"))
     assert [r["error"] == "" for r in rows] == [True, False, True] and rows[2]["b"] == ref[2]["b"]
 
 
-def test_batch_executor_runs_lone_structures_on_the_process_pool(tmp_path, capsys):
+def test_batch_executor_runs_lone_structures_on_the_process_pool(tmp_path):
     base = os.path.join(ROOT, "models", "flapping_strip.toml")
     path = write_sweep(tmp_path, f"""
         [sweep]
@@ -533,9 +557,10 @@ def test_batch_executor_runs_lone_structures_on_the_process_pool(tmp_path, capsy
         [sweep.fixed]
         "simulation.duration" = 0.25
         """, base=False)
-    rows = sw.run_sweep(path, tmp_path / "r.csv", executor="batch")
-    err = capsys.readouterr().err
-    assert "4 points in 2 batch(es)" in err and "4 point(s) share their model structure with no other" in err
+    notes = Notes()
+    rows = sw.run_sweep(path, tmp_path / "r.csv", executor="batch", progress=notes)
+    assert "4 points in 2 batch(es)" in notes.notes
+    assert "4 point(s) share their model structure with no other" in notes.notes
     ref = sw.run_sweep(path, tmp_path / "s.csv", progress=False)
     for a, b in zip(ref, rows):
         assert b["power"] == pytest.approx(a["power"], rel=1e-9) and a["error"] == b["error"] == ""
@@ -552,9 +577,11 @@ def test_sweep_function_grid_lhs_and_points(tmp_path):
     assert tab.inputs == ("geom.x", "geom.y") and tab.metrics == ("a",) and tab.path is None
     assert list(tab["a"]) == [x / 7.0 - y for x in (1.0, 4.0) for y in (0.5, 2.0)]
     assert tab[1]["geom.y"] == 2.0 and tab.failed == [] and "4 points" in repr(tab)
-    # the module is callable: prb_swim.scale.sweep(...) is this function
-    assert callable(prb_swim.scale.sweep) and prb_swim.scale.sweep is sw
-    assert list(sw(base, {"geom.x": [9.0]}, system=FAKE)["b"]) == [1.0]
+    # prb_swim.sweep is this function, and the module prb_swim.scale.sweep is callable as it
+    from prb_swim.scale import sweep as sweep_module
+
+    assert prb_swim.sweep is sw.sweep.sweep and callable(prb_swim.scale.sweep) and prb_swim.scale.sweep is sweep_module
+    assert list(sweep_module(base, {"geom.x": [9.0]}, system=FAKE)["b"]) == [1.0]
     # a Latin hypercube over a range, written to a results file (resumed by a second call)
     out = tmp_path / "lhs.csv"
     lhs = sw.sweep(base, {"geom.x": (1.0, 3.0)}, samples=8, seed=2, system=FAKE, out=out)
@@ -589,11 +616,21 @@ def test_sweep_function_bad_designs_name_the_key(tmp_path, kwargs, key):
 def test_cli_executor_options(tmp_path, capsys):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0]')
     out = tmp_path / "r.csv"
-    assert sw.run_cli(_args([path, "--out", str(out), "--quiet", "--executor", "batch"])) == 0
+    assert main(["sweep", path, "--out", str(out), "--executor", "batch"]) == 0
     assert capsys.readouterr().out.startswith("sweep study: 2 points, 0 failed")
-    with pytest.raises(InputError, match="--scheduler: only with --executor dask"):
-        sw.run_cli(_args([path, "--out", str(out), "--scheduler", "tcp://127.0.0.1:1"]))
-    with pytest.raises(InputError, match="--chunk"):
-        sw.run_cli(_args([path, "--out", str(out), "--executor", "batch", "--chunk", "0"]))
-    with pytest.raises(SystemExit):
-        _args([path, "--out", str(out), "--executor", "slurm"])
+    assert main(["sweep", path, "--out", str(out), "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert "--scheduler: only with --executor dask" in capsys.readouterr().err
+    assert main(["sweep", path, "--out", str(out), "--executor", "batch", "--chunk", "0"]) == 2
+    assert "--chunk" in capsys.readouterr().err
+    assert main(["sweep", path, "--out", str(out), "--executor", "slurm"]) == 2
+    assert "--executor" in capsys.readouterr().err
+
+
+def test_cli_plot(tmp_path, capsys):
+    path = fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0, 9.0]')
+    png = tmp_path / "r.png"
+    assert main(["sweep", path, "--out", str(tmp_path / "r.csv"), "--plot", str(png), "--quiet"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = fake_sweep(tmp_path, '"geom.x" = ["bad"]', name="bad.toml")
+    assert main(["sweep", bad, "--out", str(tmp_path / "b.csv"), "--plot", str(tmp_path / "b.png")]) == 0
+    assert "no plot: no successful point" in capsys.readouterr().err and not (tmp_path / "b.png").exists()

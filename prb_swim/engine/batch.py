@@ -13,7 +13,7 @@ the kernel's own projection of the element forces). No Python callback runs insi
   :class:`~prb_swim.engine.simulate.Trajectory` (or the :class:`~prb_swim.core.errors.SimulationDiverged`) per
   design, sampled as :func:`prb_swim.engine.simulate.simulate` samples.
 - :func:`structure_key`: designs with equal keys can share a batch.
-- :func:`plan`, :func:`evaluate`: the sweep's batched ``rod`` evaluator (``executor="batch"``).
+  (The sweep's batched executor, :mod:`prb_swim.scale.batch_executor`, groups a sweep's points by it.)
 - :func:`release_many`, :class:`DeflectionEvaluator`: the deflection fit's simulations of several
   (k, c, u0) at once (one ``mujoco.rollout`` call over per-job models, on MuJoCo's threads), the
   ``evaluate_many`` hook of :func:`prb_swim.fitting.fitter.fit`.
@@ -39,29 +39,34 @@ not the callback path even at ``chunk=1``: such designs are refused (:class:`Inp
 sweep runs them on the process pool. Chunks never cross a sample, so every sampled quantity is that
 of the state it is sampled at.
 
-Base wrench: as :class:`prb_swim.engine.simulate._Probe`, MuJoCo's force/torque sensor at ``site_base``
-corrected for the loads it cannot see (the kernel's forces, through ``qfrc_applied``, and MuJoCo's
+Base wrench: as :func:`prb_swim.engine.simulate.simulate` records it, MuJoCo's force/torque sensor
+at ``site_base`` corrected for the loads it cannot see (the kernel's forces, through ``qfrc_applied``, and MuJoCo's
 gravity compensation on models without the kernel). Sensors are computed only on the steps that
 start at a sample (``mjDSBL_SENSOR`` is set on the designs' models in between, and cleared after):
 they never change the dynamics, and the serial path pays for them every step.
 
-Divergence: a design whose state turns NaN, whose speed runs away, that MuJoCo resets or warns
-about, is stopped and reported as a :class:`~prb_swim.core.errors.SimulationDiverged`; the others go on.
+Divergence: :mod:`prb_swim.engine.stepping`'s rule (its ``WARNINGS``, ``MAX_SPEED`` and ``hint``),
+checked for all designs at once: a design whose state turns NaN, whose speed runs away, that MuJoCo
+resets or warns about, is stopped and reported as a :class:`~prb_swim.core.errors.SimulationDiverged`; the others go on.
 Every design's result is independent of the others in its batch (bit for bit: tested).
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
+from prb_swim.core.errors import InputError, SimulationDiverged
 from prb_swim.engine import hydro
-from prb_swim.engine.build import RodModel, build
-from prb_swim.core.errors import InputError, PrbSwimError, SimulationDiverged
-from prb_swim.engine.simulate import RodIds
-from prb_swim.engine.stepping import MAX_SPEED as _MAX_SPEED, WARNINGS as _WARNINGS, hint as _hint
+from prb_swim.engine.build import RodModel, build, retimed
+from prb_swim.engine.simulate import RodIds, Trajectory, curvature_angles
+from prb_swim.engine.stepping import MAX_SPEED, WARNINGS, hint
+
+__all__ = ["BACKENDS", "batch_available", "BatchForces", "structure_key", "simulate_batch", "release_many",
+           "DeflectionEvaluator"]
 
 BACKENDS = ("auto", "batch", "rollout")
 _FULL = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
@@ -97,7 +102,7 @@ def _backend(backend: str) -> str:
 # --------------------------------------------------------------------------------- the kernel
 def _batch_kernel_py(kernel, xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dofnum, gravity,
                      e_body, e_pos, e_quad, e_lin, e_rquad, e_rlin, c_body, c_arm, c_mass, qfrc, wrench, work):
-    """:func:`prb_swim.engine.hydro._kernel_py` for each design s: qfrc[s] (nv,) is overwritten."""
+    """:func:`prb_swim.engine.hydro.kernel_py` for each design s: qfrc[s] (nv,) is overwritten."""
     for s in range(xpos.shape[0]):
         for j in range(qfrc.shape[1]):
             qfrc[s, j] = 0.0
@@ -107,7 +112,7 @@ def _batch_kernel_py(kernel, xpos, xmat, cvel, subtree_com, cdof, rootid, parent
 
 
 if numba is not None:
-    _kernel_nb = hydro._kernel
+    _kernel_nb = hydro.kernel
 
     @numba.njit(cache=True)
     def _batch_kernel_nb(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dofnum, gravity,
@@ -122,7 +127,7 @@ if numba is not None:
     _batch_kernel = _batch_kernel_nb
 else:  # pragma: no cover
     def _batch_kernel(*args):
-        _batch_kernel_py(hydro._kernel_py, *args)
+        _batch_kernel_py(hydro.kernel_py, *args)
 
 
 class BatchForces:
@@ -200,14 +205,10 @@ def _prepare(model, timestep=None) -> _Design:
         raise InputError("simulation.integrator: the batched path holds forces over a step, which RK4's four "
                          "callback stages do not; run rk4 designs with simulate() (the sweep's process executor)")
     if timestep is not None and timestep != rm.model.opt.timestep:
-        from prb_swim.engine.build import retimed
-
         rm = RodModel(**{**rm.__dict__, "model": retimed(rm.model, spec, timestep)})
     rt, forces = hydro.runtime(rm)
     ini = spec.simulation.initial_joint_angles
     if ini is None and spec.simulation.initial_curvature is not None:
-        from prb_swim.engine.simulate import curvature_angles
-
         ini = curvature_angles(rt, spec.simulation.initial_curvature)
     if ini is not None:
         ini = np.asarray(ini, float)
@@ -431,8 +432,6 @@ def simulate_batch(models, duration: float | None = None, *, chunk: int = 1, sam
         InputError: designs of different structures, durations or sampling; an rk4 integrator; a
             bad ``chunk``, ``backend`` or ``threads``. SpecError: a bad spec.
     """
-    from prb_swim.engine.simulate import Trajectory
-
     backend = _backend(backend)
     chunk = _positive_int("chunk", chunk)
     threads = _positive_int("threads", threads)
@@ -488,7 +487,7 @@ def simulate_batch(models, duration: float | None = None, *, chunk: int = 1, sam
     grav = np.stack([np.array(m.opt.gravity, float) for m in models_])
     active = np.ones(S, bool)
     failed: dict = {}
-    warn_idx = [int(getattr(mujoco.mjtWarning, w)) for w in _WARNINGS]
+    warn_idx = [int(getattr(mujoco.mjtWarning, w)) for w in WARNINGS]
     bodies = lay.bodies
     hidden = {}
 
@@ -534,7 +533,7 @@ def simulate_batch(models, duration: float | None = None, *, chunk: int = 1, sam
         """Stop the designs that diverged: NaN, a runaway speed, a MuJoCo warning or reset."""
         with np.errstate(invalid="ignore"):
             fin = np.isfinite(stepper.qpos).all(axis=1) & np.isfinite(stepper.qvel).all(axis=1)
-            fast = ~(np.abs(stepper.qvel) <= _MAX_SPEED).all(axis=1) if lay.nv else np.zeros(S, bool)
+            fast = ~(np.abs(stepper.qvel) <= MAX_SPEED).all(axis=1) if lay.nv else np.zeros(S, bool)
         warned = np.array(stepper.warnings())[:, warn_idx] > 0
         reset = np.abs(stepper.time - t_now) > 0.5 * dt
         bad = active & (~fin | fast | warned.any(axis=1) | reset)
@@ -546,8 +545,8 @@ def simulate_batch(models, duration: float | None = None, *, chunk: int = 1, sam
             elif not fin[s]:
                 why = "NaN in the state"
             else:
-                why = f"speed above {_MAX_SPEED:g} (energy blow-up)"
-            failed[int(s)] = SimulationDiverged(t_now, why, _hint(dt, models_[s]))
+                why = f"speed above {MAX_SPEED:g} (energy blow-up)"
+            failed[int(s)] = SimulationDiverged(t_now, why, hint(dt, models_[s]))
         if bad.any():
             active[bad] = False
             stepper.set_active(active)
@@ -612,82 +611,6 @@ def simulate_batch(models, duration: float | None = None, *, chunk: int = 1, sam
     return results
 
 
-# ---------------------------------------------------------------------- the sweep's rod evaluator
-def plan(base: str, values_list: list):
-    """Group the points of a ``system = "rod"`` sweep into batches (``executor = "batch"``).
-
-    Args:
-        base: the base spec path. values_list: each point's overrides (dotted key -> value).
-
-    Returns:
-        (groups, errors, built): ``groups`` lists of indices into ``values_list`` whose models share
-        one :func:`structure_key`, duration and sample rate (a point that cannot be batched, rk4,
-        is a group of its own); ``errors`` {index: one-line error} for points whose spec or model
-        is bad (the sweep records them as failed, as the serial evaluator would); ``built``
-        {index: RodModel} the models built here (reused by :func:`evaluate` in this process).
-    """
-    from prb_swim.engine.spec import load_spec
-    from prb_swim.scale.sweep import _one_line, overrides_for
-
-    by_key: dict = {}
-    errors, built = {}, {}
-    for i, values in enumerate(values_list):
-        try:
-            rm = build(load_spec(base, overrides_for(values)))
-        except PrbSwimError as exc:
-            errors[i] = _one_line(exc)
-            continue
-        sim = rm.spec.simulation
-        key = ("rk4", i) if sim.integrator == "rk4" else (structure_key(rm), sim.duration, sim.sample_rate)
-        by_key.setdefault(key, []).append(i)
-        built[i] = rm
-    return list(by_key.values()), errors, built
-
-
-def evaluate(base: str, values_list: list, *, chunk: int = 1, backend: str = "auto", built=None,
-             threads: int = 1) -> list:
-    """The batched ``rod`` evaluator: the points' models stepped together by :func:`simulate_batch`
-    and reduced by :func:`prb_swim.scale.sweep.rod_metrics` (the serial evaluator's reduction).
-
-    Args:
-        values_list: the points' overrides, all of one structure (see :func:`plan`).
-        built: the points' RodModels when already built (or None entries), else they are built here.
-        threads: MuJoCo threads stepping the batch.
-
-    Returns:
-        One (metrics or None, error or None, wall time [s]) per point, as the serial path's
-        ``_run_point``: the batch's wall time is shared equally among its points.
-    """
-    from prb_swim.scale import sweep as _sweep
-    from prb_swim.engine.spec import load_spec
-
-    t0 = _sweep._clock()
-    n = len(values_list)
-    out: list = [None] * n
-    rms, idx = [], []
-    for i, values in enumerate(values_list):
-        rm = built[i] if built is not None and built[i] is not None else None
-        if rm is None:
-            try:
-                rm = build(load_spec(base, _sweep.overrides_for(values)))
-            except PrbSwimError as exc:
-                out[i] = (None, _sweep._one_line(exc))
-                continue
-        rms.append(rm)
-        idx.append(i)
-    if rms:
-        for i, rm, tr in zip(idx, rms, simulate_batch(rms, chunk=chunk, backend=backend, threads=threads)):
-            if isinstance(tr, PrbSwimError):
-                out[i] = (None, _sweep._one_line(tr))
-                continue
-            try:
-                out[i] = (_sweep.rod_metrics(rm.spec, tr), None)
-            except PrbSwimError as exc:
-                out[i] = (None, _sweep._one_line(exc))
-    wall = (_sweep._clock() - t0) / max(n, 1)
-    return [(raw, err, wall) for raw, err in out]
-
-
 # ------------------------------------------------------------------ the deflection fit's releases
 def release_many(model, jobs, duration: float, *, threads: int = 1) -> list:
     """:meth:`prb_swim.fitting.deflection.StripModel.release` of several (k, c, u0) ``jobs`` at once: one
@@ -702,15 +625,13 @@ def release_many(model, jobs, duration: float, *, threads: int = 1) -> list:
     Raises:
         SimulationDiverged: the first job (in order) whose strip blew up.
     """
-    import copy
-
-    import mujoco.rollout as ro
+    import mujoco.rollout as ro           # (a MuJoCo submodule, loaded when first used)
 
     threads = _positive_int("threads", threads)
     if model.callback or len(jobs) < 2:
         return [model.release(k, c, u0, duration) for k, c, u0 in jobs]
     models, states, meta = [], [], []
-    d = model._roll_data
+    d = mujoco.MjData(model.model)          # scratch data for the jobs' initial states
     for k, c, u0 in jobs:
         theta0, nstep, dt, tip_r, e_u, e_w = model.prepare_release(k, c, u0, duration)
         m = model.model

@@ -1,0 +1,90 @@
+"""Where a sweep's points run: in this process, on the one process pool, or on dask.distributed.
+
+Every executor calls ``done(i, metrics or None, error or None, wall time [s])`` as each point ``i``
+completes (in completion order), and lets a bug's exception propagate after cancelling what has
+not started; the sweep records each completed point before the next.
+
+- :func:`run_process`: in this process (``workers`` 1), or on a :class:`prb_swim.core.pool.Pool`
+  of spawned workers (which exit with their parent and are terminated on an interrupt).
+- :func:`dask_client`, :func:`run_dask`: one task per point on a dask.distributed cluster (a
+  LocalCluster started here, or the cluster whose scheduler is given).
+- The batched executor is :mod:`prb_swim.scale.batch_executor`.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+
+from prb_swim.core.errors import InputError
+from prb_swim.core.pool import Pool
+from prb_swim.scale.designs import point_values
+from prb_swim.scale.evaluators import run_point
+
+__all__ = ["EXECUTORS", "DASK_CONNECT_TIMEOUT", "run_process", "dask_client", "run_dask"]
+
+EXECUTORS = ("process", "batch", "dask")
+#: how long a dask scheduler may take to answer before the sweep gives up (a dask duration)
+DASK_CONNECT_TIMEOUT = "10s"
+
+
+def _point_task(args):
+    """One point on a pool worker: ``args`` = (system, base, values)."""
+    return run_point(*args)
+
+
+def run_process(sweep, base: str, points: list, todo: list, workers: int, done) -> None:
+    """Every point of ``todo`` (indices into ``points``) in this process (``workers`` 1) or on a
+    pool of ``workers`` spawned processes."""
+    tasks = [(sweep.system, base, point_values(sweep, points[i])) for i in todo]
+    with Pool(max(1, min(workers, len(todo)))) as pool:
+        for j, result in pool.as_completed(_point_task, tasks):
+            done(todo[j], *result)
+
+
+@contextlib.contextmanager
+def dask_client(scheduler, workers: int, timeout: str | None = None):
+    """A dask.distributed Client: of the cluster whose scheduler is at ``scheduler``, or of a
+    LocalCluster of ``workers`` processes (one thread each) started here and closed on exit.
+    Yields (client, description). ``timeout``: how long the scheduler may take to answer
+    (default :data:`DASK_CONNECT_TIMEOUT`)."""
+    try:
+        from distributed import Client, LocalCluster      # optional, heavy: imported when used
+    except ImportError:
+        raise InputError("--executor dask: needs dask.distributed (pip install \"dask[distributed]\")") from None
+    cluster = client = None
+    try:
+        if scheduler:
+            try:
+                client = Client(scheduler, timeout=timeout or DASK_CONNECT_TIMEOUT)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise InputError(f"--scheduler: cannot connect to {scheduler}: {' '.join(str(exc).split())}") from None
+            nw = len(client.scheduler_info().get("workers", {}))
+            what = f"scheduler {scheduler} ({nw} workers)"
+        else:
+            # loopback only; no dashboard, and the scheduler's health/metrics HTTP server on a free
+            # port (its default, 8787, may be another cluster's)
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None, silence_logs=logging.ERROR,
+                                   scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
+            client = Client(cluster)
+            what = f"local cluster of {workers} worker process(es)"
+        yield client, what
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_dask(sweep, base: str, points: list, todo: list, client, done) -> None:
+    """Every point of ``todo`` a task (:func:`~prb_swim.scale.evaluators.run_point`) on ``client``'s
+    cluster; results are recorded as they complete; a bug's exception cancels the rest and propagates."""
+    from distributed import as_completed                   # optional, heavy: imported when used
+
+    futures = {client.submit(run_point, sweep.system, base, point_values(sweep, points[i]), pure=False): i
+               for i in todo}
+    try:
+        for fut in as_completed(futures):
+            done(futures[fut], *fut.result())
+    finally:
+        client.cancel([f for f in futures if not f.done()])

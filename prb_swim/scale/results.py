@@ -1,0 +1,132 @@
+"""A sweep's results file: one row per completed point, rewritten atomically after every point.
+
+Columns: ``point`` (0-based, design order), the axis keys, the metrics, ``error`` ("" on success)
+and ``wall_time`` [s]; rows sorted by point. Floats are written with repr precision, so a resumed
+sweep reads back exactly what it wrote, and its finished file equals an uninterrupted run's byte for
+byte. The file is written by :func:`prb_swim.core.tables.write_table` (atomic) and read back by
+:func:`prb_swim.core.tables.read_table`.
+
+- :class:`Results`: the rows done so far and the file.
+- :func:`read_results`: an existing file's rows that match the design (the resume).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from prb_swim.core.errors import InputError
+from prb_swim.core.tables import read_table, write_table
+from prb_swim.scale.designs import POINT_COLUMN, TAIL_COLUMNS, Sweep, cell
+
+__all__ = ["Results", "read_results"]
+
+
+class Results:
+    """The rows done so far (point index -> (metrics dict or None, error, wall time [s])) and the CSV.
+
+    ``metrics`` is the metric columns (None until the first successful point names them, when the
+    sweep file lists none)."""
+
+    def __init__(self, sweep: Sweep, path: str, points: list, metrics=None, rows: dict | None = None):
+        self.sweep, self.path, self.points = sweep, path, points
+        self.metrics = metrics
+        self.rows = {} if rows is None else rows
+        self.cells = [[cell(p[k]) for k in sweep.keys] for p in points]
+
+    def header(self) -> list:
+        return [POINT_COLUMN, *self.sweep.keys, *(self.metrics or ()), *TAIL_COLUMNS]
+
+    def record(self, i: int, raw, error, wall: float) -> None:
+        """Record point ``i``'s evaluation (``raw`` the evaluator's metrics dict, or ``error``) and
+        rewrite the file. A NaN or missing metric makes the point failed; a non-dict ``raw`` is a bug."""
+        if error is None:
+            if not isinstance(raw, Mapping):
+                raise TypeError(f"the evaluator of {self.sweep.system!r} returned {type(raw).__name__}, "
+                                "not a dict of metrics")
+            if self.metrics is None:
+                names = tuple(str(k) for k in raw)
+                clash = [m for m in names if m in self.sweep.keys or m in (POINT_COLUMN, *TAIL_COLUMNS)]
+                if clash:
+                    raise InputError(f"sweep.metrics: the evaluator's metric {clash[0]!r} is also an axis or a "
+                                     "reserved column; list the metrics to keep in sweep.metrics")
+                self.metrics = names
+            vals = {}
+            for m in self.metrics:
+                if m not in raw:
+                    error = f"the evaluator returned no metric {m!r}"
+                    break
+                v = float(raw[m])
+                if math.isnan(v):                 # +-inf is a value (a cost of transport of a swimmer
+                    error = f"metric {m} is NaN"  # that does not move forward); NaN is a failure
+                    break
+                vals[m] = v
+        self.rows[i] = (None if error else vals, error or "", float(wall))
+        self.write()
+
+    @property
+    def failed(self) -> int:
+        """The number of failed points recorded."""
+        return sum(1 for _, err, _ in self.rows.values() if err)
+
+    def write(self) -> None:
+        """Rewrite the whole CSV atomically: the header and every row done, sorted by point."""
+        order = sorted(self.rows)
+        metrics = self.metrics or ()
+        cols = {POINT_COLUMN: [str(i) for i in order]}
+        for j, key in enumerate(self.sweep.keys):
+            cols[key] = [self.cells[i][j] for i in order]
+        for m in metrics:
+            cols[m] = [cell(self.rows[i][0][m]) if self.rows[i][0] else "" for i in order]
+        cols[TAIL_COLUMNS[0]] = [self.rows[i][1] for i in order]
+        cols[TAIL_COLUMNS[1]] = [cell(self.rows[i][2]) for i in order]
+        write_table(self.path, cols)          # every cell a string: written as it is
+
+    def dicts(self) -> list[dict]:
+        """The rows in point order: ``point``, the axis values, the metrics (None when failed),
+        ``error`` and ``wall_time``."""
+        out = []
+        for i in sorted(self.rows):
+            vals, err, wall = self.rows[i]
+            row = {POINT_COLUMN: i, **self.points[i]}
+            for m in self.metrics or ():
+                row[m] = vals[m] if vals else None
+            row["error"], row["wall_time"] = err, wall
+            out.append(row)
+        return out
+
+
+def read_results(path: str, sweep: Sweep, points: list, cells: list):
+    """Read an existing results CSV: (metric columns or None, {point: row}, rows dropped).
+
+    Rows whose point index or axis values no longer match the design are dropped (they rerun).
+
+    Raises InputError naming the file when its columns are not this sweep's, or it is malformed.
+    """
+    table = read_table(path, min_rows=0, what="results file")
+    keys = list(sweep.keys)
+    head = [POINT_COLUMN, *keys]
+    want = head + list(sweep.metrics or ["..."]) + list(TAIL_COLUMNS)
+    header = table.names
+    metrics = header[len(head):-len(TAIL_COLUMNS)] if len(header) >= len(head) + len(TAIL_COLUMNS) else None
+    if (metrics is None or header[:len(head)] != head or tuple(header[-len(TAIL_COLUMNS):]) != TAIL_COLUMNS
+            or (sweep.metrics is not None and tuple(metrics) != sweep.metrics)
+            or any(m in head or m in TAIL_COLUMNS for m in metrics)):
+        raise InputError(f"{path}: not this sweep's results (columns {','.join(header)}; this sweep writes "
+                         f"{','.join(want)}); give another --out or remove the file")
+    done, dropped = {}, 0
+    for r, row in enumerate(table.rows, 1):
+        try:
+            i = int(row[POINT_COLUMN])
+            vals = {m: float(row[m]) for m in metrics if row[m] != ""}
+            wall = float(row[TAIL_COLUMNS[1]])
+        except ValueError:
+            raise InputError(f"{path}: row {r}: a point index, metric or wall_time is not a number") from None
+        if i in done:
+            raise InputError(f"{path}: point {i} appears twice")
+        err = row[TAIL_COLUMNS[0]]
+        if (not (0 <= i < len(points)) or [row[k] for k in keys] != [c.strip() for c in cells[i]]
+                or (not err and len(vals) != len(metrics))):
+            dropped += 1
+            continue
+        done[i] = (None if err else vals, err, wall)
+    return (tuple(metrics) if metrics else sweep.metrics), done, dropped
