@@ -22,8 +22,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from prb_swim.media import render
-from prb_swim.media import track
+from prb_swim.media import calibration, render, track
 from prb_swim.engine.build import build
 from prb_swim.engine.simulate import simulate
 
@@ -78,7 +77,7 @@ def test_deflection_closed_loop(tmp_path):
     s_x, s_y = 0.01 / np.linalg.norm(pix[1] - pix[0]), 0.01 / np.linalg.norm(pix[2] - pix[0])
     assert s_x == pytest.approx(s_y, rel=1e-9)                       # square pixels, no tilt
     trace_path = tmp_path / "trace.csv"
-    rows = track.write_deflection_trace(str(trace_path), res, track.scale_calibration(s_x, H))
+    rows = track.write_deflection_trace(str(trace_path), res, calibration.scale_calibration(s_x, H))
     assert rows == len(traj.t)
     tr = read_trace(str(trace_path))
     tip_true = traj.tip_pos[:, :2]
@@ -122,7 +121,6 @@ def test_flagellum_static_closed_loop(tmp_path):
     target = _virtual_target()
     m = rmk.model
     d = mujoco.MjData(m)
-    mids = render.marker_geom_ids(m)
     site_base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "site_base")
     results, cals = [], []
     for view in ("side", "front"):
@@ -130,7 +128,7 @@ def test_flagellum_static_closed_loop(tmp_path):
         st = render.render_video(rmk, traj, str(video), fps=fps, width=W, height=H, camera=view, overlays=(),
                                  start=t0, show_body=False)
         mujoco.mj_forward(m, d)
-        cal = track.dlt_calibration(render.project(m, d, st.camera, target, W, H), target, source=view)
+        cal = calibration.dlt_calibration(render.project(m, d, st.camera, target, W, H), target, source=view)
         assert cal.rms_px < 1e-6
         base = render.project(m, d, st.camera, d.site_xpos[site_base][None], W, H)[0]
         res = track.track_video(str(video), markers=6, base=base, time_offset=t0)

@@ -29,7 +29,6 @@ import numpy as np
 from matplotlib.patches import Rectangle
 
 from prb_swim.core.errors import InputError
-from prb_swim.core.io import atomic_path  # noqa: F401  (still imported from here by systems' plots; to go)
 from prb_swim.core.tables import read_table
 from prb_swim.engine import metrics
 from prb_swim.media.figures import plt, save_figure
@@ -37,8 +36,6 @@ from prb_swim.media.figures import plt, save_figure
 __all__ = ["plot_run", "fit_overlay", "speed_vs_parameter", "read_sweep_csv", "HeatmapGrid", "REDUCERS",
            "heatmap_grid", "sweep_heatmap", "sweep_plot", "wrench_timeseries", "draw_trajectory",
            "trajectory_plane", "check_rows"]
-
-_save = save_figure  # deprecated alias, still imported by systems.spine: use media.figures.save_figure
 
 
 def _array(name: str, x, ndim=(1,)) -> np.ndarray:
