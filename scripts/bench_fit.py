@@ -66,7 +66,7 @@ def batched(defl, starts, threads, overrides, truncate, speculative=False):
     model = dfl.StripModel(SPEC, overrides)
     prob = dfl.DeflectionProblem(model, defl, truncate=truncate)
     params = prob.parameters()
-    k_spec, c_spec = dfl._spec_values(model)
+    k_spec, c_spec = dfl.spec_values(model)
     extra = []
     pk, pc = params[0], params[1]
     if pk.lower <= k_spec <= pk.upper and pc.lower <= c_spec <= pc.upper and c_spec > 0:

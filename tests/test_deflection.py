@@ -11,13 +11,12 @@ from __future__ import annotations
 import copy
 import math
 import os
-import subprocess
-import sys
 
 import mujoco
 import numpy as np
 import pytest
 
+from prb_swim.cli import main as cli
 from prb_swim.engine.build import build
 from prb_swim.fitting.deflection import SAFETY, StripModel, fit_deflection, synthesize
 from prb_swim.core.errors import InputError, SpecError
@@ -216,7 +215,7 @@ def _bad_traces(d):
     t, p = tr.t, tr.pos
     good = np.column_stack([t, p])
     cases = {}
-    cases["missing file"] = (os.path.join(d, "nope.csv"), "no such trace file")
+    cases["missing file"] = (os.path.join(d, "nope.csv"), "nope.csv: no such file")
     path = os.path.join(d, "nocol.csv")
     _write(path, "t,x", good[:, :2])
     cases["missing column"] = (path, "missing column(s) y")
@@ -247,20 +246,21 @@ def _bad_traces(d):
     return cases
 
 
-def test_bad_traces_exit_2_with_one_line_and_no_record(tmp_path):
+def _cli(capsys, *args):
+    """``prb-swim ARGS`` in-process (``prb_swim.cli.main.main``): (exit code, stdout, stderr)."""
+    code = cli.main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_bad_traces_exit_2_with_one_line_and_no_record(tmp_path, capsys):
     cases = _bad_traces(str(tmp_path))
-    procs = {}
     for name, case in cases.items():
-        path, _, *more = case
+        path, expect, *more = case
         out = tmp_path / f"{name.replace(' ', '_')}.json"
-        cmd = [sys.executable, "-m", "prb_swim", "fit", "deflection", path, "--spec", SPEC, "--out", str(out),
-               "--plot", str(out) + ".png"] + (more[0] if more else [])
-        procs[name] = (subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT),
-                       out)
-    for name, (proc, out) in procs.items():
-        stdout, stderr = proc.communicate(timeout=120)
-        expect = cases[name][1]
-        assert proc.returncode == 2, f"{name}: exit {proc.returncode}, stderr {stderr!r}"
+        code, stdout, stderr = _cli(capsys, "fit", "deflection", SPEC, path, "--out", out,
+                                    "--plot", str(out) + ".png", *(more[0] if more else []))
+        assert code == 2, f"{name}: exit {code}, stderr {stderr!r}"
         lines = stderr.strip().splitlines()
         assert len(lines) == 1 and expect in lines[0], f"{name}: {stderr!r}"
         assert "Traceback" not in stderr and stdout == ""
@@ -269,15 +269,30 @@ def test_bad_traces_exit_2_with_one_line_and_no_record(tmp_path):
     assert leftovers == []
 
 
-def test_cli_fits_the_shipped_example(tmp_path):
+def test_old_cli_spellings_still_work_with_a_deprecation_line(tmp_path, capsys):
+    """``fit deflection TRACE --spec SPEC`` and ``--threads N``: parsed as before, one deprecation line
+    each (the error below is the trace's, so the trace and the spec were told apart)."""
+    path = os.path.join(str(tmp_path), "nocol.csv")
+    _write(path, "t,x", np.zeros((30, 2)))
+    out = tmp_path / "r.json"
+    code, stdout, stderr = _cli(capsys, "fit", "deflection", path, "--spec", SPEC, "--out", out, "--threads", "2")
+    lines = stderr.strip().splitlines()
+    assert code == 2 and stdout == ""
+    assert sum("deprecated" in ln for ln in lines) == 2
+    assert "--spec" in stderr and "--workers" in stderr
+    assert "nocol.csv" in lines[-1] and "missing column(s) y" in lines[-1]
+    code, _, stderr = _cli(capsys, "fit", "deflection", path, "--out", out)
+    assert code == 2 and "needs SPEC and TRACE" in stderr
+    assert not out.exists()
+
+
+def test_cli_fits_the_shipped_example(tmp_path, capsys):
     """The shipped synthetic trace (k = 0.80, c = 3.0e-4): the CLI prints values with 95 % CIs
     containing the truth, writes a record that round-trips and a PNG."""
     out, png = tmp_path / "strip.json", tmp_path / "strip.png"
-    proc = subprocess.run([sys.executable, "-m", "prb_swim", "fit", "deflection", EXAMPLE, "--spec", SPEC,
-                           "--out", str(out), "--plot", str(png)], capture_output=True, text=True, cwd=ROOT,
-                          timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    assert "95% CI" in proc.stdout and "RMSE" in proc.stdout and "simulations" in proc.stdout
+    code, stdout, stderr = _cli(capsys, "fit", "deflection", SPEC, EXAMPLE, "--out", out, "--plot", png)
+    assert code == 0, stderr
+    assert "95% CI" in stdout and "RMSE" in stdout and "simulations" in stdout
     rec = load_record(out)
     assert rec.kind == "deflection"
     for name, true in EXAMPLE_TRUE.items():
@@ -302,6 +317,9 @@ def test_reading_traces_with_comments_z_and_extra_columns(tmp_path):
     path.write_text(text)
     got = read_trace(path)
     assert got.dim == 3 and got.columns == ["t", "x", "y", "z"]
+    bom = tmp_path / "bom.csv"                                  # a UTF-8 byte-order mark (spreadsheet export)
+    bom.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    assert np.array_equal(read_trace(bom).pos, got.pos)
     assert np.allclose(got.pos[:, :2], tr.pos, atol=1e-9)       # 9 significant digits on disk
     d3 = deflection_signal(got)                                 # a constant z changes nothing
     d2 = deflection_signal(tr)

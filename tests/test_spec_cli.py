@@ -1,11 +1,14 @@
 """Specs, bad input, the CLI and its outputs: errors name the key or file, exit 2, nothing half-written."""
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
+from types import SimpleNamespace
 
 import mujoco
 import numpy as np
@@ -15,7 +18,9 @@ from prb_swim.cli import main as cli
 from prb_swim.engine.build import build
 from prb_swim.core.errors import SpecError
 from prb_swim.engine.simulate import read_csv, simulate
-from prb_swim.engine.spec import load_spec
+from prb_swim.engine.spec import load_spec, read_toml
+from prb_swim.scale import design_points, load_sweep
+from prb_swim.systems import registry
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = os.path.join(ROOT, "models")
@@ -44,8 +49,14 @@ def write(tmp_path, text, name="spec.toml"):
 
 
 def run_cli(*args):
-    """Run the CLI in-process: (exit code, stdout, stderr) via capsys-free redirection."""
-    return subprocess.run([sys.executable, "-m", "prb_swim", *args], capture_output=True, text=True, cwd=ROOT)
+    """Run the CLI in-process (``prb_swim.cli.main.main``): returncode, stdout and stderr."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = cli.main([str(a) for a in args])
+        except SystemExit as exc:         # --help
+            code = exc.code or 0
+    return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 BAD = [
@@ -101,6 +112,18 @@ def test_cli_help_lists_commands():
     assert r.returncode == 0
     for cmd in ("build", "simulate", "demo"):
         assert cmd in r.stdout
+    # the installed entry point (python -m prb_swim) reaches the same parser
+    r = subprocess.run([sys.executable, "-m", "prb_swim", "--help"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0 and "simulate" in r.stdout
+
+
+def test_build_spec_option_is_a_deprecated_spelling(tmp_path):
+    spec = write(tmp_path, STRIP)
+    r = run_cli("build", "--spec", spec, "--out", tmp_path / "m.xml")
+    assert r.returncode == 0, r.stderr
+    assert "deprecated" in r.stderr and (tmp_path / "m.xml").exists()
+    r = run_cli("info", spec, "--set", "rod.links=3")
+    assert r.returncode == 0 and "strip: 3 links" in r.stdout
 
 
 def test_overrides_reach_the_model(tmp_path):
@@ -115,26 +138,15 @@ def test_overrides_reach_the_model(tmp_path):
 @pytest.mark.parametrize("name", sorted(f for f in os.listdir(MODELS) if f.endswith(".toml")))
 def test_example_specs_build_to_named_deterministic_mjcf(tmp_path, name):
     path = os.path.join(MODELS, name)
-    from prb_swim.systems.microswimmer import swimmer as microswimmer
-    from prb_swim.scale import sweep
-    from prb_swim.engine.spec import read_toml
-
     if "sweep" in read_toml(path):               # a sweep file, not a model: it must load and expand
-        assert sweep.design_points(sweep.load_sweep(path))
+        assert design_points(load_sweep(path))
         return
     a, b = tmp_path / "a.xml", tmp_path / "b.xml"
     assert cli.main(["build", path, "--out", str(a)]) == 0
     assert cli.main(["build", path, "--out", str(b)]) == 0
     assert a.read_text() == b.read_text()  # deterministic
     m = mujoco.MjModel.from_xml_path(str(a))  # loads as written, as in MuJoCo's own viewer
-    from prb_swim.systems.flagellum import vehicle
-
-    if vehicle.is_vehicle_spec(path):
-        rm = vehicle.build_vehicle(path)
-    elif microswimmer.is_swimmer_spec(path):
-        rm = microswimmer.build_model(path)
-    else:
-        rm = build(path)
+    rm = registry.system_of(path).build(path, ())
     assert m.nbody == rm.model.nbody and m.njnt == rm.model.njnt
     # every body, joint, site and sensor has a name
     root = ET.parse(a).getroot()
@@ -169,6 +181,9 @@ def test_simulate_cli_writes_csv_with_header_units_and_joints(tmp_path):
     assert cols["t"][-1] == pytest.approx(0.02)
     assert cols["tip_x"][0] == pytest.approx(0.1)
     assert json.loads(summ.read_text())["samples"] == len(cols["t"])
+    bom = tmp_path / "bom.csv"                  # the one table reader: a UTF-8 byte-order mark is accepted
+    bom.write_bytes(b"\xef\xbb\xbf" + out.read_bytes())
+    assert list(read_csv(str(bom))) == names and np.array_equal(read_csv(str(bom))["t"], cols["t"])
 
 
 def test_divergence_names_time_and_warning_and_writes_nothing(tmp_path):

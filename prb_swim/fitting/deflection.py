@@ -45,12 +45,17 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from prb_swim.engine.build import RodModel, build
 from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
-from prb_swim.core.io import check_output_dirs
+from prb_swim.engine.batch import DeflectionEvaluator
+from prb_swim.engine.build import RodModel, build
+from prb_swim.engine.simulate import simulate
+from prb_swim.engine.spec import Spec
+from prb_swim.engine.stability import highest_frequency
 from prb_swim.fitting.fitter import FitResult, Parameter, fit
-from prb_swim.engine.spec import Spec, load_spec
 from prb_swim.fitting.traces import Deflection, Trace, deflection_signal, read_trace
+
+__all__ = ["StripModel", "DeflectionProblem", "fit_deflection", "synthesize", "spec_values", "SAFETY", "KIND",
+           "STIFFNESS_UNIT", "DAMPING_UNIT"]
 
 SAFETY = 0.5          # fraction of the undamped stability limit 2 / omega_max
 KIND = "deflection"
@@ -108,10 +113,10 @@ class StripModel:
         self.site_base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "site_base")
         self.tip_adr = int(m.sensor("tip_pos").adr[0])
         self.data = mujoco.MjData(m)
-        self._roll_data = mujoco.MjData(m)
+        #: the MjData the C rollouts (:meth:`release`, :func:`prb_swim.engine.batch.release_many`) run on
+        self.roll_data = mujoco.MjData(m)
+        self._roll_data = self.roll_data   # the name before it was public (batch): kept until it switches
         # omega_max scales as sqrt(k) for uniform k: measure it once at k = 1.
-        from prb_swim.engine.stability import highest_frequency
-
         self._set(1.0, 0.0)
         self.omega_max_unit = highest_frequency(m)
         self._rest_cache: dict = {}
@@ -253,15 +258,13 @@ class StripModel:
         m = self.model
         self.simulations += 1
         if self.callback:
-            from prb_swim.engine.simulate import simulate
-
             rm = RodModel(**{**self.rm.__dict__, "model": m})
             tr = simulate(rm, nstep * dt, sample_rate=1.0 / dt, initial_joint_angles=theta0)
             t, tip = tr.t, tr.tip_pos
         else:
             import mujoco.rollout as rollout
 
-            d = self._roll_data
+            d = self.roll_data
             mujoco.mj_resetData(m, d)
             d.qpos[self.qadr] = theta0
             state0 = np.zeros(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
@@ -438,7 +441,8 @@ class DeflectionProblem:
         return ps
 
 
-def _spec_values(model: StripModel):
+def spec_values(model: StripModel) -> tuple[float, float]:
+    """The spec's own (mean) joint stiffness [N m/rad] and damping [N m s/rad] of ``model``."""
     g = model.rm.geometry
     return float(np.mean(g.k_bend[:, 0])), float(np.mean(g.damping))
 
@@ -486,15 +490,13 @@ def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed:
                              fit_release_time=fit_release_time, fit_offset=fit_offset,
                              fit_initial_deflection=fit_initial_deflection)
     params = prob.parameters(x0, bounds)
-    k_spec, c_spec = _spec_values(model)
+    k_spec, c_spec = spec_values(model)
     extra_starts = []
     pk, pc = params[0], params[1]
     if pk.lower <= k_spec <= pk.upper and pc.lower <= c_spec <= pc.upper and c_spec > 0:
         extra_starts.append({"stiffness": k_spec, "damping": c_spec})
     batched = {}
     if threads is not None:
-        from prb_swim.engine.batch import DeflectionEvaluator
-
         batched = dict(evaluate_many=DeflectionEvaluator(prob, threads=threads), speculative=True)
     res = fit(prob.residual, params, starts=max(1, starts), seed=seed,
               start_points=extra_starts[: max(0, starts - 1)], skip_errors=(SimulationDiverged,),
@@ -525,146 +527,6 @@ def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed:
     res.wall_time = time.perf_counter() - t_wall
     res.problem = prob  # for plots and checks (not stored in records)
     return res
-
-
-# --------------------------------------------------------------------------------------------------
-def plot_fit(res: FitResult, path: str, title: str = "") -> None:
-    """Measured against fitted tip trace (u and w), each with its residual (measured - fitted)
-    below, the fitted window shaded, the cut marked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from prb_swim.core.io import atomic_path
-
-    prob: DeflectionProblem = res.problem
-    defl = prob.defl
-    tau_all = defl.t - defl.t[0]
-    t_show = min(tau_all[-1], max(4.0 * prob.tau[-1], 6.0 * defl.period))
-    sel = tau_all <= t_show
-    dense = np.linspace(0.0, t_show, 4000)
-    n_meas = int(sel.sum())
-    # one extra simulation over the plotted range, at the measured times and a dense grid (last = latest)
-    both = prob.curve(res.values, np.concatenate([tau_all[sel], dense]))
-    at_meas, pred = both[:n_meas], both[n_meas:]
-    ms = 1e3
-    cut = prob.tau[-1] * ms
-    fig, ax = plt.subplots(4, 1, figsize=(9, 8.5), sharex=True, height_ratios=(2.2, 1, 2.2, 1),
-                           constrained_layout=True)
-    for i, meas, k, lab in ((0, defl.u, 0, "transverse u"), (2, defl.w, 1, "axial w")):
-        a, ar = ax[i], ax[i + 1]
-        for x in (a, ar):
-            x.axvspan(0, cut, color="0.9", label="fitted window" if x is a else None)
-            x.axvline(cut, color="tab:red", lw=1, ls="--",
-                      label=f"truncation (amplitude {prob.truncate:g} of initial)" if x is a else None)
-        a.plot(tau_all[sel] * ms, meas[sel] * 1e3, ".", ms=3, color="k", label="measured")
-        a.plot(dense * ms, pred[:, k] * 1e3, "-", lw=1.0, color="tab:blue", label="fitted model")
-        a.set_ylabel(f"{lab} [mm]")
-        r = meas[sel] - at_meas[:, k]
-        win = tau_all[sel] <= prob.tau[-1] + 1e-12
-        rms = float(np.sqrt(np.mean(r[win] ** 2))) if win.any() else float("nan")
-        ar.plot(tau_all[sel] * ms, r * 1e3, ".-", ms=2, lw=0.5, color="k")
-        ar.axhline(0.0, color="tab:blue", lw=0.8)
-        ar.set_ylabel(f"{lab.split()[-1]} residual [mm]")
-        ar.set_title(f"measured - fitted; RMS {rms * 1e3:.3g} mm in the fitted window", fontsize=8)
-    pk = (defl.peak_t - defl.t[0]) <= t_show
-    ax[0].plot((defl.peak_t[pk] - defl.t[0]) * ms, defl.peak_a[pk] * 1e3, "v", ms=4, color="tab:orange",
-               label="|u| peaks (envelope)")
-    amp, sig = defl.envelope_fit(prob.truncate)
-    ax[0].plot(dense * ms, amp * np.exp(-sig * dense) * 1e3, ":", lw=1, color="tab:orange",
-               label="envelope fit (sets the cut)")
-    ax[0].legend(fontsize=7, ncol=3)
-    ax[3].set_xlabel("time after the first sample [ms]")
-    k, c = res.values["stiffness"], res.values["damping"]
-    fig.suptitle(title or f"deflection fit: k = {k:.4g} N m/rad, c = {c:.4g} N m s/rad, "
-                          f"RMSE {res.rmse * 1e3:.3g} mm", fontsize=10)
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
-def _fmt_ci(p: Parameter, res: FitResult) -> str:
-    ci = res.ci95[p.name]
-    if ci is None:
-        return "95% CI not estimable"
-    return f"95% CI [{ci[0]:.5g}, {ci[1]:.5g}]"
-
-
-def report_lines(res: FitResult) -> list:
-    """The CLI's summary of a deflection fit."""
-    ex = res.extra
-    meas, mode = ex["measured"], ex["model_first_mode"]
-    lines = [f"  trace: {ex['trace_rows']} rows at {ex['trace_sample_rate_hz']:.4g} Hz; initial deflection "
-             f"{meas['initial_deflection_m'] * 1e3:.4g} mm; measured f_d {meas['f_damped_hz']:.4g} Hz, "
-             f"envelope decay {meas['decay_rate_per_s']:.4g} 1/s, {meas['periods']:.1f} periods",
-             f"  window: t <= {ex['truncation_time_s'] * 1e3:.4g} ms (amplitude down to {ex['truncate_fraction']:g}), "
-             f"{ex['window_samples']} samples x {1 if ex['components'] == 'transverse' else 2} components"]
-    for p in res.params:
-        val = res.values[p.name]
-        unit = p.unit
-        if p.name in ("initial_deflection",):
-            body = f"{val * 1e3:.5g} mm"
-            ci = res.ci95[p.name]
-            cis = "" if ci is None else f"95% CI [{ci[0] * 1e3:.5g}, {ci[1] * 1e3:.5g}] mm"
-        elif p.name == "rest_offset":
-            body = f"{val * 1e3:+.4g} mm"
-            ci = res.ci95[p.name]
-            cis = "" if ci is None else f"95% CI [{ci[0] * 1e3:+.4g}, {ci[1] * 1e3:+.4g}] mm"
-        elif p.name == "release_time":
-            body = f"{val * 1e3:+.4g} ms"
-            ci = res.ci95[p.name]
-            cis = "" if ci is None else f"95% CI [{ci[0] * 1e3:+.4g}, {ci[1] * 1e3:+.4g}] ms"
-        else:
-            body = f"{val:.5g} {unit}"
-            cis = _fmt_ci(p, res)
-        flag = "  (at a bound)" if p.name in res.at_bound else ""
-        lines.append(f"  {p.name:<19} {body:<24} {cis}{flag}")
-    lines.append(f"  model first mode: f_d {mode['f_damped']:.4g} Hz, zeta {mode['zeta']:.4g}, "
-                 f"decay {mode['decay_rate']:.4g} 1/s")
-    a0 = meas["initial_deflection_m"]
-    lines.append(f"  RMSE {res.rmse * 1e3:.4g} mm ({res.rmse / a0 * 100:.3g} % of the initial deflection); "
-                 f"nfev {res.nfev}, {ex['simulations']} simulations (dt {ex['timestep_s']:.3g} s), "
-                 f"{len(res.starts)} starts (best: {res.best_start}), wall time {res.wall_time:.2f} s")
-    return lines
-
-
-def run_cli(args) -> int:
-    """``prb-swim fit deflection TRACE --spec SPEC --out REC.json [--plot PNG] [--truncate F]
-    [--starts N] [--set ...]``: fit, print, write the record (and plot) only when all succeeded."""
-    from prb_swim.core.records import provenance, save_record
-
-    frac = args.truncate
-    if not (frac is not None and 0.0 < frac < 1.0):
-        raise InputError(f"--truncate: must lie strictly between 0 and 1, got {frac}")
-    if args.starts is None or args.starts < 1:
-        raise InputError(f"--starts: must be at least 1, got {args.starts}")
-    check_output_dirs(args.out, args.plot)
-    trace = read_trace(args.trace)
-    defl = deflection_signal(trace)
-    spec = load_spec(args.spec, args.set)
-    threads = getattr(args, "threads", None)
-    if threads is not None and threads < 1:
-        raise InputError(f"--threads: must be at least 1, got {threads}")
-    res = fit_deflection(defl, spec, truncate=frac, starts=args.starts, threads=threads)
-    if not res.success:
-        raise InputError(f"{args.trace}: the fit did not converge ({res.message})")
-    argv = ["prb-swim", "fit", "deflection", args.trace, "--spec", args.spec, "--out", args.out]
-    argv += (["--plot", args.plot] if args.plot else []) + ["--truncate", repr(frac), "--starts", str(args.starts)]
-    for item in args.set:
-        argv += ["--set", item]
-    prov = provenance(data_path=args.trace, spec_path=args.spec, argv=argv, spec_data=spec.raw)
-    prov["overrides"] = list(args.set)
-    record = res.to_record(KIND, prov)
-    print(f"fit deflection: {args.trace} with {spec.name} ({spec.n_links} links, "
-          f"{spec.length * 1e3:.4g} mm)")
-    for ln in report_lines(res):
-        print(ln)
-    if args.plot:
-        plot_fit(res, args.plot)
-    save_record(record, args.out)
-    print(f"  wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
-    return 0
 
 
 # --------------------------------------------------------------------------------------------------

@@ -33,7 +33,6 @@ the fraction instead made the cut jump by a factor of two between 3 %-noise draw
 """
 from __future__ import annotations
 
-import csv
 import math
 import os
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from prb_swim.core.errors import InputError
+from prb_swim.core.tables import read_table, write_table
 
 MIN_ROWS = 20          # fewer rows cannot hold two periods at any useful sampling
 MIN_PERIODS = 2.0      # the whole trace must hold this many oscillation periods
@@ -150,39 +150,21 @@ def _fail(path: str, msg: str):
 
 
 def read_trace(path, *, min_rows: int = MIN_ROWS) -> Trace:
-    """Read and validate a trace CSV (format in the module docstring)."""
+    """Read and validate a trace CSV (format in the module docstring), through
+    :func:`prb_swim.core.tables.read_table` (``#`` comments, blank lines and a UTF-8 BOM accepted)."""
     path = os.fspath(path)
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
-    except FileNotFoundError:
-        _fail(path, "no such trace file")
-    except IsADirectoryError:
-        _fail(path, "is a directory, not a trace file")
-    except UnicodeDecodeError:
-        _fail(path, "not a UTF-8 text file")
-    if not lines:
-        _fail(path, "empty trace (needs a header t,x,y[,z] and data rows)")
-    rows = list(csv.reader(lines))
-    header = [h.strip().lower() for h in rows[0]]
+    table = read_table(path, min_rows=0, what="trace (needs a header t,x,y[,z] and data rows)")
+    header = [h.lower() for h in table.names]
     missing = [c for c in ("t", "x", "y") if c not in header]
     if missing:
         _fail(path, f"missing column(s) {', '.join(missing)} (header must name t, x, y and optionally z; "
-                    f"got {', '.join(rows[0]) or 'nothing'})")
-    for c in set(header):
-        if header.count(c) > 1 and c in ("t", "x", "y", "z"):
+                    f"got {', '.join(table.names) or 'nothing'})")
+    for c in ("t", "x", "y", "z"):
+        if header.count(c) > 1:
             _fail(path, f"column {c!r} appears twice")
     cols = ["t", "x", "y"] + (["z"] if "z" in header else [])
-    idx = [header.index(c) for c in cols]
-    data = []
-    for lineno, r in enumerate(rows[1:], start=2):
-        if len(r) != len(header):
-            _fail(path, f"data row {lineno - 1} has {len(r)} fields, the header has {len(header)}")
-        try:
-            data.append([float(r[i]) for i in idx])
-        except ValueError:
-            _fail(path, f"data row {lineno - 1}: non-numeric value")
-    arr = np.array(data, float).reshape(-1, len(cols))
+    names = [table.names[header.index(c)] for c in cols]
+    arr = np.column_stack([table.column(n, allow_nan=True) for n in names]).reshape(-1, len(cols))
     if len(arr) < min_rows:
         _fail(path, f"too few rows ({len(arr)}; need at least {min_rows})")
     bad = ~np.isfinite(arr)
@@ -332,13 +314,10 @@ def deflection_signal(trace: Trace, *, min_periods: float = MIN_PERIODS) -> Defl
 
 
 def write_trace(path, t, pos, comments=()) -> None:
-    """Write a trace CSV (``#`` comment lines, header ``t,x,y[,z]``), atomically."""
-    from prb_swim.core.io import atomic_write_text
-
+    """Write a trace CSV (``#`` comment lines, header ``t,x,y[,z]``, 9 significant digits), atomically,
+    through :func:`prb_swim.core.tables.write_table`."""
     pos = np.asarray(pos, float)
     cols = ["t", "x", "y", "z"][: 1 + pos.shape[1]]
-    lines = [f"# {c}" for c in comments]
-    lines.append(",".join(cols))
-    for ti, pi in zip(np.asarray(t, float), pos):
-        lines.append(",".join([f"{ti:.9g}"] + [f"{x:.9g}" for x in pi]))
-    atomic_write_text(os.fspath(path), "\n".join(lines) + "\n")
+    columns = {"t": np.asarray(t, float)}
+    columns.update({c: pos[:, k] for k, c in enumerate(cols[1:])})
+    write_table(os.fspath(path), columns, comments=comments)
