@@ -9,7 +9,8 @@ to move), times (1 + 0.05 N(0, 1)) per run, numpy seed 3; four runs per length a
 import os
 import sys
 
-from prb_swim.systems.spine import spine
+from prb_swim.core.io import atomic_write_text
+from prb_swim.systems import spine
 
 TRUE_FRICTION = 0.06   # N
 NOISE = 0.05           # relative, per run
@@ -32,8 +33,6 @@ def main(out=None):
     for L, v in data.items():
         for i, x in enumerate(v, start=1):
             lines.append(f"{L:.3f},{i},{x:.6f}")
-    from prb_swim.core.io import atomic_write_text
-
     atomic_write_text(out, "\n".join(lines) + "\n")
     print(f"wrote {out}")
 

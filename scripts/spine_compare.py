@@ -8,14 +8,15 @@ Defaults: models/bistable_spine.toml and models/data/spine_speeds.csv. About 6 m
 import os
 import sys
 
-from prb_swim.systems.spine import spine
+from prb_swim.systems import spine
 
 
 def main(spec=None, data=None):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     spec = spec or os.path.join(root, "models", "bistable_spine.toml")
     data = data or os.path.join(root, "models", "data", "spine_speeds.csv")
-    res = spine.compare_settings(spec, data, log=lambda m: print(m, file=sys.stderr, flush=True))
+    res = spine.compare_settings(spec, data,
+                                 progress=lambda done, total, note: print(note, file=sys.stderr, flush=True))
     print(spine.format_comparison(res))
 
 

@@ -1,12 +1,13 @@
-"""The bistable spine of 003 (prb_swim.systems.spine.spine): mirror states, the bar, snap-through, speed, gantry fit.
+"""The bistable spine of 003 (prb_swim.systems.spine): mirror states, the bar, snap-through, speed, gantry fit.
 
 Independent references: the static rest shapes and the quasi-static snap angle come from a SciPy
-energy minimisation of the planar chain (prb_swim.systems.spine.spine.equilibrium / static_fold: NumPy geometry,
+energy minimisation of the planar chain (prb_swim.systems.spine.equilibrium / static_fold: NumPy geometry,
 no MuJoCo), the mirror image of a run, and synthetic data with a known friction.
 """
 from __future__ import annotations
 
 import filecmp
+import json
 import math
 import os
 
@@ -14,9 +15,13 @@ import numpy as np
 import pytest
 
 from prb_swim.cli import main as cli
-from prb_swim.systems.spine import spine
+from prb_swim.core.tables import read_table
+from prb_swim.systems import spine
 from prb_swim.engine.build import build
 from prb_swim.engine.simulate import simulate
+from prb_swim.engine.spec import read_toml
+from prb_swim.scale.sweep import load_sweep
+from prb_swim.systems import registry
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "bistable_spine.toml")
@@ -46,7 +51,7 @@ def test_two_mirror_states_are_the_static_rest_shapes():
         # ~5 N compression (tendon/connect constraints with time constant 2 dt); measured 2.8e-5 m.
         assert st.equilibrium_error < 1e-4
         assert st.constraint_error < 1e-4
-    rm = build(spine._with(spine.load(SPEC), amplitude_deg=0.0))
+    rm = build(spine.with_values(spine.load(SPEC), amplitude_deg=0.0))
     ep, em = spine.equilibrium(rm, 1), spine.equilibrium(rm, -1)
     assert ep.energy == pytest.approx(em.energy, rel=1e-9)
     assert np.allclose(ep.points * [1, -1], em.points, atol=1e-7)   # the statics are mirror images too
@@ -68,9 +73,9 @@ def test_bar_holds_length_and_pin_through_a_snap():
             data.qpos[madr] = eq.motor_angle   # start at rest: the servo holds the rest shape
         sensed.append(float(data.sensordata[adr]))
     traj = simulate(rm, 1.5, initial_joint_angles=eq.joint_angles,
-                    control=spine._half_wave(0.0, math.radians(115.0), 0.5, -1.0), external=record)
+                    control=spine.half_wave(0.0, math.radians(115.0), 0.5, -1.0), external=record)
     sensed = np.array(sensed[1:])
-    w = spine.mid_deflection_points(spine.body_points(rm, traj), spine._nodes(rm), 0.4)
+    w = spine.mid_deflection_points(spine.body_points(rm, traj), spine.nodes(rm), 0.4)
     assert w[0] > 0 > w[-1]                                 # it did snap
     # 2 dt constraint time constant under a bar force of a few N: measured max 6e-5 m (0.03 %).
     assert np.max(np.abs(sensed - lc)) < 2e-4
@@ -180,7 +185,7 @@ def test_fit_gantry_bad_input(case, tmp_path, capsys):
     src = tmp_path / "speeds.csv"
     src.write_text(BAD_SPEEDS[case])
     out = tmp_path / "rec.json"
-    code = cli.main(["fit", "gantry", str(src), "--spec", SPEC, "--out", str(out)])
+    code = cli.main(["fit", "gantry", SPEC, str(src), "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and err.startswith("prb-swim: error:")
@@ -189,9 +194,73 @@ def test_fit_gantry_bad_input(case, tmp_path, capsys):
 
 
 def test_fit_gantry_missing_file_and_directory(tmp_path, capsys):
-    code = cli.main(["fit", "gantry", str(tmp_path / "nope.csv"), "--spec", SPEC, "--out", str(tmp_path / "r.json")])
+    code = cli.main(["fit", "gantry", SPEC, str(tmp_path / "nope.csv"), "--out", str(tmp_path / "r.json")])
     assert code == 2 and "no such file" in capsys.readouterr().err
     good = tmp_path / "s.csv"
     good.write_text("constraint_length,speed\n0.2,0.05\n0.24,0.05\n")
-    code = cli.main(["fit", "gantry", str(good), "--spec", SPEC, "--out", str(tmp_path / "no" / "r.json")])
+    code = cli.main(["fit", "gantry", SPEC, str(good), "--out", str(tmp_path / "no" / "r.json")])
     assert code == 2 and "output directory" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ one speed metric, one sweep, the CLI
+FAST = list(CHEAP) + ["simulation.duration=1.0"]
+FAST_VALUES = {"environment.fluid.model": "drag", "environment.fluid.added_mass": True,
+               "simulation.timestep": 1e-3, "simulation.duration": 1.0}
+
+
+def test_sweep_evaluator_reports_the_speed_of_speed():
+    """The spine's sweep evaluator (system "spine") and spine.speed() give the same speed for the
+    same point: both start at rest from the computed equilibrium and use metrics.forward_speed."""
+    got = spine.evaluate_point(SPEC, {**FAST_VALUES, "length_constraint.length": 0.22})
+    assert set(got) == set(spine.METRICS)
+    r = spine.speed(SPEC, FAST, length=0.22, keep_run=True)
+    assert got["speed"] == r.speed and got["lateral"] == r.lateral and got["stderr"] == r.stderr
+    assert got["snaps"] == r.snaps
+    tr = r.run.traj
+    # the one metric: the regression slope of the head along the nose
+    fwd = spine.forward_axis(build(spine.load(SPEC, FAST)), tr)[0]
+    assert r.speed == pytest.approx(np.polyfit(tr.t, tr.head_pos @ fwd, 1)[0], rel=1e-9)
+    assert math.isfinite(got["power"]) and got["mid_amplitude"] > 0.01
+
+
+def test_spine_sweep_command_and_speed_command_agree(tmp_path, capsys):
+    """`prb-swim spine sweep` (prb_swim.sweep with the spine's evaluator) and `prb-swim spine speed`
+    report the same speed for the same run."""
+    csv, js = tmp_path / "sweep.csv", tmp_path / "speed.json"
+    sets = [x for item in FAST for x in ("--set", item)]
+    assert cli.main(["spine", "sweep", SPEC, *sets, "--lengths", "0.2,0.24", "--out", str(csv)]) == 0
+    assert "least-squares slope" in capsys.readouterr().out
+    assert cli.main(["spine", "speed", SPEC, *sets, "--set", "length_constraint.length=0.24",
+                     "--out", str(js)]) == 0
+    table = read_table(csv)
+    assert list(table["constraint_length"]) == [0.2, 0.24]
+    speed = json.loads(js.read_text())["speed"]
+    assert table["speed"][1] == pytest.approx(speed, rel=1e-8)       # CSV keeps 9 digits
+
+
+def test_old_spec_spelling_still_works_with_a_deprecation_line(tmp_path, capsys):
+    js = tmp_path / "s.json"
+    sets = [x for item in FAST for x in ("--set", item)]
+    assert cli.main(["spine", "speed", "--spec", SPEC, *sets, "--out", str(js), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "--spec is deprecated" in err and js.exists()
+    # fit gantry: the old `fit gantry SPEEDS --spec SPEC` (bad data: fails before any simulation)
+    src = tmp_path / "speeds.csv"
+    src.write_text(BAD_SPEEDS["one length"])
+    code = cli.main(["fit", "gantry", str(src), "--spec", SPEC, "--out", str(tmp_path / "r.json")])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 2
+    assert "--spec is deprecated" in lines[0] and "two or more constraint lengths" in lines[1]
+
+
+def test_spine_sweep_file_names_the_spine_system():
+    assert read_toml(os.path.join(ROOT, "models", "spine_sweep.toml"))["sweep"]["system"] == "spine"
+
+
+@pytest.mark.skipif("spine" not in registry.names(), reason="systems.registry does not name the spine yet")
+def test_registry_finds_the_spine_and_its_evaluator():
+    sys_ = registry.get("spine")
+    assert sys_.evaluate is spine.evaluate_point and tuple(sys_.metrics) == spine.METRICS
+    assert registry.system_of(SPEC).name == "spine"
+    sw = load_sweep(os.path.join(ROOT, "models", "spine_sweep.toml"))
+    assert sw.system == "spine" and set(sw.metrics) <= set(spine.METRICS)
