@@ -1,11 +1,12 @@
-"""Atomic output: write to a temporary file next to the target, then rename over it."""
+"""Atomic output: write to a temporary file next to the target, then rename over it; the package paths.
+
+Tables (CSV) are read and written by :mod:`prb_swim.core.tables`, which writes through :func:`atomic_path`.
+"""
 from __future__ import annotations
 
 import contextlib
 import os
 import tempfile
-
-import numpy as np
 
 from prb_swim.core.errors import InputError
 
@@ -66,16 +67,3 @@ def read_text(path, what: str = "file") -> str:
         raise InputError(f"{path}: is a directory, not a {what}") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a UTF-8 text file") from None
-
-
-def write_csv_columns(path: str, columns: dict) -> None:
-    """Write equal-length columns {name: (T,) array} as CSV (header row, 9 significant digits), atomically.
-
-    Kept for its callers: it is :func:`prb_swim.core.tables.write_table` of the columns as floats
-    (new code calls that directly)."""
-    _tables.write_table(path, {k: np.asarray(v, float) for k, v in columns.items()})
-
-
-# At the end, not the top: core.tables imports atomic_path from this module, so this module must be
-# complete before tables is loaded (either module may be imported first).
-from prb_swim.core import tables as _tables  # noqa: E402
