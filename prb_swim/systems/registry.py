@@ -23,7 +23,7 @@ from typing import Callable
 from prb_swim.core.errors import SpecError
 from prb_swim.engine.build import build as build_rod
 from prb_swim.engine.spec import read_toml
-from prb_swim.systems import rod
+from prb_swim.systems import rod, spine
 from prb_swim.systems.flagellum import vehicle
 from prb_swim.systems.microswimmer import swimmer
 
@@ -56,6 +56,9 @@ SYSTEMS: dict[str, System] = {s.name: s for s in (
            vehicle.build_vehicle),
     System("microswimmer", "the one-point-actuated microswimmer of 002 (a [swimmer] table)", _is_swimmer,
            swimmer.build_model, evaluate=swimmer.evaluate_point, units="MuJoCo units are mm, mg and s"),
+    System("spine", "the bistable spine of 003 (a rod with a [length_constraint])",
+           lambda data: "rod" in data and "length_constraint" in data, build_rod, evaluate=spine.evaluate_point,
+           metrics=tuple(spine.METRICS)),
     System("rod", "any rod spec ([rod]): strips, spines, flagellum modules", lambda data: True,
            build_rod, evaluate=rod.evaluate_rod, metrics=rod.METRICS, batchable=True),
 )}
