@@ -253,7 +253,3 @@ def provenance(data_path=None, spec_path=None, argv=None, spec_data: dict | None
         blob = json.dumps(jsonable(spec_data), sort_keys=True).encode()
         out["spec_data_sha256"] = hashlib.sha256(blob).hexdigest()
     return out
-
-
-#: The name before it was public (the spine used it): kept until it switches.
-_jsonable = jsonable

@@ -393,9 +393,6 @@ else:  # pragma: no cover
 
 _default_kernel = kernel   # apply()'s ``kernel`` argument shadows the module-level name
 
-# The names before they were public (batch and the tests used them): kept until every caller has switched.
-_kernel_py, _kernel, _kernel_packed = kernel_py, kernel, kernel_packed
-
 
 class FluidForces:
     """The compiled force path for one model: call :meth:`apply` with an ``MjData``.

@@ -836,7 +836,3 @@ def load_spec(path_or_data, overrides=()) -> Spec:
         return parse_spec(apply_overrides(path_or_data, overrides))
     data = read_toml(os.fspath(path_or_data))
     return parse_spec(apply_overrides(data, overrides), source=os.fspath(path_or_data))
-
-
-#: The names before they were public (vehicle and the microswimmer used them): kept until they switch.
-_Table, _number = Table, number

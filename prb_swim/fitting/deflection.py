@@ -115,7 +115,6 @@ class StripModel:
         self.data = mujoco.MjData(m)
         #: the MjData the C rollouts (:meth:`release`, :func:`prb_swim.engine.batch.release_many`) run on
         self.roll_data = mujoco.MjData(m)
-        self._roll_data = self.roll_data   # the name before it was public (batch): kept until it switches
         # omega_max scales as sqrt(k) for uniform k: measure it once at k = 1.
         self._set(1.0, 0.0)
         self.omega_max_unit = highest_frequency(m)
