@@ -264,3 +264,11 @@ def test_registry_finds_the_spine_and_its_evaluator():
     assert registry.system_of(SPEC).name == "spine"
     sw = load_sweep(os.path.join(ROOT, "models", "spine_sweep.toml"))
     assert sw.system == "spine" and set(sw.metrics) <= set(spine.METRICS)
+
+
+def test_out_format_comes_from_the_suffix(tmp_path, capsys):
+    # a result the command cannot write in that format is refused before any simulation
+    assert cli.main(["spine", "speed", "--out", str(tmp_path / "r.md")]) == 2
+    assert "writes .json" in capsys.readouterr().err
+    assert cli.main(["spine", "sweep", "--out", str(tmp_path / "r.xml")]) == 2
+    assert os.listdir(tmp_path) == []

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 
 from prb_swim.cli import common
@@ -39,8 +40,8 @@ _PLOT_HELP = {"states": "PNG of the two mirror C states",
               "threshold": "PNG of the bisection's trials against servo amplitude",
               "speed": "PNG of the head's forward displacement and top-view path",
               "sweep": "PNG of speed against constraint length"}
-_OUT_HELP = {"states": "write the result", "threshold": "write the result", "speed": "write the result",
-             "sweep": "write the table of speeds (constraint_length, speed, ...)"}
+_OUT_HELP = {"states": "write the result (JSON)", "threshold": "write the result (JSON)", "speed": "write the result (JSON)",
+             "sweep": "write the table of speeds (constraint_length, speed, ...; CSV or JSON)"}
 
 
 def register(sub, parents) -> None:
@@ -75,7 +76,7 @@ def register(sub, parents) -> None:
 
     os_ = parents["optimize"].add_parser("spine", help="maximise spine speed over constraint length and "
                                                        "servo amplitude")
-    common.add_common(os_, spec=spine.SPEC_PATH, out="write the result",
+    common.add_common(os_, spec=spine.SPEC_PATH, out="write the result (JSON)",
                       plot="PNG of the evaluated designs (length x amplitude, coloured by speed)")
     os_.add_argument("--length-bounds", type=float, nargs=2, default=(0.18, 0.26), metavar=("LO", "HI"),
                      help="constraint length bounds [m]")
@@ -102,6 +103,12 @@ def _write(args, r) -> None:
         result = dataclasses.asdict(_result(r))
         result.pop("run", None)
         common.write_output(args.out, result)
+
+
+def _check_out(path, allowed=(".json",)) -> None:
+    """``--out`` must name one of the formats this command writes (checked before any work)."""
+    if path and os.path.splitext(os.fspath(path))[1].lower() not in allowed:
+        raise InputError(f"--out {path}: this command writes {' or '.join(allowed)} (format from the suffix)")
 
 
 def sweep_system() -> str:
@@ -202,6 +209,7 @@ def run_spine(args) -> int:
     ov = list(args.set or ())
     out, plot = getattr(args, "out", None), getattr(args, "plot", None)
     common.check_outputs(out, plot)
+    _check_out(out, (".csv", ".json") if cmd == "sweep" else (".json",))
     if cmd == "states":
         r = spine.states(spec, ov)
         common.say(args, *states_lines(r))
@@ -249,6 +257,7 @@ def run_optimize(args) -> int:
     """``prb-swim optimize spine [SPEC] [--out JSON] [--plot PNG]`` (the plot: ``plot_optimize``)."""
     out, plot = getattr(args, "out", None), getattr(args, "plot", None)
     common.check_outputs(out, plot)
+    _check_out(out)
     with common.Progress(args, "optimize spine", unit="sim") as progress:
         r = spine.optimize(_spec(args), list(args.set or ()), tuple(args.length_bounds),
                            tuple(args.amplitude_bounds_deg), args.max_simulations, progress=progress)
