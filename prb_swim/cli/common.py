@@ -84,9 +84,11 @@ def add_set(p: argparse.ArgumentParser) -> None:
                    help="override a spec value by its dotted key, e.g. rod.links=40 (repeatable)")
 
 
-def add_out(p: argparse.ArgumentParser, help: str, required: bool = False) -> None:
+def add_out(p: argparse.ArgumentParser, help: str, required: bool = False,
+            formats: str | None = ".csv, .json, .md/.txt, .xml") -> None:
+    """``--out PATH``; ``formats`` (the suffixes it takes) is appended to the help, None for none."""
     p.add_argument("--out", required=required, metavar="PATH",
-                   help=help + " (format from the suffix: .csv, .json, .md/.txt, .xml)")
+                   help=help + (f" (format from the suffix: {formats})" if formats else ""))
 
 
 def add_plot(p: argparse.ArgumentParser, help: str = "write a PNG figure of the result") -> None:

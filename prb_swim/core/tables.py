@@ -87,12 +87,12 @@ class Table:
         return {n: self.column(n) for n in (self.names if names is None else names)}
 
 
-def _read_text(path, max_bytes: int) -> str:
+def _read_text(path, max_bytes: int, what: str = "table") -> str:
     path = os.fspath(path)
     try:
         st = os.stat(path)
     except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
+        raise InputError(f"{path}: no such {'file' if what == 'table' else what}") from None
     except OSError as e:
         raise InputError(f"{path}: cannot read ({e.strerror})") from None
     import stat as _stat
@@ -124,7 +124,7 @@ def read_table(path, *, required=(), min_rows: int = 1, max_bytes: int = MAX_TAB
         what: what the file is, for messages ("trace", "marker file", ...).
     """
     path = os.fspath(path)
-    text = _read_text(path, max_bytes)
+    text = _read_text(path, max_bytes, what)
     comments, lines = [], []
     for line in text.splitlines():
         s = line.strip()
