@@ -446,7 +446,9 @@ def test_cli_with_results(tmp_path, capsys, no_study):
         recs = list(csv.DictReader(fh))
     assert len(recs) == 8 and all(r["agree"] == "True" for r in recs)
     assert recs[0]["distribution"] == "descending linear" and float(recs[0]["frequency_hz"]) == 90.0
-    assert main(["reproduce", "microswimmer-guidelines", res, "--out", str(tmp_path / "r.json")]) == 2
+    for bad in ("r.json", "report"):                         # refused before anything is read
+        assert main(["reproduce", "microswimmer-guidelines", res, "--out", str(tmp_path / bad)]) == 2
+        assert "--out" in capsys.readouterr().err and not (tmp_path / bad).exists()
 
 
 def test_cli_old_spellings_still_work(tmp_path, capsys, no_study):

@@ -32,6 +32,8 @@ __all__ = ["register", "run", "motor", "reproduce_guidelines", "run_study", "DEF
 DEFAULT_RESULTS = "microswimmer_results.csv"
 
 _SPEC_HELP = "swimmer spec (TOML; default: the built-in defaults)"
+#: the suffixes ``reproduce microswimmer-guidelines --out`` writes
+_OUT_FORMATS = (".md", ".txt", ".csv")
 
 
 def register(sub, parents) -> None:
@@ -64,7 +66,8 @@ def register(sub, parents) -> None:
                         "rft=b.csv) compare the drag laws")
     g.add_argument("--results", dest="_results_option", action=_DeprecatedAppend, default=None,
                    new="the results file(s) as positional arguments", help=argparse.SUPPRESS)
-    common.add_out(g, "also write the report: markdown (.md, .txt) or our Table 3 beside the paper's (.csv)")
+    common.add_out(g, "also write the report (.md, .txt: markdown) or our Table 3 beside the paper's (.csv)",
+                   formats=", ".join(_OUT_FORMATS))
     common.alias(g, "--csv", "_csv_out", "--out TABLE3.csv")
     common.add_plot(g, "PNG of 002 Fig. 8 from our results (the first drag law if there are several)")
     common.add_workers(g, "processes for the shipped study when no RESULTS is given (default 1: serial)")
@@ -155,17 +158,20 @@ def reproduce_guidelines(args) -> int:
     Table 3 (.csv); --plot draws Fig. 8. Without RESULTS runs the shipped study first (:func:`run_study`)."""
     results = list(args.results or []) + list(args._results_option or [])
     out, csv_out = args.out, getattr(args, "_csv_out", None)
-    if out and os.path.splitext(out)[1].lower() == ".json":
-        raise InputError(f"--out {out}: the report is markdown (.md, .txt) or our Table 3 (.csv), not JSON")
+    suffix = os.path.splitext(out or "")[1].lower()
+    if out and suffix not in _OUT_FORMATS:
+        raise InputError(f"--out {out}: writes the report as markdown (.md, .txt) or our Table 3 as CSV (.csv), "
+                         f"not {suffix or 'a file without a suffix'}")
     common.check_outputs(out, csv_out, args.plot)          # fail before a long sweep, not after
     if not results:
         results = [run_study(DEFAULT_RESULTS, workers=args.workers, args=args)]
     rep = report.reproduce(results)
     if args.plot:
         microswimmer_plots.fig8(rep.rows, args.plot, drag=rep.drag)
-    for path in (out, csv_out):
-        if path:
-            common.write_output(path, rep.csv if os.path.splitext(path)[1].lower() == ".csv" else rep.text)
+    if out:
+        common.write_output(out, rep.csv if suffix == ".csv" else rep.text)
+    if csv_out:                                            # the deprecated --csv: our Table 3 whatever the suffix
+        common.write_output(csv_out, rep.csv)
     common.say(args, rep.text)
     written = [p for p in (out, csv_out, args.plot) if p]
     if written:
