@@ -55,7 +55,7 @@ SYSTEMS: dict[str, System] = {s.name: s for s in (
     System("vehicle", "the four-flagella vehicle of 001 (a [shell] and [[modules]])", _is_vehicle,
            vehicle.build_vehicle),
     System("microswimmer", "the one-point-actuated microswimmer of 002 (a [swimmer] table)", _is_swimmer,
-           swimmer.build_model, evaluate=swimmer.evaluate_point, units="MuJoCo units are mm, mg and s"),
+           swimmer.build_model, evaluate=swimmer.evaluate_point, metrics=tuple(swimmer.METRICS), units="MuJoCo units are mm, mg and s"),
     System("spine", "the bistable spine of 003 (a rod with a [length_constraint])",
            lambda data: "rod" in data and "length_constraint" in data, build_rod, evaluate=spine.evaluate_point,
            metrics=tuple(spine.METRICS)),
