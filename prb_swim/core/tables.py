@@ -184,7 +184,7 @@ def write_table(path, columns: dict, *, comments=(), digits: int = 9) -> None:
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             for c in comments:
                 fh.write(f"# {c}\n")
-            w = csv.writer(fh)
+            w = csv.writer(fh, lineterminator="\n")
             w.writerow(list(cols))
             for i in range(n):
                 w.writerow([_cell(v[i], digits) for v in cols.values()])
