@@ -22,7 +22,7 @@ from prb_swim import scale as sw
 from prb_swim.cli.main import main
 from prb_swim.core.errors import InputError, SpecError
 from prb_swim.engine.spec import overrides_for, parse_value, toml_literal
-from prb_swim.scale import batch_executor, evaluators, executors
+from prb_swim.scale import batch_executor, evaluators
 from prb_swim.systems import registry
 from prb_swim.systems.rod import evaluate_rod
 
@@ -235,7 +235,8 @@ def test_registry_names_and_import_strings(tmp_path, monkeypatch):
     assert sw.batchable("rod") and not sw.batchable("fake") and not sw.batchable(FAKE)
     with pytest.raises(SpecError, match="sweep.system: system 'vehicle' has no sweep evaluator"):
         sw.resolve_system("vehicle")
-    with pytest.raises(SpecError, match="sweep.system: must be one of microswimmer, rod, fake or"):
+    with pytest.raises(SpecError, match="sweep.system: must be one of .*rod, fake or a .module:function. "
+                                        "import string, got .vehicle."):
         sw.load_sweep(write_sweep(tmp_path, '[sweep]\nsystem = "vehicle"\nbase = "base.toml"\n'
                                             '[sweep.axes]\n"a.b" = [1]\n', name="vehicle.toml"))
 
@@ -517,6 +518,17 @@ def test_batch_executor_resumes_after_a_crash(tmp_path, monkeypatch):
     monkeypatch.setattr(batch_executor, "evaluate", real)
     rows = sw.run_sweep(path, out, executor="batch", batch_size=2, progress=False)
     assert read(out) == read(ref) and rows == ref_rows
+
+
+def test_batch_executor_on_two_workers_gives_the_one_process_results(tmp_path):
+    """Batches on the process pool (spawned workers rebuild the models) against one process."""
+    path = rod_sweep(tmp_path)
+    one = sw.run_sweep(path, tmp_path / "one.csv", executor="batch", batch_size=2)
+    notes = Notes()
+    two = sw.run_sweep(path, tmp_path / "two.csv", executor="batch", batch_size=2, workers=2, progress=notes)
+    assert "6 points in 3 batch(es) of one model structure (chunk 1), 2 workers" in notes.notes
+    assert without_wall(read(tmp_path / "one.csv")) == without_wall(read(tmp_path / "two.csv"))
+    assert [r["error"] for r in one] == [r["error"] for r in two]
 
 
 def test_process_pool_resumes_after_a_crash(tmp_path):

@@ -56,7 +56,7 @@ def import_evaluator(target: str):
 def resolve_system(system: str):
     """The evaluator function of ``system``: a registered system's ``evaluate``, or the function of a
     ``"module:function"`` import string. :class:`SpecError` on ``sweep.system`` otherwise."""
-    if isinstance(system, str) and system in registry.SYSTEMS:
+    if isinstance(system, str) and system in registry.names():
         f = registry.get(system).evaluate
         if f is None:
             raise SpecError("sweep.system", f"system {system!r} has no sweep evaluator (one of "
@@ -70,7 +70,7 @@ def resolve_system(system: str):
 
 def batchable(system: str) -> bool:
     """Whether the batched executor may step ``system``'s points together (registered rod systems)."""
-    return isinstance(system, str) and system in registry.SYSTEMS and registry.get(system).batchable
+    return isinstance(system, str) and system in registry.names() and registry.get(system).batchable
 
 
 def run_point(system: str, base: str, values: dict):
