@@ -92,7 +92,7 @@ def _read_text(path, max_bytes: int, what: str = "table") -> str:
     try:
         st = os.stat(path)
     except FileNotFoundError:
-        raise InputError(f"{path}: no such {'file' if what == 'table' else what}") from None
+        raise InputError(f"{path}: no such {what if what.endswith(' file') else 'file'}") from None
     except OSError as e:
         raise InputError(f"{path}: cannot read ({e.strerror})") from None
     import stat as _stat

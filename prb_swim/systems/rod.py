@@ -52,8 +52,6 @@ def evaluate_rod(base: str, values: dict) -> dict:
     return rod_metrics(spec, simulate(spec))
 
 
-#: the batched evaluator of ``system = "rod"`` (``executor = "batch"``): see :mod:`prb_swim.engine.batch`
-evaluate_rod.batched = "prb_swim.engine.batch"
 
 
 def rod_metrics(spec, tr) -> dict:
