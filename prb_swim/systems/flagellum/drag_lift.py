@@ -212,8 +212,6 @@ def read_markers(path) -> Markers:
     """Read and validate a marker CSV (format in the module docstring) with
     :func:`prb_swim.core.tables.read_table`; InputError names the file (and the column or data row)."""
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise InputError(f"{path}: no such marker file")
     table = read_table(path, min_rows=MIN_ROWS, what="marker file")
     arc, comments = None, []
     for c in table.comments:
