@@ -1,0 +1,57 @@
+"""The package's shape (issue 12): layers, no function-level package imports, module and README sizes."""
+import importlib.util
+import pathlib
+import shutil
+import subprocess
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _check_layout():
+    spec = importlib.util.spec_from_file_location("check_layout", ROOT / "scripts" / "check_layout.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_no_function_level_package_imports_and_no_module_over_900_lines():
+    assert _check_layout().offences() == []
+
+
+def test_readme_at_most_300_lines():
+    assert (ROOT / "README.md").read_text(encoding="utf-8").count("\n") <= 300
+
+
+@pytest.mark.skipif(shutil.which("lint-imports") is None, reason="import-linter not installed")
+def test_layer_contract_holds():
+    proc = subprocess.run(["lint-imports"], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+
+
+def test_each_subpackage_names_its_public_api():
+    import prb_swim
+
+    for sub in ("core", "engine", "fitting", "systems", "media", "scale", "cli"):
+        init = ROOT / "prb_swim" / sub / "__init__.py"
+        text = init.read_text(encoding="utf-8")
+        assert text.strip().startswith('"""'), f"{init}: no docstring"
+    assert {"build", "simulate", "sweep"} <= set(dir(prb_swim))
+
+
+def test_the_library_never_prints():
+    """Only prb_swim/cli prints; everything else returns values."""
+    import ast
+
+    offenders = []
+    for path in (ROOT / "prb_swim").rglob("*.py"):
+        if "cli" in path.relative_to(ROOT / "prb_swim").parts or path.name == "__main__.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
+                offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "exit"
+                    and isinstance(node.func.value, ast.Name) and node.func.value.id == "sys"):
+                offenders.append(f"{path.relative_to(ROOT)}:{node.lineno} sys.exit")
+    assert offenders == []
