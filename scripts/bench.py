@@ -128,7 +128,6 @@ def _callback_loop(rm, n_steps: int, callback, model=None) -> float:
 
 def breakdown(links: int, n_steps: int, repeats: int) -> None:
     """Where the callback path's time goes (us per step), by removing one piece at a time."""
-    import copy
     import timeit
 
     floor = build(strip_spec(links, FLUIDS["none"]))

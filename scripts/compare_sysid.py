@@ -53,7 +53,6 @@ def ours(defl, starts, restricted=False):
 
 
 def sysid_fit(defl, prob, optimizer):
-    import mujoco
     from mujoco import sysid
 
     strip = prob.model

@@ -1,6 +1,6 @@
 """``prb-swim sweep SWEEP.toml --out RESULTS.csv``: run (or resume) a design sweep.
 
-The sweep file is the first positional argument; ``--workers N`` (default 1: serial), ``--plot PNG``
+The sweep file is the first positional argument; ``--workers N`` (default: the file's ``workers``, else 1), ``--plot PNG``
 and ``--quiet`` mean what they mean everywhere. Progress is a tqdm bar (on a terminal) and one line
 per library note (the design, the points resumed from the results file, what runs where); the
 result is one summary line on stdout.
@@ -24,7 +24,8 @@ def register(sub, parents) -> None:
                    help="results CSV (resumed if it exists; rewritten atomically after every point)")
     common.add_plot(s, "PNG of the first metric over the axes (a line for one axis, a heat map for two, "
                        "faceted by a third)")
-    common.add_workers(s, "processes to run on (default 1: serial)")
+    common.add_workers(s, "processes to run on (default: the sweep file's workers, else 1: serial)")
+    s.set_defaults(workers=None)
     s.add_argument("--executor", choices=EXECUTORS, default="process",
                    help="process: one point at a time, or a process pool with --workers; batch: step the "
                         "points that share one model structure together (rod systems); dask: a "
