@@ -174,3 +174,22 @@ def test_torque_motor_spins_up_as_torque_over_inertia():
     # the rod's one elastic joint sits at mid-length; with a 1 GPa rod it stays straight
     assert np.max(np.abs(traj.joint_angles)) < 1e-6
     assert traj.motor_angle[-1] == pytest.approx(tau * 0.2 ** 2 / (2 * inertia), rel=2e-3)
+
+
+def test_one_speed_metric_simulate_summary_and_rod_sweep_agree():
+    """The same run gives the same speed from `simulate --summary` and the `rod` sweep evaluator: both are
+    metrics.forward_speed of the head along -x over the run's second half."""
+    import os
+
+    from prb_swim.engine import metrics
+    from prb_swim.engine.spec import load_spec
+    from prb_swim.systems import rod
+
+    flap = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models", "flapping_strip.toml")
+    spec = load_spec(flap, ["rod.links=3", "simulation.duration=2.0", 'mount.type="slider"'])
+    tr = simulate(spec)
+    f = rod.motor_frequency(spec)
+    a = metrics.summary(tr, f, start=float(tr.t[-1]) / 2)["speed"]
+    b = rod.rod_metrics(spec, tr)["speed"]
+    c, _ = metrics.forward_speed(tr.t, tr.head_pos, (-1.0, 0.0, 0.0), (float(tr.t[-1]) / 2, float(tr.t[-1])))
+    assert a == b == c and abs(a) > 1e-4

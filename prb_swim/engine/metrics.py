@@ -130,12 +130,17 @@ def mean_power(traj, frequency: float, start: float | None = None) -> float:
 
 
 def summary(traj, frequency: float | None = None, start: float | None = None) -> dict:
-    """Headline numbers of a run: tip amplitude, head speed, cycle-mean base force/torque and power."""
+    """Headline numbers of a run: the forward speed, cycle-mean base force/torque and power.
+
+    ``speed`` [m/s] is :func:`forward_speed` of the head along -x over ``[start, end]`` (the whole run
+    without ``start``), ``speed_stderr`` its standard error: the same metric and window the ``rod``
+    sweep evaluator reports (second half of the run), so a run gives one speed whichever command
+    reports it."""
     t = traj.t
     out = {"duration": float(t[-1] - t[0]), "samples": int(len(t)),
            "tip_final": [float(v) for v in traj.tip_pos[-1]]}
-    fit = mean_speed(t, traj.head_pos, None if start is None else (start, float(t[-1])))
-    out["head_speed"] = fit.speed
+    out["speed"], out["speed_stderr"] = forward_speed(t, traj.head_pos, window=None if start is None
+                                                      else (start, float(t[-1])))
     if frequency and frequency > 0:
         try:
             out["mean_base_force"] = [float(v) for v in cycle_mean(t, traj.base_force, frequency, start)]

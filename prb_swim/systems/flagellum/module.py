@@ -352,6 +352,7 @@ def swim(spec, *, material=None, fraction=None, direction=1, links=None, coeffic
     fwd[2] = 0.0
     fwd /= np.linalg.norm(fwd)
     fit = metrics.mean_speed(tr.t, tr.head_pos, (t0, t1))
+    speed, _ = metrics.forward_speed(tr.t, tr.head_pos, fwd, (t0, t1))   # the one speed metric
     tm = 0.5 * (t0 + t1)
     h1 = metrics.mean_speed(tr.t, tr.head_pos, (t0, tm)).velocity @ fwd
     h2 = metrics.mean_speed(tr.t, tr.head_pos, (tm, t1)).velocity @ fwd
@@ -362,7 +363,7 @@ def swim(spec, *, material=None, fraction=None, direction=1, links=None, coeffic
     v = fit.velocity
     return SwimResult(material=filament_material(rm.spec), fraction=abs(rm.spec.motor.speed) / OMEGA_MAX,
                       direction=direction, links=rm.spec.segments[filament_index(rm.spec)].links,
-                      speed=float(v @ fwd), stderr=float(np.linalg.norm(fit.stderr)),
+                      speed=speed, stderr=float(np.linalg.norm(fit.stderr)),
                       lateral_speed=float(np.linalg.norm(v - (v @ fwd) * fwd)), speed_first_half=float(h1),
                       speed_second_half=float(h2), window=(t0, t1), turns=n, forward=fwd, yaw_rate=yaw_rate,
                       traj=tr, meta={"timestep": rm.model.opt.timestep, "spec": rm.spec.name})

@@ -716,7 +716,7 @@ def _metrics(vm, mode, fraction, running, q0, targets, t, qp, ma, msp, mt, settl
                       motor_angle=ma, motor_speed=msp, motor_torque=mt, reaction_torque=reaction,
                       mean_reaction_torque=reaction[mask].mean(axis=0), window=window, turns=int(turns),
                       velocity=v, speed=fit.speed, speed_stderr=float(np.linalg.norm(fit.stderr)),
-                      forward_speed=float(v @ f0), lateral_speed=float(v @ l0), vertical_speed=float(v[2]),
+                      forward_speed=metrics.forward_speed(t, pos, f0, window)[0], lateral_speed=float(v @ l0), vertical_speed=float(v[2]),
                       average_speed=dist / T if T > 0 else 0.0, path_length=path_length, turn_rate=turn_rate,
                       turn_radius=turn_radius, turn_radius_fit=turn_radius_fit, roll_rate=roll_rate,
                       pitch_rate=pitch_rate, max_tilt=max_tilt, hold_error=hold_error, wall_time=wall,
