@@ -6,7 +6,9 @@ least-squares fit (:func:`prb_swim.fitting.fitter.fit`, the generic fitter every
 uses) of the slides' ``frictionloss`` [N] (or ``damping`` [N s/m]): residuals = the simulated mean
 speed (:func:`~.dynamics.speed`) minus each measured run's speed, so the fit matches the runs' mean
 and its 95 % interval is the fitter's (t quantile with runs - 1 degrees of freedom, from the
-Jacobian: d speed / d friction). The calibrated value is the average over the lengths; its interval
+Jacobian: d speed / d friction). The speed need not be monotone in the friction (in the complete
+setting it rises before it falls), so each fit starts at the crossing of the measured mean that a
+bracketing search from the spec's value finds (as 003's per-length root finds did). The calibrated value is the average over the lengths; its interval
 mean +- t(0.975, n-1) spread / sqrt(n) over the n lengths.
 """
 from __future__ import annotations
@@ -89,31 +91,59 @@ class GantryFit:
     setting: dict = field(default_factory=dict)
 
 
+def _bracket(model_speed, f0: float, lo: float, hi: float, target: float, L: float, unit: str) -> tuple:
+    """(a, b) in [lo, hi] with model_speed(a) > target >= model_speed(b), searched from ``f0`` (more
+    friction while too fast, less while too slow). The speed need not be monotone in the friction
+    (the complete setting's rises before it falls), so the fit starts at the crossing found here,
+    the one nearest the spec's value, rather than in whatever basin a least-squares step finds."""
+    def g(f):
+        return model_speed(f) - target
+
+    a = min(max(f0, lo), hi)
+    if g(a) > 0:                                   # too fast: more friction
+        b = a
+        while g(b) > 0:
+            if b >= hi:
+                raise InputError(f"constraint length {L:g} m: the model is faster than the measured "
+                                 f"{target:.4g} m/s for every friction up to {hi:g} {unit}")
+            a, b = b, min(hi, max(2.0 * b, b + 0.02 * (hi - lo)))
+    else:                                          # too slow: less friction
+        b = a
+        while g(a) <= 0:
+            if a <= lo:
+                raise InputError(f"constraint length {L:g} m: the measured {target:.4g} m/s exceeds the "
+                                 f"model's speed with no friction ({model_speed(lo):.4g} m/s)")
+            b, a = a, (lo if a < 0.05 * (hi - lo) + lo else 0.5 * a)
+    return a, b
+
+
 def _fit_length(base, L: float, runs: np.ndarray, parameter: str, unit: str, f0: float, lo: float, hi: float,
                 rtol: float, counter: Counter) -> LengthFit:
-    """One constraint length: the friction whose simulated speed best matches the runs (least squares)."""
+    """One constraint length: the friction whose simulated speed best matches the runs (least squares
+    from the secant point of the bracket of the crossing, within the bounds [lo, hi])."""
     n0 = counter.n
     cache: dict = {}
 
     def model_speed(f: float) -> float:
+        f = float(f)
         if f not in cache:
             cache[f] = speed(base, length=L, counter=counter, **{parameter: f}).speed
         return cache[f]
 
     def residual(v):
-        return model_speed(float(v[parameter])) - runs
+        return model_speed(v[parameter]) - runs
 
-    res = fit(residual, [Parameter(parameter, unit, lo, hi, x0=f0)], starts=1, merge_radius=None,
-              xtol=rtol, ftol=1e-8, gtol=1e-12, diff_step=1e-3 * (hi - lo))
-    value = float(res.values[parameter])
     target = float(np.mean(runs))
+    a, b = _bracket(model_speed, f0, lo, hi, target, L, unit)
+    ga, gb = model_speed(a) - target, model_speed(b) - target
+    x0 = a + (b - a) * ga / (ga - gb)              # the secant estimate of the crossing
+    res = fit(residual, [Parameter(parameter, unit, lo, hi, x0=min(max(x0, lo), hi))], starts=1,
+              merge_radius=None, xtol=rtol, ftol=1e-8, gtol=1e-12, diff_step=1e-3 * (hi - lo))
+    value = float(res.values[parameter])
     gap = model_speed(value) - target
     if parameter in res.at_bound and abs(gap) > 1e-3 * abs(target):
-        if gap > 0:                     # too fast even at the most friction allowed
-            raise InputError(f"constraint length {L:g} m: the model is faster than the measured "
-                             f"{target:.4g} m/s for every friction up to {hi:g} {unit}")
-        raise InputError(f"constraint length {L:g} m: the measured {target:.4g} m/s exceeds the "
-                         f"model's speed with no friction ({model_speed(lo):.4g} m/s)")
+        raise InputError(f"constraint length {L:g} m: the fit of {parameter} ended on its bound {value:g} {unit} "
+                         f"with the model {gap * 1e3:+.3g} mm/s off the measured {target:.4g} m/s")
     n = len(runs)
     ci = res.ci95[parameter]
     return LengthFit(constraint_length=L, runs=n, measured_mean=target,
@@ -127,7 +157,8 @@ def fit_gantry(data, spec=None, overrides=(), parameter: str = "frictionloss", b
     """Calibrate the gantry friction to measured mean speeds (003 Sec. 3).
 
     For each constraint length, a bounded one-parameter least-squares fit
-    (:func:`prb_swim.fitting.fitter.fit`, from the spec's value) of the slides' ``parameter``
+    (:func:`prb_swim.fitting.fitter.fit`, started at the crossing bracketed from the spec's value)
+    of the slides' ``parameter``
     ("frictionloss" [N], the default, or "damping" [N s/m]) makes the simulated mean speed
     (:func:`~.dynamics.speed`) match the measured runs (their mean); the calibrated value is the
     average over the lengths, its spread their standard deviation. ``data``: a CSV path
