@@ -1,0 +1,99 @@
+"""prb_swim.envs: dm_env conformance for every task, seeded reproducibility, and fluids kept apart."""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import unittest  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from dm_env import test_utils  # noqa: E402
+
+from prb_swim import envs  # noqa: E402
+
+# Short episodes: ten control steps each.
+LIMITS = {("strip", "thrust"): 0.1, ("spine", "swim"): 0.2, ("microswimmer", "swim"): 0.002}
+
+
+def short(domain, task, seed=0, **extra):
+    return envs.load(domain, task, task_kwargs={"random": seed, "time_limit": LIMITS[(domain, task)], **extra})
+
+
+def test_all_tasks_listed():
+    assert len(envs.ALL_TASKS) >= 3
+    assert len({d for d, _ in envs.ALL_TASKS}) >= 3
+    assert set(LIMITS) == set(envs.ALL_TASKS)
+    with pytest.raises(ValueError, match="unknown task"):
+        envs.load("strip", "nope")
+
+
+class StripConformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
+    def make_object_under_test(self):
+        return short("strip", "thrust")
+
+
+class SpineConformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
+    def make_object_under_test(self):
+        return short("spine", "swim")
+
+
+class MicroswimmerConformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
+    def make_object_under_test(self):
+        return short("microswimmer", "swim")
+
+
+def rollout(env, n=None, seed=1):
+    """Observations and rewards of one episode under a fixed random action sequence."""
+    rng = np.random.RandomState(seed)
+    spec = env.action_spec()
+    ts = env.reset()
+    obs, rew = [np.concatenate([v.ravel() for v in ts.observation.values()])], []
+    while not ts.last() and (n is None or len(rew) < n):
+        ts = env.step(rng.uniform(spec.minimum, spec.maximum))
+        obs.append(np.concatenate([v.ravel() for v in ts.observation.values()]))
+        rew.append(ts.reward)
+    return np.array(obs), np.array(rew)
+
+
+@pytest.mark.parametrize("domain,task", sorted(LIMITS))
+def test_seeded_reproducible(domain, task):
+    o1, r1 = rollout(short(domain, task, seed=3))
+    o2, r2 = rollout(short(domain, task, seed=3))
+    assert np.all(np.isfinite(o1)) and np.all(np.isfinite(r1))
+    assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
+    o3, _ = rollout(short(domain, task, seed=4))
+    if domain != "spine" or not np.array_equal(o1[0], o3[0]):   # the spine's seed picks one of two sides
+        assert not np.array_equal(o1, o3)
+
+
+def test_fluids_kept_apart():
+    """Two strips, in water and with the drag coefficient doubled, stepped in turn, each follow
+    exactly the trajectory they follow alone; and the fluids do differ."""
+    def pair():
+        return short("strip", "thrust"), short("strip", "thrust", overrides=("environment.fluid.cd=2.2",))
+
+    alone = [rollout(e, n=8) for e in pair()]
+    a, b = pair()
+    spec = a.action_spec()
+    out = {0: [], 1: []}
+    for k, env in enumerate((a, b)):
+        ts = env.reset()
+        out[k].append(np.concatenate([v.ravel() for v in ts.observation.values()]))
+    rngs = [np.random.RandomState(1), np.random.RandomState(1)]
+    for _ in range(8):
+        for k, env in enumerate((a, b)):
+            ts = env.step(rngs[k].uniform(spec.minimum, spec.maximum))
+            out[k].append(np.concatenate([v.ravel() for v in ts.observation.values()]))
+    for k in (0, 1):
+        assert np.array_equal(np.array(out[k]), alone[k][0])
+    assert not np.array_equal(alone[0][0], alone[1][0])
+
+
+def test_named_queries():
+    env = short("strip", "thrust")
+    env.reset()
+    p = env.physics
+    assert p.tip_position().shape == (3,) and p.head_pose().shape == (7,)
+    assert np.isfinite(p.head_speed()) and np.isfinite(p.thrust())
