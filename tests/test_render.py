@@ -193,6 +193,8 @@ def test_frames_are_not_blank_and_overlays_land_on_the_site(tmp_path):
     out = tmp_path / "flap.mp4"
     stats = render.render_video(rm, traj, str(out), fps=40, width=W, height=H, camera="oblique", markers=meas)
     assert stats.frames == len(traj.t) and os.path.getsize(out) > 0
+    assert stats.codec in render.CODECS
+    assert (stats.codec == "avc1") == (not any("mp4v" in n for n in stats.notes))
     rings = tmp_path / "rings.mp4"
     render.render_video(rm, traj, str(rings), fps=40, width=W, height=H, camera=stats.camera, markers=meas,
                         overlays=("markers",), show_body=False)
@@ -227,6 +229,58 @@ def test_frames_are_not_blank_and_overlays_land_on_the_site(tmp_path):
     assert len(errs) == stats.frames
     assert max(errs) < 2.0 and np.mean(errs) < 0.3, errs
     print(f"\nring overlay vs projected site_tip: mean {np.mean(errs):.3f} px, max {max(errs):.3f} px")
+
+
+class _FakeWriter:
+    def __init__(self, ok):
+        self.ok, self.released = ok, False
+
+    def isOpened(self):
+        return self.ok
+
+    def release(self):
+        self.released = True
+
+
+class _FakeCv2:
+    """Stands in for cv2: only the fourccs in ``works`` open a writer."""
+
+    def __init__(self, works):
+        self.works, self.tried = works, []
+
+    @staticmethod
+    def VideoWriter_fourcc(*chars):
+        return "".join(chars)
+
+    def VideoWriter(self, path, fourcc, fps, size):
+        self.tried.append(fourcc)
+        return _FakeWriter(fourcc in self.works)
+
+
+@pytest.mark.parametrize("works,codec,noted", [({"avc1", "mp4v"}, "avc1", False), ({"mp4v"}, "mp4v", True)])
+def test_video_writer_prefers_h264_and_notes_the_fallback(monkeypatch, works, codec, noted):
+    monkeypatch.setattr(render, "_CODEC_OK", {})
+    fake = _FakeCv2(works)
+    writer, got, note = render.video_writer(fake, "x.mp4", 30.0, (64, 48))
+    assert got == codec and writer.isOpened() and bool(note) == noted
+    assert fake.tried[0] == "avc1"
+    render.video_writer(fake, "y.mp4", 30.0, (64, 48))
+    assert fake.tried.count("avc1") == 1 if codec == "mp4v" else 2    # a failed codec is probed once
+    with pytest.raises(InputError, match="cannot open"):
+        monkeypatch.setattr(render, "_CODEC_OK", {})
+        render.video_writer(_FakeCv2(set()), "z.mp4", 30.0, (64, 48))
+
+
+def test_this_opencv_writes_a_readable_video(tmp_path, monkeypatch):
+    """The real codec probe: the writer it picks writes frames that read back."""
+    monkeypatch.setattr(render, "_CODEC_OK", {})
+    path = str(tmp_path / "probe.mp4")
+    writer, codec, note = render.video_writer(cv2, path, 20.0, (64, 48))
+    for k in range(8):
+        writer.write(np.full((48, 64, 3), 30 * k, np.uint8))
+    writer.release()
+    assert codec in render.CODECS and bool(note) == (codec != "avc1")
+    assert len(list(_decoded(path))) == 8
 
 
 def test_side_by_side_puts_the_experiment_on_the_right(tmp_path):

@@ -85,10 +85,36 @@ class RenderStats:
     notes: list = field(default_factory=list)
     system: str = ""
     prepare_time: float = 0.0
+    codec: str = ""
 
     def summary(self) -> str:
         return (f"{self.frames} frames {self.width}x{self.height} at {self.fps:g} fps ({self.duration:.4g} s "
                 f"simulated), rendered at {self.render_fps:.1f} frames/s ({self.backend}, wall {self.wall_time:.2f} s)")
+
+
+#: Video codecs tried in order: OpenCV fourcc -> what it is. H.264 ("avc1") plays in every browser;
+#: MPEG-4 Part 2 ("mp4v") is the fallback every OpenCV build with FFmpeg writes (many browsers do not
+#: play it). The pip wheels of OpenCV carry no software H.264 encoder, so avc1 often fails to open.
+CODECS = {"avc1": "H.264", "mp4v": "MPEG-4 Part 2"}
+_CODEC_OK: dict = {}     # fourcc -> whether this process's OpenCV opened a writer with it (probe once)
+
+
+def video_writer(cv2, path: str, fps: float, size: tuple):
+    """An opened ``cv2.VideoWriter`` on ``path`` (``size`` = (width, height) [px]) with the first codec
+    of :data:`CODECS` this OpenCV can write, as ``(writer, fourcc, note)``; ``note`` is "" for H.264,
+    else one line saying the video is mp4v and why. Raises InputError if no codec opens."""
+    for fourcc in CODECS:
+        if _CODEC_OK.get(fourcc) is False:
+            continue
+        writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*fourcc), float(fps), size)
+        _CODEC_OK[fourcc] = bool(writer.isOpened())
+        if _CODEC_OK[fourcc]:
+            note = "" if fourcc == "avc1" else (
+                "video codec mp4v (MPEG-4 Part 2): this OpenCV has no H.264 (avc1) encoder, so browsers "
+                "may not play the file; re-encode with ffmpeg -c:v libx264 for the web")
+            return writer, fourcc, note
+        writer.release()
+    raise InputError(f"{path}: OpenCV cannot open an avc1 or mp4v video writer here")
 
 
 def _as_model(rm_or_spec, overrides=()):
@@ -164,7 +190,7 @@ def render_video(rm_or_spec, traj, out_mp4: str, *, fps: float = 30.0, width: in
                  duration=None, start: float = 0.0, slowdown: float = 1.0, trail_seconds=None,
                  shadows: bool = False, show_sites: bool = False, show_body: bool = True,
                  overrides=()) -> RenderStats:
-    """Render a recorded run to an MP4 file (OpenCV, fourcc mp4v), atomically.
+    """Render a recorded run to an MP4 file (OpenCV: H.264 where it can, else mp4v), atomically.
 
     Args:
         rm_or_spec: the model the trajectory belongs to (a RodModel, a VehicleModel, anything with
@@ -262,9 +288,9 @@ def render_video(rm_or_spec, traj, out_mp4: str, *, fps: float = 30.0, width: in
     wall0 = time.perf_counter()
     try:
         with atomic_path(out_mp4, suffix=".mp4") as tmp:
-            writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (int(total_w), int(height)))
-            if not writer.isOpened():
-                raise InputError(f"{out_mp4}: OpenCV cannot open an mp4v video writer here")
+            writer, codec, codec_note = video_writer(cv2, tmp, float(fps), (int(total_w), int(height)))
+            if codec_note:
+                notes.append(codec_note)
             try:
                 for k, tk in enumerate(times):
                     data.qpos[:] = qpos_at(model, motion.t, motion.qpos, tk, quats)
@@ -307,7 +333,7 @@ def render_video(rm_or_spec, traj, out_mp4: str, *, fps: float = 30.0, width: in
     return RenderStats(path=out_mp4, frames=F, width=int(total_w), height=int(height), fps=float(fps),
                        duration=float(times[-1] - times[0]), wall_time=wall, render_fps=F / max(wall, 1e-9),
                        backend=backend() or "?", camera=rig, times=times, marker_px=marker_px, tip_px=tip_px,
-                       notes=notes)
+                       notes=notes, codec=codec)
 
 
 def _draw_measured(cv2, frame, model, data, cam, meas: MeasuredMarkers, tk, width, height, ring):
