@@ -22,7 +22,7 @@ from dm_env import specs
 from prb_swim.engine import hydro
 from prb_swim.engine.build import RodModel
 from prb_swim.engine.simulate import RodIds
-from prb_swim.engine.stepping import Guard, warnings_to
+from prb_swim.engine.stepping import Guard, advance, warnings_to
 
 __all__ = ["SwimPhysics", "SwimTask", "make_environment"]
 
@@ -67,16 +67,14 @@ class SwimPhysics(engine.Physics):
             mujoco.mj_forward(self.model.ptr, self.data.ptr)
 
     def step(self, nstep: int = 1) -> None:
-        """``nstep`` MuJoCo steps with this physics' fluid forces, each checked by the guard; then
-        a forward pass so positions, sensors and fluid wrenches describe the new state."""
+        """``nstep`` MuJoCo steps with this physics' fluid forces (:func:`prb_swim.engine.stepping.advance`,
+        the guard checking after the last: MuJoCo's warning counters and a reset are seen there even
+        when they happened earlier); then a forward pass so positions, sensors and fluid wrenches
+        describe the new state."""
         m, d = self.model.ptr, self.data.ptr
         guard = self._guard()
         with hydro.installed(self.forces), warnings_to(guard.messages.append):
-            for _ in range(nstep):
-                t_before = d.time
-                mujoco.mj_step(m, d)
-                guard.reset_seen(t_before)
-                guard.check()
+            advance(m, d, nstep, guard=guard, check_every=nstep)
             mujoco.mj_forward(m, d)
 
     # ------------------------------------------------------------------------ named queries
