@@ -12,6 +12,10 @@ import pytest  # noqa: E402
 from dm_env import test_utils  # noqa: E402
 
 from prb_swim import envs  # noqa: E402
+from prb_swim.core.errors import SimulationDiverged  # noqa: E402
+from prb_swim.engine.simulate import simulate  # noqa: E402
+from prb_swim.envs import strip  # noqa: E402
+from prb_swim.systems import registry  # noqa: E402
 
 # Short episodes: ten control steps each.
 LIMITS = {("strip", "thrust"): 0.1, ("spine", "swim"): 0.2, ("microswimmer", "swim"): 0.002}
@@ -97,3 +101,29 @@ def test_named_queries():
     p = env.physics
     assert p.tip_position().shape == (3,) and p.head_pose().shape == (7,)
     assert np.isfinite(p.head_speed()) and np.isfinite(p.thrust())
+
+
+
+def test_strip_steps_like_simulate():
+    """The environment's physics (its fluid forces, its sub-steps) follows prb_swim.simulate given
+    the same start and the same piecewise-constant servo command: the fluid is really on."""
+    env = short("strip", "thrust", seed=5)
+    ts = env.reset()
+    q0 = ts.observation["joint_angles"]
+    n_sub, dt = env._n_sub_steps, env.physics.timestep()
+    actions = np.linspace(-0.6, 0.6, 10)
+    tips = [ts.observation["tip_position"]]
+    for a in actions:
+        tips.append(env.step([a]).observation["tip_position"])
+    rm = registry.system_of(strip.SPEC).build(strip.SPEC, list(strip.OVERRIDES))
+    traj = simulate(rm, len(actions) * n_sub * dt, initial_joint_angles=q0, sample_rate=1.0 / (n_sub * dt),
+                    control=lambda t: [actions[min(int(round(t / dt)) // n_sub, len(actions) - 1)]])
+    np.testing.assert_allclose(traj.tip_pos, np.array(tips), rtol=0, atol=1e-12)
+
+
+def test_divergence_is_raised_by_the_guard():
+    env = envs.load("strip", "thrust", task_kwargs={"random": 0, "overrides": ("simulation.timestep=5e-3",)})
+    env.reset()
+    with pytest.raises(SimulationDiverged, match="smaller timestep"):
+        for k in range(100):
+            env.step([1.0 if k % 2 else -1.0])
