@@ -24,14 +24,54 @@ from prb_swim.engine.build import RodModel
 from prb_swim.engine.simulate import RodIds
 from prb_swim.engine.stepping import Guard, advance, warnings_to
 
-__all__ = ["SwimPhysics", "SwimTask", "make_environment"]
+__all__ = ["FluidPhysics", "SwimPhysics", "SwimTask", "make_environment"]
 
 
 def _cross(a, b) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-class SwimPhysics(engine.Physics):
+class FluidPhysics(engine.Physics):
+    """A dm_control physics whose fluid forces (a :class:`~prb_swim.engine.hydro.FluidForces` of its
+    own ``MjModel``, or None) are on only while it steps or runs forward, with the divergence rule.
+    Make it with :meth:`from_forces`."""
+
+    forces = None
+    guard = None
+
+    @classmethod
+    def from_forces(cls, model: mujoco.MjModel, forces) -> "FluidPhysics":
+        """The physics of ``model`` (stepped as is: the very object ``forces`` was made for)."""
+        physics = cls.from_model(wrapper.MjModel(model))
+        physics.forces = forces
+        return physics
+
+    def _guard(self) -> Guard:
+        if self.guard is None:
+            self.guard = Guard(self.model.ptr, self.data.ptr)
+        return self.guard
+
+    def after_reset(self):
+        self.guard = None                      # mj_resetData zeroed MuJoCo's warning counters
+        super().after_reset()
+
+    def forward(self):
+        with hydro.installed(self.forces):
+            mujoco.mj_forward(self.model.ptr, self.data.ptr)
+
+    def step(self, nstep: int = 1) -> None:
+        """``nstep`` MuJoCo steps with this physics' fluid forces (:func:`prb_swim.engine.stepping.advance`,
+        the guard checking after the last: MuJoCo's warning counters and a reset are seen there even
+        when they happened earlier); then a forward pass so positions, sensors and fluid wrenches
+        describe the new state."""
+        m, d = self.model.ptr, self.data.ptr
+        guard = self._guard()
+        with hydro.installed(self.forces), warnings_to(guard.messages.append):
+            advance(m, d, nstep, guard=guard, check_every=nstep)
+            mujoco.mj_forward(m, d)
+
+
+class SwimPhysics(FluidPhysics):
     """A dm_control physics of one built rod model, with its fluid forces and the divergence rule.
 
     Make it with :meth:`from_rod_model`. Named queries (world frame, model units: SI, or mm / mg / s
@@ -45,37 +85,11 @@ class SwimPhysics(engine.Physics):
     @classmethod
     def from_rod_model(cls, rm: RodModel, forward=(1.0, 0.0, 0.0)) -> "SwimPhysics":
         rt, forces = hydro.runtime(rm)
-        physics = cls.from_model(wrapper.MjModel(rt.model))
-        physics.rod_model, physics.forces = rt, forces
+        physics = cls.from_forces(rt.model, forces)
+        physics.rod_model = rt
         physics.ids = RodIds(rt)
         physics.forward_axis = np.asarray(forward, float)
-        physics.guard = None
         return physics
-
-    # ------------------------------------------------------------------ stepping with our forces
-    def _guard(self) -> Guard:
-        if self.guard is None:
-            self.guard = Guard(self.model.ptr, self.data.ptr)
-        return self.guard
-
-    def after_reset(self):
-        self.guard = None                      # mj_resetData zeroed MuJoCo's warning counters
-        super().after_reset()
-
-    def forward(self):
-        with hydro.installed(getattr(self, "forces", None)):
-            mujoco.mj_forward(self.model.ptr, self.data.ptr)
-
-    def step(self, nstep: int = 1) -> None:
-        """``nstep`` MuJoCo steps with this physics' fluid forces (:func:`prb_swim.engine.stepping.advance`,
-        the guard checking after the last: MuJoCo's warning counters and a reset are seen there even
-        when they happened earlier); then a forward pass so positions, sensors and fluid wrenches
-        describe the new state."""
-        m, d = self.model.ptr, self.data.ptr
-        guard = self._guard()
-        with hydro.installed(self.forces), warnings_to(guard.messages.append):
-            advance(m, d, nstep, guard=guard, check_every=nstep)
-            mujoco.mj_forward(m, d)
 
     # ------------------------------------------------------------------------ named queries
     def joint_angles(self) -> np.ndarray:
