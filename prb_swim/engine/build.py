@@ -25,6 +25,7 @@ so the net weight is exactly (m_s - rho_w V) g while the inertia is m_s + m_a.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import mujoco
@@ -32,6 +33,7 @@ import numpy as np
 
 from prb_swim.core.errors import SpecError
 from prb_swim.core.io import atomic_write_text
+from prb_swim.core.version import __version__
 from prb_swim.engine.geometry import RodGeometry, body_inertia, discretise, prolate_added_mass
 from prb_swim.engine.spec import INTEGRATORS, Spec, load_spec
 
@@ -75,7 +77,44 @@ class RodModel:
         return np.array([self.model.joint(n).dofadr[0] for n in self.joint_names], int)
 
     def to_xml(self) -> str:
-        return self.mjspec.to_xml()
+        """The MJCF, headed by a comment naming the forces that live outside it (:func:`mjcf_header`)."""
+        return mjcf_header(self.spec.name, self.spec.fluid.model, self.spec.source) + spec_xml(self.mjspec)
+
+
+def spec_xml(ms: mujoco.MjSpec) -> str:
+    """``ms.to_xml()`` with any Python passive callback lifted meanwhile (writing compiles, and the
+    compiler's forward pass breaks under one: mujoco#1376), e.g. inside :func:`prb_swim.fluid`."""
+    previous = mujoco.get_mjcb_passive()
+    mujoco.set_mjcb_passive(None)
+    try:
+        return ms.to_xml()
+    finally:
+        mujoco.set_mjcb_passive(previous)
+
+
+def mjcf_header(name: str, fluid_model: str, source: str = "", builder: str = "prb_swim.build") -> str:
+    """The comment heading a written MJCF: its start (keyframe ``home``) and, for the callback fluid
+    models ("drag", "stokes"), that the fluid forces are not in the file and how to get them
+    (:func:`prb_swim.engine.fluid.fluid`)."""
+    spec = os.path.basename(source) if source else "SPEC.toml"
+    lines = [f'prb_swim {__version__} model "{name}" (fluid model "{fluid_model}").',
+             'Start from keyframe "home": mujoco.mj_resetDataKeyframe(m, d, m.key("home").id).']
+    if fluid_model in ("drag", "stokes"):
+        lines += ["Forces NOT in this file: the fluid forces (drag, lift, Stokes drag on the rod, head and tip;",
+                  "the righting couple of an off-centre head) are prb_swim's passive-force callback",
+                  "(mjcb_passive). Stepped without it the model moves as in vacuum; buoyancy and added mass",
+                  "ARE here (body gravcomp, masses). To step it with the fluid in your own loop:",
+                  f'    rm = {builder}("{spec}")',
+                  "    with prb_swim.fluid(rm) as m:     # m: the MjModel to step (it may differ from rm.model)",
+                  "        d = mujoco.MjData(m)",
+                  '        mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)',
+                  "        mujoco.mj_step(m, d)          # or dm_control Physics, mujoco.viewer.launch_passive",
+                  "or open it with the forces on: prb-swim view SPEC."]
+    elif fluid_model == "mujoco":
+        lines.append("The fluid is MuJoCo's own model (option density, viscosity): every force is in this file.")
+    else:
+        lines.append("No fluid: every force is in this file.")
+    return "<!--\n" + "".join(f"  {ln}\n" for ln in lines) + "-->\n"
 
 
 def _quat_yz(ay: float, az: float) -> np.ndarray:
@@ -190,8 +229,12 @@ def _check(spec: Spec) -> None:
             raise SpecError("simulation.initial_joint_angles", f"needs {nj} angles, got {len(ini)}")
 
 
-def build(spec_or_path, overrides=()) -> RodModel:
-    """Build and compile the MuJoCo model of a spec (a :class:`Spec`, a TOML path or a dict)."""
+def build(spec_or_path, overrides=(), home=None) -> RodModel:
+    """Build and compile the MuJoCo model of a spec (a :class:`Spec`, a TOML path or a dict).
+
+    The model carries its starting state as keyframe ``home`` (see :func:`home_state`); ``home``, a
+    ``{joint name: qpos value [rad or m]}`` mapping, overrides single joints of it (the spine puts
+    its computed rest shape there)."""
     spec = load_spec(spec_or_path, overrides)
     _check(spec)
     geo = discretise(spec)
@@ -399,14 +442,13 @@ def build(spec_or_path, overrides=()) -> RodModel:
                   quat=list(_euler_quat([90, 0, 0])))
     if lc is None:
         lc_eq = None
-    # MuJoCo's compiler runs a forward pass; a Python passive callback installed meanwhile (another
-    # simulation's, e.g. from inside its `external` hook) breaks it (mujoco#1376). Lift it around.
-    previous = mujoco.get_mjcb_passive()
-    mujoco.set_mjcb_passive(None)
-    try:
-        model = ms.compile()
-    finally:
-        mujoco.set_mjcb_passive(previous)
+    model = _compile(ms)
+    # The starting state as keyframe "home" (mj_resetDataKeyframe loads it): the spec's
+    # initial_joint_angles / initial_curvature (or the caller's ``home``) and the motor's command at
+    # t = 0. Its qpos needs the compiled layout, so the spec is compiled again with the key.
+    qpos, ctrl = home_state(spec, geo, model, joint_names, home)
+    ms.add_key(name="home", time=0.0, qpos=list(qpos), ctrl=list(ctrl))
+    model = _compile(ms)
     if lc_eq is not None:
         # MuJoCo's tendon equality reads L - L(qpos0) = polycoef[0]: offset from the rest length.
         tid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, "length_constraint")
@@ -423,6 +465,45 @@ def build(spec_or_path, overrides=()) -> RodModel:
         buoy.append((b.name, rho_w * inertias[b_idx].volume, np.zeros(3)))
     return RodModel(spec=spec, geometry=geo, model=model, mjspec=ms, body_names=[b.name for b in bodies],
                     joint_names=joint_names, inertias=inertias, head_added_mass=head_k, buoyancy=buoy)
+
+
+def _compile(ms: mujoco.MjSpec) -> mujoco.MjModel:
+    # MuJoCo's compiler runs a forward pass; a Python passive callback installed meanwhile (another
+    # simulation's, e.g. from inside its `external` hook) breaks it (mujoco#1376). Lift it around.
+    previous = mujoco.get_mjcb_passive()
+    mujoco.set_mjcb_passive(None)
+    try:
+        return ms.compile()
+    finally:
+        mujoco.set_mjcb_passive(previous)
+
+
+def start_angles(spec: Spec, geo: RodGeometry, joint_names) -> np.ndarray | None:
+    """The rod joint angles (N,) [rad] a run starts from: the spec's ``initial_joint_angles``, else
+    its ``initial_curvature`` bent in (:func:`bend_angles`), else None (the rest shape)."""
+    ini = spec.simulation.initial_joint_angles
+    if ini is None and spec.simulation.initial_curvature is not None:
+        ini = bend_angles(spec, geo, joint_names, spec.simulation.initial_curvature)
+    return None if ini is None else np.asarray(ini, float)
+
+
+def home_state(spec: Spec, geo: RodGeometry, model: mujoco.MjModel, joint_names, home=None):
+    """(qpos (nq,), ctrl (nu,)) of keyframe ``home``: ``model.qpos0`` with the rod joints at
+    :func:`start_angles` and the joints named in ``home`` ({name: value}) set; the motor's command
+    is its waveform at t = 0 (position: angle [rad], velocity: speed [rad/s], torque: 0)."""
+    qpos = np.array(model.qpos0, float)
+    ini = start_angles(spec, geo, joint_names)
+    if ini is not None:
+        qpos[[int(model.joint(n).qposadr[0]) for n in joint_names]] = ini
+    for name, value in dict(home or {}).items():
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if jid < 0 or int(model.jnt_type[jid]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            raise SpecError("home", f"no hinge or slide joint named {name!r}")
+        qpos[model.jnt_qposadr[jid]] = float(value)
+    ctrl = np.zeros(model.nu)
+    if spec.motor is not None and model.nu:
+        ctrl[model.actuator("motor").id] = float(spec.motor.target(0.0))
+    return qpos, ctrl
 
 
 def friction_solref(timestep: float) -> list:

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import time
 import types
 from dataclasses import dataclass, field
@@ -44,7 +45,7 @@ import numpy as np
 from prb_swim.core.errors import InputError, SpecError
 from prb_swim.core.tables import write_table
 from prb_swim.engine import hydro, metrics
-from prb_swim.engine.build import RodModel, build, physical_inertia
+from prb_swim.engine.build import RodModel, build, mjcf_header, physical_inertia, spec_xml
 from prb_swim.engine.geometry import prolate_added_mass
 from prb_swim.engine.spec import Spec, load_spec, parse_spec
 from prb_swim.engine.stability import stable_timestep
@@ -143,7 +144,23 @@ class VehicleModel:
         return f.density if f.model != "none" else 0.0
 
     def to_xml(self) -> str:
-        return self.mjspec.to_xml()
+        """The MJCF (no ``<frame>``: each module's chain is placed by its ``rod_base`` pose, so
+        dm_control's parser reads it), headed by :func:`prb_swim.engine.build.mjcf_header`."""
+        xml = "\n".join(ln for ln in spec_xml(self.mjspec).split("\n")
+                        if not _IDENTITY_FRAME.fullmatch(ln.strip()))
+        return mjcf_header(self.spec.name, self.module_spec.fluid.model, self.spec.source,
+                           builder="prb_swim.systems.flagellum.vehicle.build_vehicle") + xml
+
+    def fluid_runtime(self, mode: str = "straight", fraction: float = 1.0):
+        """(MjModel to step, :class:`~prb_swim.engine.hydro.FluidForces`) of a run in ``mode`` at
+        ``fraction`` of omega_max (:func:`prepare_run`): what :func:`prb_swim.fluid` installs."""
+        m, forces, *_ = prepare_run(self, mode, fraction)
+        return m, forces
+
+
+#: The attachment frames build_vehicle leaves in the spec: identity, so dropping them from the MJCF
+#: changes nothing in the compiled model.
+_IDENTITY_FRAME = re.compile(r'<frame( name="[^"]*")?>|</frame>')
 
 
 def _module_spec(vs: VehicleSpec) -> Spec:
@@ -209,8 +226,18 @@ def build_vehicle(path, overrides=()) -> VehicleModel:
     frames = []
     for mnt in vs.modules:
         pos, R = mount_frame(vs.shell, mnt)
-        f = shell.add_frame(name=f"{mnt.name}_mount", pos=list(pos), quat=list(_mat2quat(R)))
-        f.attach_body(rm.mjspec.copy().body("rod_base"), f"{mnt.name}_", "")
+        # Attached through an identity frame, the chain's rod_base then placed at the mount (the
+        # frame's pose composed with its own): the compiled model is the one a posed frame gives,
+        # and the MJCF has no <frame> (dm_control's parser refuses them; VehicleModel.to_xml).
+        f = shell.add_frame(name=f"{mnt.name}_mount")
+        child = rm.mjspec.copy()
+        for key in list(child.keys):             # the module's own start: the vehicle has its own key
+            child.delete(key)
+        b = f.attach_body(child.body("rod_base"), f"{mnt.name}_", "")
+        q = np.zeros(4)
+        mujoco.mju_mulQuat(q, _mat2quat(R), np.asarray(b.quat, float))
+        b.pos = list(pos + R @ np.asarray(b.pos, float))
+        b.quat = list(q)
         frames.append((pos, R))
     if vs.timestep is not None:
         ms.option.timestep = vs.timestep
@@ -231,6 +258,13 @@ def build_vehicle(path, overrides=()) -> VehicleModel:
                                 body_ids=np.array([bmap[rm.body_id(n)] for n in rm.body_names]), body_map=bmap,
                                 motor_qadr=int(j.qposadr[0]), motor_dof=int(j.dofadr[0]),
                                 actuator=int(model.actuator(pre + "motor").id)))
+    # The start of the default run as keyframe "home": at rest at the origin, motors at their at-rest
+    # angles (the balanced shape), commands the straight run's speeds (the balanced compile below
+    # carries it into the model).
+    home_ctrl = np.zeros(model.nu)
+    for info in infos:
+        home_ctrl[info.actuator] = flagellum.motor_speed(1.0, info.mount.direction)
+    ms.add_key(name="home", time=0.0, qpos=list(model.qpos0), ctrl=list(home_ctrl))
     vm = VehicleModel(spec=vs, module_spec=mspec, module_rm=rm, model=model, mjspec=ms, modules=infos,
                       shell_id=int(model.body("shell").id), balance={}, timestep=dt,
                       meta={"stable_limit": limit})
