@@ -7,6 +7,11 @@
                            [--sample-rate HZ] [--set KEY=VALUE ...]
     prb-swim info SPEC [--set KEY=VALUE ...]
     prb-swim demo [--out-dir DIR] [--duration S] [--set KEY=VALUE ...]
+    prb-swim view SPEC [--set KEY=VALUE ...] [--duration S] [--speed X]
+
+``view`` opens MuJoCo's passive viewer on any system's model (registry build) from its ``home`` key,
+with the fluid forces on (:func:`prb_swim.engine.fluid.fluid`) and the motor driven by the spec's
+waveform; it needs a display (DISPLAY or WAYLAND_DISPLAY), else it says so and exits 2.
 
 ``build`` writes the MJCF of any system's spec (rod, vehicle, microswimmer: the systems registry picks
 the builder); ``simulate``, ``info`` and ``demo`` run rod specs.
@@ -14,19 +19,25 @@ the builder); ``simulate``, ``info`` and ``demo`` run rod specs.
 from __future__ import annotations
 
 import os
+import time
+
+import mujoco
 
 from prb_swim.cli import common
-from prb_swim.core.errors import require_positive
+from prb_swim.core.errors import InputError, require_positive
 from prb_swim.core.io import DATA_DIR
 from prb_swim.engine import metrics
-from prb_swim.engine.build import build
+from prb_swim.engine.build import RodModel, build
+from prb_swim.engine.fluid import fluid
 from prb_swim.engine.simulate import simulate
 from prb_swim.engine.stability import stable_timestep
+from prb_swim.engine.stepping import guarded
 from prb_swim.media.plot import plot_run
 from prb_swim.systems import registry
 from prb_swim.systems.rod import motor_frequency
 
-__all__ = ["register", "run_build", "run_simulate", "run_demo", "run_info", "info_lines", "DEMO_SPEC"]
+__all__ = ["register", "run_build", "run_simulate", "run_demo", "run_info", "run_view", "view_loop", "info_lines",
+           "DEMO_SPEC"]
 
 #: The built-in demo: a flapping fiberglass strip in water.
 DEMO_SPEC = os.path.join(DATA_DIR, "demo.toml")
@@ -56,6 +67,13 @@ def register(sub, parents) -> None:
     i = sub.add_parser("info", help="print the discretised rod: joints, stiffness, masses")
     common.add_common(i)
     i.set_defaults(func=run_info)
+
+    v = sub.add_parser("view", help="open MuJoCo's passive viewer on a spec, fluid forces on (needs a display)")
+    common.add_common(v)
+    v.add_argument("--duration", type=float, help="close after this much simulated time [s] (default: "
+                   "when the window closes)")
+    v.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall-clock second (default 1)")
+    v.set_defaults(func=run_view)
 
 
 def _run(spec_path, overrides, out_csv, plot, summary_path, *, duration=None, timestep=None, sample_rate=None):
@@ -130,4 +148,62 @@ def run_demo(args) -> int:
 def run_info(args) -> int:
     for line in info_lines(build(common.spec_of(args), args.set)):
         print(line)
+    return 0
+
+
+def view_loop(m, d, viewer, control=None, duration=None, speed=1.0, clock=time.monotonic, sleep=time.sleep) -> float:
+    """Step ``(m, d)`` in (scaled) real time while ``viewer`` (a ``launch_passive`` handle) runs, or
+    until ``duration`` simulated seconds; ``control(t) -> ctrl`` sets the commands before each step.
+    Divergence is checked every frame (:func:`prb_swim.engine.stepping.guarded`). Returns the time
+    reached [s]."""
+    t0, wall0 = d.time, clock()
+    frame = 1.0 / 60.0
+    with guarded(m, d) as guard:
+        while viewer.is_running() and (duration is None or d.time - t0 < duration):
+            goal = t0 + (clock() - wall0 + frame) * speed
+            if duration is not None:
+                goal = min(goal, t0 + duration)
+            while d.time < goal:
+                if control is not None:
+                    d.ctrl[:] = control(d.time)
+                t_before = d.time
+                mujoco.mj_step(m, d)
+                guard.reset_seen(t_before)
+            guard.check()
+            viewer.sync()
+            lag = wall0 + (d.time - t0) / speed - clock()
+            if lag > 0:
+                sleep(lag)
+    return d.time
+
+
+def has_display(environ=os.environ) -> bool:
+    return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
+
+
+def run_view(args) -> int:
+    require_positive("duration", args.duration)
+    require_positive("speed", args.speed)
+    spec = common.spec_of(args)
+    if not has_display():
+        raise InputError("view: no display (DISPLAY and WAYLAND_DISPLAY are unset): MuJoCo's viewer needs one; "
+                         "write the model with prb-swim build, or render a video with prb-swim render")
+    import mujoco.viewer  # lazy: the GUI stack (GLFW) only when viewing
+
+    system = registry.system_of(spec)
+    built = system.build(spec, args.set)
+    control = None
+    if isinstance(built, RodModel) and built.spec.motor is not None and built.spec.motor.control != "torque":
+        motor = built.spec.motor
+
+        def control(t):
+            return float(motor.target(t))
+    with fluid(built) as m:
+        d = mujoco.MjData(m)
+        if m.nkey:
+            mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+        mujoco.mj_forward(m, d)
+        with mujoco.viewer.launch_passive(m, d) as viewer:
+            t = view_loop(m, d, viewer, control, args.duration, args.speed)
+    common.say(args, f"viewed {system.name} model {built.spec.name}: {t:.3g} s simulated")
     return 0
