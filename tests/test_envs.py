@@ -17,8 +17,9 @@ from prb_swim.engine.simulate import simulate  # noqa: E402
 from prb_swim.envs import strip  # noqa: E402
 from prb_swim.systems import registry  # noqa: E402
 
-# Short episodes: ten control steps each.
-LIMITS = {("strip", "thrust"): 0.1, ("spine", "swim"): 0.2, ("microswimmer", "swim"): 0.002}
+# Short episodes: ten control steps each (three for the vehicle).
+LIMITS = {("strip", "thrust"): 0.1, ("spine", "swim"): 0.2, ("microswimmer", "swim"): 0.002,
+          ("flagellum", "vehicle-heading"): 0.06}
 
 
 def short(domain, task, seed=0, **extra):
@@ -26,7 +27,7 @@ def short(domain, task, seed=0, **extra):
 
 
 def test_all_tasks_listed():
-    assert len(envs.ALL_TASKS) >= 3
+    assert len(envs.ALL_TASKS) >= 4
     assert len({d for d, _ in envs.ALL_TASKS}) >= 3
     assert set(LIMITS) == set(envs.ALL_TASKS)
     with pytest.raises(ValueError, match="unknown task"):
@@ -41,6 +42,11 @@ class StripConformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
 class SpineConformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
     def make_object_under_test(self):
         return short("spine", "swim")
+
+
+class VehicleConformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
+    def make_object_under_test(self):
+        return short("flagellum", "vehicle-heading")
 
 
 class MicroswimmerConformance(test_utils.EnvironmentTestMixin, unittest.TestCase):

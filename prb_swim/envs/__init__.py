@@ -9,17 +9,18 @@ dm_control's suite conventions::
 
 :data:`ALL_TASKS` lists the ``(domain, task)`` pairs; :func:`load` returns a
 :class:`dm_control.rl.control.Environment`. ``task_kwargs={"random": seed}`` seeds everything (the
-episode's random start). Each physics is a :class:`~prb_swim.envs.base.SwimPhysics` built from the
+episode's random start and the vehicle's target heading). Each physics is a
+:class:`~prb_swim.envs.base.FluidPhysics` (:class:`~prb_swim.envs.base.SwimPhysics` for the rods) built from the
 shipped spec with our fluid forces installed only while it steps (see docs/envs.md).
 """
 from __future__ import annotations
 
-from prb_swim.envs import microswimmer, spine, strip
-from prb_swim.envs.base import SwimPhysics, SwimTask
+from prb_swim.envs import flagellum, microswimmer, spine, strip
+from prb_swim.envs.base import FluidPhysics, SwimPhysics, SwimTask
 
-__all__ = ["ALL_TASKS", "DOMAINS", "load", "SwimPhysics", "SwimTask"]
+__all__ = ["ALL_TASKS", "DOMAINS", "load", "FluidPhysics", "SwimPhysics", "SwimTask"]
 
-DOMAINS = {"strip": strip, "spine": spine, "microswimmer": microswimmer}
+DOMAINS = {"strip": strip, "spine": spine, "microswimmer": microswimmer, "flagellum": flagellum}
 
 #: Every (domain, task) pair.
 ALL_TASKS = tuple((name, task) for name, mod in DOMAINS.items() for task in mod.SUITE)
