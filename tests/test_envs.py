@@ -78,28 +78,36 @@ def test_seeded_reproducible(domain, task):
         assert not np.array_equal(o1, o3)
 
 
+def interleaved(makers, n=8):
+    """Episodes of the environments ``makers`` build, stepped in turn, and each alone."""
+    alone = [rollout(make(), n=n)[0] for make in makers]
+    envs_ = [make() for make in makers]
+    rngs = [np.random.RandomState(1) for _ in envs_]
+    out = [[np.concatenate([v.ravel() for v in e.reset().observation.values()])] for e in envs_]
+    for _ in range(n):
+        for k, env in enumerate(envs_):
+            spec = env.action_spec()
+            ts = env.step(rngs[k].uniform(spec.minimum, spec.maximum))
+            out[k].append(np.concatenate([v.ravel() for v in ts.observation.values()]))
+    return [np.array(o) for o in out], alone
+
+
 def test_fluids_kept_apart():
     """Two strips, in water and with the drag coefficient doubled, stepped in turn, each follow
     exactly the trajectory they follow alone; and the fluids do differ."""
-    def pair():
-        return short("strip", "thrust"), short("strip", "thrust", overrides=("environment.fluid.cd=2.2",))
-
-    alone = [rollout(e, n=8) for e in pair()]
-    a, b = pair()
-    spec = a.action_spec()
-    out = {0: [], 1: []}
-    for k, env in enumerate((a, b)):
-        ts = env.reset()
-        out[k].append(np.concatenate([v.ravel() for v in ts.observation.values()]))
-    rngs = [np.random.RandomState(1), np.random.RandomState(1)]
-    for _ in range(8):
-        for k, env in enumerate((a, b)):
-            ts = env.step(rngs[k].uniform(spec.minimum, spec.maximum))
-            out[k].append(np.concatenate([v.ravel() for v in ts.observation.values()]))
+    together, alone = interleaved([lambda: short("strip", "thrust"),
+                                   lambda: short("strip", "thrust", overrides=("environment.fluid.cd=2.2",))])
     for k in (0, 1):
-        assert np.array_equal(np.array(out[k]), alone[k][0])
-    assert not np.array_equal(alone[0][0], alone[1][0])
+        assert np.array_equal(together[k], alone[k])
+    assert not np.array_equal(alone[0], alone[1])
 
+
+def test_domains_kept_apart():
+    """Every domain with a fluid callback (strip, microswimmer, vehicle) stepped in turn."""
+    together, alone = interleaved([lambda: short("strip", "thrust"), lambda: short("microswimmer", "swim"),
+                                   lambda: short("flagellum", "vehicle-heading")], n=3)
+    for a, b in zip(together, alone):
+        assert np.array_equal(a, b)
 
 def test_named_queries():
     env = short("strip", "thrust")
