@@ -275,3 +275,38 @@ def test_view_loop_keeps_real_time():
     t = cli_model.view_loop(m, d, _FakeViewer(3), control=lambda t: 0.0, clock=lambda: now[0],
                             sleep=lambda s: (slept.append(s), now.__setitem__(0, now[0] + s)))
     assert t == pytest.approx(3 / 60.0, abs=2 * m.opt.timestep) and len(slept) == 3
+
+
+@pytest.mark.filterwarnings("ignore:.*DISPLAY")
+def test_fluid_drives_a_dm_control_physics_as_a_plain_loop():
+    from dm_control import mujoco as dm_mujoco
+
+    rm = build(FLAPPING, ["rod.links=5", "motor.phase_deg=90"])
+    xml = rm.to_xml()
+    n, dt = 300, rm.model.opt.timestep
+    physics = dm_mujoco.Physics.from_xml_string(xml)
+    with fluid(rm, model=physics.model.ptr) as m:
+        assert m is physics.model.ptr
+        with physics.reset_context():
+            mujoco.mj_resetDataKeyframe(physics.model.ptr, physics.data.ptr, 0)
+        for k in range(n):
+            physics.data.ctrl[0] = rm.spec.motor.target(k * dt)
+            physics.step()
+    own = mujoco.MjModel.from_xml_string(xml)
+    with fluid(rm, model=own) as m:
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        _run(m, d, rm, n)
+    np.testing.assert_array_equal(physics.data.qpos, d.qpos)
+    vacuum = mujoco.MjData(own)
+    mujoco.mj_resetDataKeyframe(own, vacuum, 0)
+    _run(own, vacuum, rm, n)
+    assert np.max(np.abs(vacuum.qpos - d.qpos)) > 1e-3
+
+
+@pytest.mark.parametrize("name", ["flagellum_vehicle.toml", "microswimmer.toml"])
+def test_prb_swim_build_output_parses_in_dm_control(name, tmp_path):
+    out = tmp_path / "m.xml"
+    assert main(["build", os.path.join(REPO, "models", name), "--out", str(out), "--quiet"]) == 0
+    root = mjcf.from_path(str(out))
+    assert [k.name for k in root.keyframe.key] == ["home"]
