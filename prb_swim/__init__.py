@@ -22,10 +22,11 @@ from prb_swim.engine.build import RodModel, build  # noqa: E402
 from prb_swim.core.errors import InputError, PrbSwimError, SimulationDiverged, SpecError  # noqa: E402
 from prb_swim.engine.metrics import cycle_mean, mean_power, mean_speed  # noqa: E402
 from prb_swim.engine.simulate import Trajectory, simulate  # noqa: E402
+from prb_swim.engine.fluid import fluid  # noqa: E402
 from prb_swim.engine.spec import Spec, load_spec  # noqa: E402
 from prb_swim.scale.sweep import sweep  # noqa: E402
 from prb_swim.core.version import __version__  # noqa: E402  (prb_swim.sweep(spec, grid, metrics, executor=...))
 
 __all__ = ["RodModel", "Spec", "Trajectory", "build", "simulate", "load_spec", "mean_speed",
-           "cycle_mean", "mean_power", "SpecError", "InputError", "PrbSwimError", "SimulationDiverged", "sweep",
+           "cycle_mean", "mean_power", "SpecError", "InputError", "PrbSwimError", "SimulationDiverged", "sweep", "fluid",
            "__version__"]

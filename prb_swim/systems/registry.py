@@ -26,6 +26,7 @@ from prb_swim.engine.spec import read_toml
 from prb_swim.systems import rod, spine
 from prb_swim.systems.flagellum import vehicle
 from prb_swim.systems.microswimmer import swimmer
+from prb_swim.systems.spine.model import build_with_home as build_spine
 
 __all__ = ["System", "SYSTEMS", "get", "names", "system_of", "detect_data"]
 
@@ -57,7 +58,7 @@ SYSTEMS: dict[str, System] = {s.name: s for s in (
     System("microswimmer", "the one-point-actuated microswimmer of 002 (a [swimmer] table)", _is_swimmer,
            swimmer.build_model, evaluate=swimmer.evaluate_point, metrics=tuple(swimmer.METRICS), units="MuJoCo units are mm, mg and s"),
     System("spine", "the bistable spine of 003 (a rod with a [length_constraint])",
-           lambda data: "rod" in data and "length_constraint" in data, build_rod, evaluate=spine.evaluate_point,
+           lambda data: "rod" in data and "length_constraint" in data, build_spine, evaluate=spine.evaluate_point,
            metrics=tuple(spine.METRICS)),
     System("rod", "any rod spec ([rod]): strips, spines, flagellum modules", lambda data: True,
            build_rod, evaluate=rod.evaluate_rod, metrics=rod.METRICS, batchable=True),
