@@ -5,8 +5,10 @@ divergence rule, and a ``Task`` base with the common observations.
 output). Its fluid forces (:func:`prb_swim.engine.hydro.runtime`) are installed only while *this*
 physics steps or runs forward (:func:`prb_swim.engine.hydro.installed`), and the callback only acts
 on this physics' own ``MjModel``; so two environments with different fluids stepped in turn in one
-process never see each other's forces. Every sub-step is checked with
-:class:`prb_swim.engine.stepping.Guard` (raises :class:`~prb_swim.core.errors.SimulationDiverged`).
+process never see each other's forces. Each control step's sub-steps run through
+:func:`prb_swim.engine.stepping.advance` under a :class:`~prb_swim.engine.stepping.Guard` (the one
+divergence rule; raises :class:`~prb_swim.core.errors.SimulationDiverged`). :class:`FluidPhysics` is
+the same for any model with its forces (the vehicle's).
 """
 from __future__ import annotations
 
@@ -25,10 +27,6 @@ from prb_swim.engine.simulate import RodIds
 from prb_swim.engine.stepping import Guard, advance, warnings_to
 
 __all__ = ["FluidPhysics", "SwimPhysics", "SwimTask", "make_environment"]
-
-
-def _cross(a, b) -> np.ndarray:
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 class FluidPhysics(engine.Physics):
@@ -77,7 +75,7 @@ class SwimPhysics(FluidPhysics):
     Make it with :meth:`from_rod_model`. Named queries (world frame, model units: SI, or mm / mg / s
     for the microswimmer): :meth:`joint_angles`, :meth:`joint_velocities` (N,) [rad, rad/s];
     :meth:`head_pose` (7,) position and quaternion (w, x, y, z); :meth:`head_velocity` (6,) linear
-    then angular; :meth:`head_speed` along :attr:`forward` [m/s]; :meth:`tip_position` (3,);
+    then angular; :meth:`head_speed` along :attr:`forward_axis` [m/s]; :meth:`tip_position` (3,);
     :meth:`motor_state` (3,) angle [rad], speed [rad/s], torque [N m]; :meth:`base_force` (3,) [N] the
     force the rod exerts on its holder (fluid loads included).
     """
