@@ -201,7 +201,7 @@ def test_fluid_restores_the_callback_when_the_block_raises_and_passes_other_mode
     mujoco.set_mjcb_passive(mine)
     try:
         with pytest.raises(RuntimeError):
-            with fluid(rm) as m:
+            with fluid(rm):
                 mujoco.mj_step(other, mujoco.MjData(other))    # not ours: goes to the previous callback
                 assert calls and calls[-1] is other
                 raise RuntimeError("boom")

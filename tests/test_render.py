@@ -194,7 +194,7 @@ def test_frames_are_not_blank_and_overlays_land_on_the_site(tmp_path):
     stats = render.render_video(rm, traj, str(out), fps=40, width=W, height=H, camera="oblique", markers=meas)
     assert stats.frames == len(traj.t) and os.path.getsize(out) > 0
     assert stats.codec in render.CODECS
-    assert (stats.codec == "avc1") == (not any("mp4v" in n for n in stats.notes))
+    assert (stats.codec in H264) == (not any("mp4v" in n for n in stats.notes))
     rings = tmp_path / "rings.mp4"
     render.render_video(rm, traj, str(rings), fps=40, width=W, height=H, camera=stats.camera, markers=meas,
                         overlays=("markers",), show_body=False)
@@ -257,16 +257,21 @@ class _FakeCv2:
         return _FakeWriter(fourcc in self.works)
 
 
+H264 = {c for c, what in render.CODECS.items() if what == "H.264"}
+
+
 @pytest.mark.parametrize("works,codec,noted", [({"avc1", "mp4v"}, "avc1", False), ({"mp4v"}, "mp4v", True)])
 def test_video_writer_prefers_h264_and_notes_the_fallback(monkeypatch, works, codec, noted):
+    """Without imageio-ffmpeg: OpenCV's avc1, else mp4v with a note."""
     monkeypatch.setattr(render, "_CODEC_OK", {})
+    monkeypatch.setattr(render, "imageio_ffmpeg", None)
     fake = _FakeCv2(works)
     writer, got, note = render.video_writer(fake, "x.mp4", 30.0, (64, 48))
     assert got == codec and writer.isOpened() and bool(note) == noted
     assert fake.tried[0] == "avc1"
     render.video_writer(fake, "y.mp4", 30.0, (64, 48))
     assert fake.tried.count("avc1") == 1 if codec == "mp4v" else 2    # a failed codec is probed once
-    with pytest.raises(InputError, match="cannot open"):
+    with pytest.raises(InputError, match="can be opened"):
         monkeypatch.setattr(render, "_CODEC_OK", {})
         render.video_writer(_FakeCv2(set()), "z.mp4", 30.0, (64, 48))
 
@@ -279,8 +284,27 @@ def test_this_opencv_writes_a_readable_video(tmp_path, monkeypatch):
     for k in range(8):
         writer.write(np.full((48, 64, 3), 30 * k, np.uint8))
     writer.release()
-    assert codec in render.CODECS and bool(note) == (codec != "avc1")
+    assert codec in render.CODECS and bool(note) == (codec not in H264)
     assert len(list(_decoded(path))) == 8
+
+
+def test_h264_through_imageio_ffmpeg_reads_back_in_opencv(tmp_path, monkeypatch):
+    """With imageio-ffmpeg (a dependency) the video is H.264 (browsers play it), and OpenCV, which the
+    tracker reads videos with, decodes every frame; an odd size goes to OpenCV's writer instead."""
+    pytest.importorskip("imageio_ffmpeg")
+    monkeypatch.setattr(render, "_CODEC_OK", {})
+    path = str(tmp_path / "h264.mp4")
+    writer, codec, note = render.video_writer(cv2, path, 20.0, (64, 48))
+    assert codec == "libx264" and note == ""
+    for k in range(8):
+        writer.write(np.full((48, 64, 3), 30 * k, np.uint8))
+    writer.release()
+    frames = list(_decoded(path))
+    assert len(frames) == 8 and abs(float(frames[5].mean()) - 150.0) < 3.0
+    with open(path, "rb") as fh:
+        assert b"avc1" in fh.read(4096)          # the sample entry of an H.264 track, moov up front
+    _, codec_odd, _ = render.video_writer(cv2, str(tmp_path / "odd.mp4"), 20.0, (65, 48))
+    assert codec_odd != "libx264"
 
 
 def test_side_by_side_puts_the_experiment_on_the_right(tmp_path):

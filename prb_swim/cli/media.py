@@ -46,7 +46,7 @@ def add_render_arguments(parser) -> None:
     common.add_set(parser)
     parser.add_argument("--run", metavar="RUN.csv",
                         help="render this prb-swim simulate CSV instead of simulating (rod specs)")
-    parser.add_argument("--out", required=True, metavar="VIDEO.mp4", help="output video (.mp4, mp4v)")
+    parser.add_argument("--out", required=True, metavar="VIDEO.mp4", help="output video (.mp4: H.264, else mp4v with a note)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: the spec's, or the whole run)")
     parser.add_argument("--start", type=float, default=0.0, help="first video frame at this simulated time [s]")
     parser.add_argument("--fps", type=float, default=30.0, help="video frames per second (default 30)")

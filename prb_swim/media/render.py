@@ -34,6 +34,11 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+try:  # H.264 for browsers (a static FFmpeg shipped in the wheel); mp4v through OpenCV without it
+    import imageio_ffmpeg
+except ImportError:  # pragma: no cover
+    imageio_ffmpeg = None
+
 from prb_swim.core.errors import InputError, require_positive
 from prb_swim.core.io import atomic_path
 from prb_swim.engine.build import build
@@ -92,29 +97,60 @@ class RenderStats:
                 f"simulated), rendered at {self.render_fps:.1f} frames/s ({self.backend}, wall {self.wall_time:.2f} s)")
 
 
-#: Video codecs tried in order: OpenCV fourcc -> what it is. H.264 ("avc1") plays in every browser;
-#: MPEG-4 Part 2 ("mp4v") is the fallback every OpenCV build with FFmpeg writes (many browsers do not
-#: play it). The pip wheels of OpenCV carry no software H.264 encoder, so avc1 often fails to open.
-CODECS = {"avc1": "H.264", "mp4v": "MPEG-4 Part 2"}
-_CODEC_OK: dict = {}     # fourcc -> whether this process's OpenCV opened a writer with it (probe once)
+#: Video codecs tried in order -> what they are. H.264 plays in every browser: it is written by the
+#: FFmpeg that imageio-ffmpeg ships (libx264, yuv420p, CRF 12, faststart) and, failing that, by
+#: OpenCV's "avc1" where its build has an encoder (the pip wheels do not); MPEG-4 Part 2 ("mp4v"),
+#: which OpenCV always writes but many browsers do not play, is the last resort, with a note.
+CODECS = {"libx264": "H.264", "avc1": "H.264", "mp4v": "MPEG-4 Part 2"}
+_CODEC_OK: dict = {}     # codec -> whether this process could open a writer with it (probe once)
+
+
+class _FfmpegWriter:
+    """``write(bgr_frame)`` / ``release()`` over imageio-ffmpeg's H.264 pipe (the OpenCV writer's API)."""
+
+    def __init__(self, path: str, fps: float, size: tuple):
+        self._gen = imageio_ffmpeg.write_frames(
+            path, size, fps=float(fps), codec="libx264", pix_fmt_in="bgr24", pix_fmt_out="yuv420p",
+            quality=None, macro_block_size=1, ffmpeg_log_level="error",
+            output_params=["-crf", "12", "-preset", "veryfast", "-movflags", "+faststart"])
+        self._gen.send(None)
+
+    def write(self, frame) -> None:
+        self._gen.send(np.ascontiguousarray(frame))
+
+    def release(self) -> None:
+        if self._gen is not None:
+            self._gen.close()
+            self._gen = None
 
 
 def video_writer(cv2, path: str, fps: float, size: tuple):
-    """An opened ``cv2.VideoWriter`` on ``path`` (``size`` = (width, height) [px]) with the first codec
-    of :data:`CODECS` this OpenCV can write, as ``(writer, fourcc, note)``; ``note`` is "" for H.264,
-    else one line saying the video is mp4v and why. Raises InputError if no codec opens."""
-    for fourcc in CODECS:
-        if _CODEC_OK.get(fourcc) is False:
+    """An opened video writer on ``path`` (``size`` = (width, height) [px]) with the first codec of
+    :data:`CODECS` that works here, as ``(writer, codec, note)``; ``note`` is "" for H.264, else one line
+    saying the video is mp4v and why. Raises InputError if no codec opens. (yuv420p H.264 needs even
+    sizes: an odd width or height goes to OpenCV.)"""
+    for codec in CODECS:
+        if _CODEC_OK.get(codec) is False:
             continue
-        writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*fourcc), float(fps), size)
-        _CODEC_OK[fourcc] = bool(writer.isOpened())
-        if _CODEC_OK[fourcc]:
-            note = "" if fourcc == "avc1" else (
-                "video codec mp4v (MPEG-4 Part 2): this OpenCV has no H.264 (avc1) encoder, so browsers "
-                "may not play the file; re-encode with ffmpeg -c:v libx264 for the web")
-            return writer, fourcc, note
+        if codec == "libx264":
+            if imageio_ffmpeg is None or size[0] % 2 or size[1] % 2:
+                continue
+            try:
+                writer = _FfmpegWriter(path, fps, size)
+            except (OSError, RuntimeError):
+                _CODEC_OK[codec] = False
+                continue
+            _CODEC_OK[codec] = True
+            return writer, codec, ""
+        writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*codec), float(fps), size)
+        _CODEC_OK[codec] = bool(writer.isOpened())
+        if _CODEC_OK[codec]:
+            note = "" if codec == "avc1" else (
+                "video codec mp4v (MPEG-4 Part 2): no H.264 encoder here (imageio-ffmpeg missing and OpenCV "
+                "without avc1), so browsers may not play the file; re-encode with ffmpeg -c:v libx264 for the web")
+            return writer, codec, note
         writer.release()
-    raise InputError(f"{path}: OpenCV cannot open an avc1 or mp4v video writer here")
+    raise InputError(f"{path}: no H.264 or mp4v video writer can be opened here")
 
 
 def _as_model(rm_or_spec, overrides=()):
