@@ -3,7 +3,10 @@
 Task ``vehicle-heading``: the action is the four motor speed commands [rad/s] (the modules' velocity
 servos, in the spec's module order, each clipped to +-omega_max = 51 r/min); a target heading is
 drawn per episode, U(-90, 90) deg from the start's nose (world +x) in the horizontal plane, and the
-reward is the shell's progress toward it: its velocity along the target direction [m/s]. Filaments
+target position lies :data:`TARGET_DISTANCE` (0.7 m, 001's run) from the start along it. The reward is
+the shell's progress toward the target position: its horizontal velocity along the direction from the
+shell to the target [m/s] (so heading toward the target pays, and swimming past it does not). The
+observations carry the target heading, the heading error and the target's offset from the shell. Filaments
 of 6 links, 1e-4 s physics steps, 20 ms control steps.
 
 The fluid forces are the vehicle's own (:func:`prb_swim.systems.flagellum.vehicle.prepare_run` in the
@@ -96,18 +99,25 @@ def wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
+#: Distance of the target position from the start [m] (001's vehicle covered 0.70 m).
+TARGET_DISTANCE = 0.7
+
+
 class VehicleHeading(base.Task):
-    """Swim toward a heading drawn per episode (the target is in the observations)."""
+    """Swim toward a heading and a position drawn per episode (both in the observations)."""
 
     def __init__(self, random=None):
         super().__init__(random=random)
         self.target = 0.0
+        self.goal = np.zeros(2)
 
     def initialize_episode(self, physics):
         self.target = float(self.random.uniform(-0.5 * math.pi, 0.5 * math.pi))
         physics.data.qpos[physics.motor_qadr] = physics.q0
         physics.data.ctrl[:] = 0.0
         super().initialize_episode(physics)
+        start = physics.shell_pose()[:2]
+        self.goal = start + TARGET_DISTANCE * np.array([math.cos(self.target), math.sin(self.target)])
 
     def action_spec(self, physics):
         n = len(physics.actuators)
@@ -125,12 +135,16 @@ class VehicleHeading(base.Task):
         obs["head_velocity"] = physics.shell_velocity()
         obs["motor"] = np.concatenate([physics.motor_angles(), physics.motor_speeds(),
                                        physics.data.actuator_force[physics.actuators]])
+        offset = self.goal - physics.shell_pose()[:2]
         obs["target"] = np.array([math.cos(self.target), math.sin(self.target),
-                                  wrap(physics.heading() - self.target)])
+                                  wrap(physics.heading() - self.target), offset[0], offset[1]])
         return obs
 
     def get_reward(self, physics):
-        return float(physics.shell_velocity()[:2] @ np.array([math.cos(self.target), math.sin(self.target)]))
+        offset = self.goal - physics.shell_pose()[:2]
+        dist = float(np.linalg.norm(offset))
+        toward = offset / dist if dist > 1e-9 else np.array([math.cos(self.target), math.sin(self.target)])
+        return float(physics.shell_velocity()[:2] @ toward)
 
 
 def vehicle_heading(time_limit=TIME_LIMIT, random=None, environment_kwargs=None, overrides=()):
