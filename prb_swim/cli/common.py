@@ -22,6 +22,7 @@ import sys
 
 from tqdm import tqdm
 
+from prb_swim.core import records
 from prb_swim.core.errors import InputError
 from prb_swim.core.io import atomic_write_text, check_output_dirs
 from prb_swim.core.pool import check_workers
@@ -154,27 +155,7 @@ def check_outputs(*paths) -> None:
     check_output_dirs(*given)
 
 
-def jsonable(obj):
-    """``obj`` with NumPy scalars/arrays, tuples and dataclasses turned into JSON types."""
-    import dataclasses
-
-    import numpy as np
-
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {k: jsonable(v) for k, v in dataclasses.asdict(obj).items()}
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and obj != obj:
-        return None
-    if isinstance(obj, float) and obj in (float("inf"), float("-inf")):
-        return "inf" if obj > 0 else "-inf"     # JSON has no infinity (as fit records write it)
-    return obj
+jsonable = records.jsonable   # the one converter to JSON types (dataclasses, NumPy, NaN, inf)
 
 
 def write_output(path: str, result) -> None:

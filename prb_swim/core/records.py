@@ -27,6 +27,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import dataclasses
 import math
 import os
 import shlex
@@ -47,7 +48,10 @@ SCHEMA = "prb_swim.fit/1"
 
 
 def jsonable(v: Any) -> Any:
-    """``v`` as plain JSON types (dict/list/str/float/int/bool/None); NaN becomes None."""
+    """``v`` as plain JSON types (dict/list/str/float/int/bool/None): dataclasses as dicts, NumPy
+    values as Python ones, NaN as None, infinities as "inf"/"-inf" (JSON has none)."""
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return jsonable(dataclasses.asdict(v))
     if isinstance(v, dict):
         return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):

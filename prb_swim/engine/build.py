@@ -442,13 +442,13 @@ def build(spec_or_path, overrides=(), home=None) -> RodModel:
                   quat=list(_euler_quat([90, 0, 0])))
     if lc is None:
         lc_eq = None
-    model = _compile(ms)
+    model = compile_spec(ms)
     # The starting state as keyframe "home" (mj_resetDataKeyframe loads it): the spec's
     # initial_joint_angles / initial_curvature (or the caller's ``home``) and the motor's command at
     # t = 0. Its qpos needs the compiled layout, so the spec is compiled again with the key.
     qpos, ctrl = home_state(spec, geo, model, joint_names, home)
     ms.add_key(name="home", time=0.0, qpos=list(qpos), ctrl=list(ctrl))
-    model = _compile(ms)
+    model = compile_spec(ms)
     if lc_eq is not None:
         # MuJoCo's tendon equality reads L - L(qpos0) = polycoef[0]: offset from the rest length.
         tid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, "length_constraint")
@@ -467,7 +467,8 @@ def build(spec_or_path, overrides=(), home=None) -> RodModel:
                     joint_names=joint_names, inertias=inertias, head_added_mass=head_k, buoyancy=buoy)
 
 
-def _compile(ms: mujoco.MjSpec) -> mujoco.MjModel:
+def compile_spec(ms: mujoco.MjSpec) -> mujoco.MjModel:
+    """``ms.compile()`` with no passive callback installed meanwhile (every builder compiles through it)."""
     # MuJoCo's compiler runs a forward pass; a Python passive callback installed meanwhile (another
     # simulation's, e.g. from inside its `external` hook) breaks it (mujoco#1376). Lift it around.
     previous = mujoco.get_mjcb_passive()

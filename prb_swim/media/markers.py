@@ -26,6 +26,7 @@ from prb_swim.core.errors import InputError
 from prb_swim.core.tables import read_table
 from prb_swim.fitting.traces import read_trace
 from prb_swim.systems.flagellum.drag_lift import body_of_arc_length, read_markers
+from prb_swim.engine.build import compile_spec
 
 __all__ = ["MARKER_RGBA", "marker_geom_ids", "add_marker_geoms", "MeasuredMarkers", "register_trace",
            "measured_markers"]
@@ -100,7 +101,7 @@ def add_marker_geoms(rm, fractions=None, *, arc_lengths=None, radius=None, rgba=
         body.add_geom(name=f"marker_{i:02d}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0.0, 0.0],
                       pos=[float(x) + off[0], off[1], off[2]], material=mat, contype=0, conaffinity=0,
                       density=0.0, group=2)
-    model = _compile(ms)
+    model = compile_spec(ms)
     if model.nq != rm.model.nq:  # pragma: no cover - geoms cannot add joints
         raise RuntimeError("adding marker geoms changed nq")
     _copy_runtime_fields(rm.model, model)
@@ -111,15 +112,6 @@ def _circle_at(rm, s: float) -> bool:
     geo = rm.geometry
     k = int(np.clip(np.searchsorted(geo.segment_start, s, side="right") - 1, 0, len(rm.spec.segments) - 1))
     return rm.spec.segments[k].section.shape == "circle"
-
-
-def _compile(ms: mujoco.MjSpec) -> mujoco.MjModel:
-    previous = mujoco.get_mjcb_passive()     # as build.py: no foreign passive callback while compiling
-    mujoco.set_mjcb_passive(None)
-    try:
-        return ms.compile()
-    finally:
-        mujoco.set_mjcb_passive(previous)
 
 
 def _copy_runtime_fields(src: mujoco.MjModel, dst: mujoco.MjModel) -> None:

@@ -45,7 +45,7 @@ import numpy as np
 from prb_swim.core.errors import InputError, SpecError
 from prb_swim.core.tables import write_table
 from prb_swim.engine import hydro, metrics
-from prb_swim.engine.build import RodModel, build, mjcf_header, physical_inertia, spec_xml
+from prb_swim.engine.build import compile_spec, RodModel, build, mjcf_header, physical_inertia, spec_xml
 from prb_swim.engine.geometry import prolate_added_mass
 from prb_swim.engine.spec import Spec, load_spec, parse_spec
 from prb_swim.engine.stability import stable_timestep
@@ -180,16 +180,6 @@ def _module_spec(vs: VehicleSpec) -> Spec:
     return spec
 
 
-def _compile(ms: mujoco.MjSpec) -> mujoco.MjModel:
-    # as build(): a Python passive callback installed meanwhile would break the compiler's forward pass
-    previous = mujoco.get_mjcb_passive()
-    mujoco.set_mjcb_passive(None)
-    try:
-        return ms.compile()
-    finally:
-        mujoco.set_mjcb_passive(previous)
-
-
 def build_vehicle(path, overrides=()) -> VehicleModel:
     """Build the vehicle of a spec (TOML path, dict or :class:`VehicleSpec`) with dotted overrides.
 
@@ -241,7 +231,7 @@ def build_vehicle(path, overrides=()) -> VehicleModel:
         frames.append((pos, R))
     if vs.timestep is not None:
         ms.option.timestep = vs.timestep
-    model = _compile(ms)
+    model = compile_spec(ms)
     dt = float(model.opt.timestep)
     limit = stable_timestep(model, 1.0)
     if math.isfinite(limit) and dt > 0.8 * limit:
@@ -350,7 +340,7 @@ def compile_balanced(vm: VehicleModel, motor_angles, keep: bool = False):
     body.inertia = physical_inertia(bal["inertia"] + bal["added_inertia"])
     body.gravcomp = bal["gravcomp"]
     try:
-        model = _compile(vm.mjspec)
+        model = compile_spec(vm.mjspec)
     finally:
         if not keep:
             body.mass, body.ipos, body.inertia, body.gravcomp = saved
