@@ -288,6 +288,15 @@ def test_this_opencv_writes_a_readable_video(tmp_path, monkeypatch):
     assert len(list(_decoded(path))) == 8
 
 
+def test_video_writer_takes_one_named_codec(tmp_path, monkeypatch):
+    monkeypatch.setattr(render, "_CODEC_OK", {})
+    writer, codec, note = render.video_writer(cv2, str(tmp_path / "a.mp4"), 20.0, (64, 48), ("mp4v",))
+    writer.release()
+    assert codec == "mp4v" and "mp4v" in note
+    with pytest.raises(InputError, match="codec"):
+        render.video_writer(cv2, str(tmp_path / "b.mp4"), 20.0, (64, 48), ("h265",))
+
+
 def test_h264_through_imageio_ffmpeg_reads_back_in_opencv(tmp_path, monkeypatch):
     """With imageio-ffmpeg (a dependency) the video is H.264 (browsers play it), and OpenCV, which the
     tracker reads videos with, decodes every frame; an odd size goes to OpenCV's writer instead."""

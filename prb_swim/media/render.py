@@ -124,12 +124,14 @@ class _FfmpegWriter:
             self._gen = None
 
 
-def video_writer(cv2, path: str, fps: float, size: tuple):
+def video_writer(cv2, path: str, fps: float, size: tuple, codecs=None):
     """An opened video writer on ``path`` (``size`` = (width, height) [px]) with the first codec of
     :data:`CODECS` that works here, as ``(writer, codec, note)``; ``note`` is "" for H.264, else one line
     saying the video is mp4v and why. Raises InputError if no codec opens. (yuv420p H.264 needs even
     sizes: an odd width or height goes to OpenCV.)"""
-    for codec in CODECS:
+    if codecs is not None and not set(codecs) <= set(CODECS):
+        raise InputError(f"codec: one of {', '.join(CODECS)}, got {codecs!r}")
+    for codec in (CODECS if codecs is None else codecs):
         if _CODEC_OK.get(codec) is False:
             continue
         if codec == "libx264":
@@ -225,8 +227,10 @@ def render_video(rm_or_spec, traj, out_mp4: str, *, fps: float = 30.0, width: in
                  camera="auto", overlays=("time", "trail", "markers"), markers=None, experiment_video=None,
                  duration=None, start: float = 0.0, slowdown: float = 1.0, trail_seconds=None,
                  shadows: bool = False, show_sites: bool = False, show_body: bool = True,
-                 overrides=()) -> RenderStats:
-    """Render a recorded run to an MP4 file (OpenCV: H.264 where it can, else mp4v), atomically.
+                 overrides=(), codec: str | None = None) -> RenderStats:
+    """Render a recorded run to an MP4 file (H.264 where it can, else mp4v), atomically.
+
+    ``codec`` (one of :data:`CODECS`) asks for one codec only; by default the first that works.
 
     Args:
         rm_or_spec: the model the trajectory belongs to (a RodModel, a VehicleModel, anything with
@@ -324,7 +328,8 @@ def render_video(rm_or_spec, traj, out_mp4: str, *, fps: float = 30.0, width: in
     wall0 = time.perf_counter()
     try:
         with atomic_path(out_mp4, suffix=".mp4") as tmp:
-            writer, codec, codec_note = video_writer(cv2, tmp, float(fps), (int(total_w), int(height)))
+            writer, codec, codec_note = video_writer(cv2, tmp, float(fps), (int(total_w), int(height)),
+                                                    None if codec is None else (codec,))
             if codec_note:
                 notes.append(codec_note)
             try:
