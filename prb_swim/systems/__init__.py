@@ -8,3 +8,6 @@
 * :mod:`~prb_swim.systems.registry`: how sweeps, rendering and the CLI find a spec's system, builder and
   evaluator.
 """
+from prb_swim.systems.registry import SYSTEMS, System, get, names, system_of
+
+__all__ = ["SYSTEMS", "System", "get", "names", "system_of"]
