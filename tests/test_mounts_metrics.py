@@ -2,14 +2,18 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
 
+from prb_swim.engine import metrics
 from prb_swim.engine.build import build
 from prb_swim.core.errors import InputError
 from prb_swim.engine.metrics import cycle_mean, mean_speed
 from prb_swim.engine.simulate import simulate
+from prb_swim.engine.spec import load_spec
+from prb_swim.systems import rod as rod_system
 
 
 def rod(**kw):
@@ -178,18 +182,16 @@ def test_torque_motor_spins_up_as_torque_over_inertia():
 
 def test_one_speed_metric_simulate_summary_and_rod_sweep_agree():
     """The same run gives the same speed from `simulate --summary` and the `rod` sweep evaluator: both are
-    metrics.forward_speed of the head along -x over the run's second half."""
-    import os
-
-    from prb_swim.engine import metrics
-    from prb_swim.engine.spec import load_spec
-    from prb_swim.systems import rod
-
+    metrics.forward_speed of the head along -x over the run's second half, which is the least-squares slope
+    of -x(t) there (checked against numpy's polyfit, an independent fit)."""
     flap = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models", "flapping_strip.toml")
     spec = load_spec(flap, ["rod.links=3", "simulation.duration=2.0", 'mount.type="slider"'])
     tr = simulate(spec)
-    f = rod.motor_frequency(spec)
+    f = rod_system.motor_frequency(spec)
     a = metrics.summary(tr, f, start=float(tr.t[-1]) / 2)["speed"]
-    b = rod.rod_metrics(spec, tr)["speed"]
+    b = rod_system.rod_metrics(spec, tr)["speed"]
     c, _ = metrics.forward_speed(tr.t, tr.head_pos, (-1.0, 0.0, 0.0), (float(tr.t[-1]) / 2, float(tr.t[-1])))
     assert a == b == c and abs(a) > 1e-4
+    half = tr.t >= float(tr.t[-1]) / 2
+    slope = np.polyfit(tr.t[half], -tr.head_pos[half, 0], 1)[0]
+    assert abs(a - slope) <= 1e-9 * abs(slope)
