@@ -490,15 +490,13 @@ class FluidForces:
         return q
 
     def callback(self, previous=None):
-        """An ``mjcb_passive`` function for this model (matched by its pointer); other models are
-        passed on to ``previous``."""
+        """An ``mjcb_passive`` function for this model (MuJoCo passes the very MjModel object that
+        is stepped); other models are passed on to ``previous``."""
         model = self.model
-        address = model._address
         packed_kernel = kernel_packed
 
         def cb(m, d):
-            # dispatch on the model pointer (another wrapper of the same MjModel counts as this one)
-            if m is model or m._address == address:
+            if m is model:
                 # Hot path (the MjData bound last time): skip the method call; same as apply(d).
                 if d is self._bound_data and self._packed is not None:
                     packed_kernel(self._packed)
