@@ -7,7 +7,8 @@ Tree (names are part of the contract, see README "Generated model"):
         head | carriage   (a rigid head, or a point carriage for slider/gantry/hull/free mounts;
                            joints ``slide``, ``slide_x``/``slide_y`` (+ hinge ``yaw`` for a hull)
                            or free joint ``root``)
-          rod_base   (the stub from s = 0 to the first joint; hinge ``motor`` + actuator ``motor``
+          rod_base   (the stub from s = 0 to the first joint, the whole first link under
+                      ``joint_placement = "link_ends"``; hinge ``motor`` + actuator ``motor``
                       when there is a [motor]; site ``site_base``; sensors ``base_force``/``base_torque``)
             link_00  (joint(s) ``hinge_00`` or ``hinge_y_00``/``hinge_z_00``, ``twist_00``)
               link_01 ...
@@ -224,7 +225,9 @@ def _check(spec: Spec) -> None:
         raise SpecError("motor", "a hinge mount needs a [motor] table")
     ini = spec.simulation.initial_joint_angles
     if ini is not None:
-        nj = sum(s.links * ((2 if s.bending == "spatial" else 1) + (1 if s.torsion else 0)) for s in spec.segments)
+        cut = 1 if spec.joint_placement == "link_ends" else 0     # link_ends: a joint between neighbours only
+        nj = sum((s.links - cut) * ((2 if s.bending == "spatial" else 1) + (1 if s.torsion else 0))
+                 for s in spec.segments)
         if len(ini) != nj:
             raise SpecError("simulation.initial_joint_angles", f"needs {nj} angles, got {len(ini)}")
 

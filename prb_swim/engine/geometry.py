@@ -10,6 +10,12 @@ and torsion likewise with G J. Between two joints lies one rigid link; the half-
 first joint is a stub fixed to the base (``rod_base``), and the last link ends at the tip. This is the
 midpoint (finite-difference) rule: it converges as 1/N^2 in tip deflection and modal frequency, where
 the usual "joint at each link start, k = E I / l" converges as 1/N.
+
+``joint_placement = "link_ends"`` (003's chain, Fig. 1): N equal links of length l = L / N with a joint
+between each pair of neighbours, N - 1 joints at s = l, 2 l, ..., (N - 1) l; the first link is the stub
+rigid with the holder, and each joint lumps the compliance of the rod within l / 2 of it (E I / l for a
+constant section; a stiffness override is used as given). The compliance of [0, l/2] is lost, so the
+chain is too stiff by O(1/N): a tip-loaded cantilever deflects (1 - 1/N)(1 - 1/(2N)) of Euler-Bernoulli.
 """
 from __future__ import annotations
 
@@ -70,12 +76,13 @@ def discretise(spec: Spec) -> RodGeometry:
     segs = spec.segments
     starts = np.concatenate([[0.0], np.cumsum([s.length for s in segs])])
     s_joint, seg_of, k_bend, k_twist, damp, tdamp, rest = [], [], [], [], [], [], []
-    elems = []
+    ends = spec.joint_placement == "link_ends"    # one segment (spec checks), joints at s = l .. (N - 1) l
     for k, seg in enumerate(segs):
         l = seg.length / seg.links
-        for j in range(seg.links):
-            a, b = starts[k] + j * l, starts[k] + (j + 1) * l
-            elems.append((k, a, b))
+        for j in range(seg.links - 1 if ends else seg.links):
+            # the element whose compliance the joint carries: centred on it, one link long
+            a, b = (starts[k] + (j + 0.5) * l, starts[k] + (j + 1.5) * l) if ends else \
+                (starts[k] + j * l, starts[k] + (j + 1) * l)
             s_joint.append(0.5 * (a + b))
             seg_of.append(k)
             xs, ws = gauss(a, b, 8)

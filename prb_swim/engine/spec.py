@@ -25,6 +25,9 @@ from prb_swim.engine.overrides import (apply_overrides, overrides_for, parse_val
 MOUNT_TYPES = ("clamped", "hinge", "slider", "gantry", "arm", "free", "hull")
 FLUID_MODELS = ("none", "drag", "stokes", "mujoco")
 HEAD_SHAPES = ("ellipsoid", "cylinder", "box", "sphere")
+#: Where a rod's joints sit (docs/specs.md, "Joint rule"): one at each element's centre (ours, 1/N^2), or
+#: 003's chain: equal links with a joint between neighbours, the first link rigid with the holder.
+JOINT_PLACEMENTS = ("element_centres", "link_ends")
 INTEGRATORS = {"euler": "mjINT_EULER", "rk4": "mjINT_RK4", "implicit": "mjINT_IMPLICIT",
                "implicitfast": "mjINT_IMPLICITFAST"}
 
@@ -394,6 +397,7 @@ class Spec:
     source: str = ""
     length_constraint: "LengthConstraint | None" = None
     tip: "TipMass | None" = None
+    joint_placement: str = "element_centres"
 
     @property
     def length(self) -> float:
@@ -403,6 +407,11 @@ class Spec:
     @property
     def n_links(self) -> int:
         return sum(s.links for s in self.segments)
+
+    @property
+    def n_joints(self) -> int:
+        """Rod joint positions: one per link, or one fewer under ``joint_placement = "link_ends"``."""
+        return self.n_links - (1 if self.joint_placement == "link_ends" else 0)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -513,11 +522,16 @@ def _record_value(ref: Any, key: str, spec_key: str, base_dir: str, link_length:
     return float(value)
 
 
-def _parse_segment(t: Table, name: str, base_dir: str = "") -> Segment:
+def _parse_segment(t: Table, name: str, base_dir: str = "", placement: str = "element_centres") -> Segment:
     length = t.number("length", positive=True, required=True)
     links = t.integer("links", required=True)
     if links < 1:
         raise SpecError(t.key("links"), f"must be positive, got {links}")
+    joints = links
+    if placement == "link_ends":   # a joint between neighbours only: one fewer than the links
+        if links < 2:
+            raise SpecError(t.key("links"), f'joint_placement = "link_ends" needs at least 2 links, got {links}')
+        joints = links - 1
     # Values read from fit records (the spec's raw data keeps the references).
     from_record = {}
     if t.has("fit_record"):
@@ -545,10 +559,10 @@ def _parse_segment(t: Table, name: str, base_dir: str = "") -> Segment:
     torsion = t.boolean("torsion", False)
     if "joint_damping" in from_record:
         t.used.add("joint_damping")
-        damping = (from_record["joint_damping"],) * links
+        damping = (from_record["joint_damping"],) * joints
     else:
-        damping = _per_joint(t, "joint_damping", links) or (0.0,) * links
-    tdamp = _per_joint(t, "torsion_damping", links)
+        damping = _per_joint(t, "joint_damping", joints) or (0.0,) * joints
+    tdamp = _per_joint(t, "torsion_damping", joints)
     rc = t.raw("rest_curvature", 0.0)
     if isinstance(rc, (int, float)) and not isinstance(rc, bool):
         k = number(rc, t.key("rest_curvature"))
@@ -557,10 +571,10 @@ def _parse_segment(t: Table, name: str, base_dir: str = "") -> Segment:
         rest = t.vector("rest_curvature", 2)
     if "stiffness" in from_record:
         t.used.add("stiffness")
-        stiff = (from_record["stiffness"],) * links
+        stiff = (from_record["stiffness"],) * joints
     else:
-        stiff = _per_joint(t, "stiffness", links, positive=True)
-    tstiff = _per_joint(t, "torsion_stiffness", links, positive=True)
+        stiff = _per_joint(t, "stiffness", joints, positive=True)
+    tstiff = _per_joint(t, "torsion_stiffness", joints, positive=True)
     dist = None
     if t.has("stiffness_distribution"):
         if stiff is not None:
@@ -750,18 +764,21 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
     if not top.has("rod"):
         raise SpecError("rod", "is required")
     rod = top.table("rod")
+    placement = rod.choice("joint_placement", JOINT_PLACEMENTS, "element_centres")
     if rod.has("segments"):
         segs_raw = rod.raw("segments")
         rod.finish()
         if not isinstance(segs_raw, list) or not segs_raw:
             raise SpecError("rod.segments", "must be a non-empty list of tables")
+        if placement != "element_centres":
+            raise SpecError("rod.joint_placement", f'"{placement}" needs a one-segment rod (no [[rod.segments]])')
         segments = []
         for i, s in enumerate(segs_raw):
             st = Table(s, f"rod.segments.{i}")
             sname = st.raw("name", f"seg{i}")
             segments.append(_parse_segment(st, str(sname), base_dir))
     else:
-        segments = [_parse_segment(rod, "", base_dir)]
+        segments = [_parse_segment(rod, "", base_dir, placement)]
     names = [s.name for s in segments]
     if len(set(names)) != len(names):
         raise SpecError("rod.segments", "segment names must be unique")
@@ -823,7 +840,7 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
     top.finish()
     return Spec(name=name, segments=tuple(segments), head=head, mount=mount, motor=motor,
                 gravity=gravity, fluid=fluid, simulation=sim, raw=data, source=source,
-                length_constraint=lc, tip=tip)
+                length_constraint=lc, tip=tip, joint_placement=placement)
 
 
 def load_spec(path_or_data, overrides=()) -> Spec:

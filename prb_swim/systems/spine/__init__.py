@@ -34,7 +34,7 @@ The modules, by job:
   :func:`prb_swim.fitting.fitter.fit`) with its fit record (:func:`gantry_record`).
 """
 from prb_swim.systems.spine.dynamics import (METRICS, BudgetSpent, Counter, Run, SnapTrial, SpeedResult, State,
-                                             StatesResult, ThresholdResult, body_points, evaluate_point,
+                                             StatesResult, check_timestep, ThresholdResult, body_points, evaluate_point,
                                              forward_axis, half_wave, holder_rotation, rod_speed, simulate_run,
                                              snaps, speed, states, threshold)
 from prb_swim.systems.spine.gantry import (SPEED_COLUMNS, GantryFit, LengthFit, fit_gantry, gantry_record,
@@ -53,7 +53,7 @@ __all__ = [
     "mid_deflection_points", "nodes", "Equilibrium", "constraint_fun", "equilibrium", "project_arc",
     "static_fold", "setting_of", "format_setting", "gait_side",
     # dynamics
-    "BudgetSpent", "Counter", "Run", "simulate_run", "holder_rotation", "body_points", "forward_axis",
+    "BudgetSpent", "Counter", "check_timestep", "Run", "simulate_run", "holder_rotation", "body_points", "forward_axis",
     "rod_speed", "State", "StatesResult", "states", "half_wave", "SnapTrial", "snaps", "ThresholdResult",
     "threshold", "SpeedResult", "speed", "METRICS", "evaluate_point",
     # studies

@@ -27,11 +27,12 @@ from prb_swim.engine import metrics
 from prb_swim.engine.build import RodModel, buckled_curvature, build
 from prb_swim.engine.simulate import simulate
 from prb_swim.engine.spec import overrides_for
+from prb_swim.engine.stability import highest_frequency
 from prb_swim.systems.spine.statics import (Equilibrium, check_spine, equilibrium, gait_side, load,
                                             mid_deflection_points, nodes, project_arc, setting_of,
                                             static_fold, with_values)
 
-__all__ = ["BudgetSpent", "Counter", "Run", "simulate_run", "holder_rotation", "body_points", "forward_axis",
+__all__ = ["BudgetSpent", "Counter", "check_timestep", "Run", "simulate_run", "holder_rotation", "body_points", "forward_axis",
            "rod_speed", "State", "StatesResult", "states", "half_wave", "SnapTrial", "snaps", "ThresholdResult",
            "threshold", "SpeedResult", "speed", "METRICS", "evaluate_point"]
 
@@ -54,6 +55,25 @@ class Counter:
 
 
 # ------------------------------------------------------------------------------------ simulations
+def check_timestep(rm: RodModel) -> float:
+    """The stable step [s] of ``rm`` (2 / omega_max, :func:`prb_swim.engine.stability.highest_frequency`:
+    MuJoCo integrates joint stiffness explicitly); :class:`InputError` naming ``simulation.timestep``
+    and the step needed when the model's timestep exceeds it.
+
+    Refused, not adapted: beyond it the stiffest mode grows without bound, and MuJoCo's warnings do not
+    always catch it (a first joint of k = 500 N m/rad at dt = 1e-4 s returned a threshold of 153.9 deg
+    against a static fold of 72.2 deg). An automatic step would silently change a result that
+    converges in dt only as O(dt) through the bar and the gantry's dry friction (module docstring)."""
+    w = highest_frequency(rm.model)
+    limit = float("inf") if w == 0 else 2.0 / w
+    dt = float(rm.model.opt.timestep)
+    if dt > limit:
+        raise InputError(f"simulation.timestep = {dt:g} s is above the stable step {limit:.3g} s of the "
+                         f"stiffest joint mode (2 / omega_max, omega_max = {w:.4g} rad/s): set "
+                         f"--set simulation.timestep={0.5 * limit:.2g} or smaller")
+    return limit
+
+
 def holder_rotation(rm: RodModel, traj) -> np.ndarray:
     """(T, 3, 3) world rotation of the rod's frame at zero servo angle."""
     spec = rm.spec
@@ -98,6 +118,7 @@ def simulate_run(rm: RodModel, duration: float, start: Equilibrium | None = None
                  control=None, counter: Counter | None = None, sample_rate=None) -> Run:
     """Simulate ``duration`` [s] from the rest shape ``start`` (the servo placed where it holds it)
     or from ``joint_angles`` (N,) [rad], with the servo command ``control(t) -> [rad]``."""
+    check_timestep(rm)
     if counter is not None:
         counter.tick()
     ini = joint_angles

@@ -108,14 +108,18 @@ def setting_of(rm: RodModel) -> dict:
     """The hydrodynamic and design setting of a built spine, as reported with every result."""
     f = rm.spec.fluid
     return {"fluid": f.model, "added_mass": bool(f.added_mass), "timestep": float(rm.model.opt.timestep),
-            "links": rm.spec.n_links, "constraint_length": rm.spec.length_constraint.length,
+            "links": rm.spec.n_links, "joint_placement": rm.spec.joint_placement,
+            "constraint_length": rm.spec.length_constraint.length,
             "frictionloss": rm.spec.mount.frictionloss, "damping": rm.spec.mount.damping}
 
 
 def format_setting(st: dict) -> str:
-    """A :func:`setting_of` dict as one line: "fluid mujoco (no added mass), dt 0.0001 s, 10 links"."""
+    """A :func:`setting_of` dict as one line: "fluid mujoco (no added mass), dt 0.0001 s, 10 links,
+    joints at element centres"."""
     am = "with added mass" if st.get("added_mass") else "no added mass"
-    return f"fluid {st.get('fluid')} ({am}), dt {st.get('timestep'):g} s, {st.get('links')} links"
+    joints = ("joints at link ends (003's chain)" if st.get("joint_placement") == "link_ends"
+              else "joints at element centres")
+    return f"fluid {st.get('fluid')} ({am}), dt {st.get('timestep'):g} s, {st.get('links')} links, {joints}"
 
 
 def gait_side(spec: Spec) -> int:
