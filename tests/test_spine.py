@@ -11,15 +11,19 @@ import json
 import math
 import os
 
+import mujoco
 import numpy as np
 import pytest
+import scipy.optimize
 
 from prb_swim.cli import main as cli
+from prb_swim.core.errors import SpecError
 from prb_swim.core.tables import read_table
 from prb_swim.systems import spine
 from prb_swim.engine.build import build
 from prb_swim.engine.simulate import simulate
 from prb_swim.engine.spec import read_toml
+from prb_swim.engine.stability import highest_frequency
 from prb_swim.scale.sweep import load_sweep
 from prb_swim.systems import registry
 
@@ -272,3 +276,187 @@ def test_out_format_comes_from_the_suffix(tmp_path, capsys):
     assert "writes .json" in capsys.readouterr().err
     assert cli.main(["spine", "sweep", "--out", str(tmp_path / "r.xml")]) == 2
     assert os.listdir(tmp_path) == []
+
+
+# ------------------------------------------------------------- joint placement: 003's chain beside ours
+ENDS = 'rod.joint_placement="link_ends"'
+STRIP_EI = 2.0e10 * 0.040 * 0.000254 ** 3 / 12          # E I [N m^2] of a 20 GPa, 40 x 0.254 mm strip
+
+
+def _cantilever(links, placement, **rod):
+    """A clamped 0.4 m strip, no fluid, no gravity, bending about local y (deflecting along z)."""
+    return build({"rod": {"length": 0.4, "links": links, "joint_placement": placement, "bending": "planar",
+                          "section": {"shape": "rectangle", "width": 0.040, "thickness": 0.000254},
+                          "material": {"youngs_modulus": 2.0e10, "density": 1235.0}, **rod},
+                  "mount": {"type": "clamped"},
+                  "environment": {"gravity": [0.0, 0.0, 0.0], "fluid": {"model": "none"}}})
+
+
+def _tip_deflection(rm, load):
+    """Static tip deflection [m] along z under a dead tip load ``load`` [N] along +z: MuJoCo's own
+    spring torques balance the load's generalised force (fixed point q += residual / k)."""
+    m = rm.model
+    d = mujoco.MjData(m)
+    k = np.array([np.ravel(m.jnt_stiffness[j])[0] for j in range(m.njnt)])
+    tip_site = m.site("site_tip").id
+    body = int(m.site_bodyid[tip_site])
+    for _ in range(200):
+        mujoco.mj_forward(m, d)
+        ext = np.zeros(m.nv)
+        mujoco.mj_applyFT(m, d, np.array([0.0, 0.0, load]), np.zeros(3), d.site_xpos[tip_site], body, ext)
+        step = (d.qfrc_passive + ext - d.qfrc_bias) / k
+        d.qpos[:] += step
+        if np.max(np.abs(step)) < 1e-15:
+            break
+    mujoco.mj_forward(m, d)
+    return float(d.site_xpos[tip_site][2])
+
+
+def test_joint_placement_is_validated():
+    with pytest.raises(SpecError, match="rod.joint_placement"):
+        spine.load(SPEC, ['rod.joint_placement="link_starts"'])
+    with pytest.raises(SpecError, match="rod.links"):
+        spine.load(SPEC, [ENDS, "rod.links=1", "rod.stiffness=0.1"])
+    # link_ends has one joint fewer than links: a per-joint list counts joints
+    with pytest.raises(SpecError, match="rod.stiffness"):
+        spine.load(SPEC, [ENDS, "rod.stiffness=[" + ",".join(["0.8764"] * 10) + "]"])
+    s = spine.load(SPEC, [ENDS, "rod.stiffness=[" + ",".join(["0.8764"] * 9) + "]"])
+    assert s.joint_placement == "link_ends" and s.n_joints == 9 and spine.load(SPEC).n_joints == 10
+    with pytest.raises(SpecError, match="rod.joint_placement"):
+        build({"rod": {"joint_placement": "link_ends", "segments": [
+            {"length": 0.1, "links": 2, "section": {"shape": "circle", "diameter": 0.01}, "material": "ABS"}]}})
+
+
+def test_link_ends_chain_is_003s_and_matches_its_own_closed_form():
+    """link_ends: N equal links, N - 1 joints at s = l .. (N - 1) l, the first link rigid with the
+    holder, each joint's stiffness as given. A tip load P on such a chain bends joint j by
+    P (L - s_j) / k, so the tip moves P l^2 / k * sum_{m=1}^{N-1} m^2 (small deflection, by hand)."""
+    n, k, load = 6, 0.05, 2e-5
+    rm = _cantilever(n, "link_ends", stiffness=k)
+    l = 0.4 / n
+    assert np.allclose(rm.geometry.s_joint, l * np.arange(1, n))
+    assert rm.model.njnt == n - 1 and len(rm.body_names) == n        # rod_base is the first link
+    assert np.allclose(rm.geometry.k_bend[:, 0], k)
+    exact = load * l ** 2 / k * sum(m * m for m in range(1, n))   # 2.7e-4 m: linear regime
+    assert _tip_deflection(rm, load) == pytest.approx(exact, rel=1e-4)
+    # the links weigh the same: the first link (rod_base) is one whole link, not a half stub
+    masses = [rm.model.body(b).mass[0] for b in rm.body_names]
+    assert np.allclose(masses, masses[0], rtol=1e-9)
+
+
+@pytest.mark.parametrize("placement", ["element_centres", "link_ends"])
+def test_both_placements_converge_to_euler_bernoulli(placement):
+    """Beam-theory joints (k = E I / l): the tip-loaded cantilever against P L^3 / (3 E I). The
+    discrete closed forms (derived by hand): element centres are the midpoint rule of
+    int (L - s)^2 ds, ratio 1 - 1/(4 N^2); link ends lose the compliance of [0, l/2] and give
+    sum_{m<N} m^2 / (N^3 / 3) = (1 - 1/N)(1 - 1/(2N)), first order, from below (too stiff)."""
+    load = 2e-5
+    eb = load * 0.4 ** 3 / (3 * STRIP_EI)                            # 1.2 mm: 0.3 % of L
+    err = {}
+    for n in (5, 10, 20):
+        got = _tip_deflection(_cantilever(n, placement), load) / eb
+        want = 1 - 1 / (4 * n * n) if placement == "element_centres" else (1 - 1 / n) * (1 - 1 / (2 * n))
+        assert got == pytest.approx(want, abs=2e-5), (n, got, want)
+        err[n] = got - 1
+    order = math.log2(err[10] / err[20])
+    assert order == pytest.approx(2.0 if placement == "element_centres" else 1.0, abs=0.15)
+    if placement == "link_ends":
+        assert all(e < 0 for e in err.values())                   # converges from below
+
+
+def _fold_by_penalty(n, k, kp, length, chord, side=1):
+    """Quasi-static snap angle [deg] of 003's chain, solved here independently of the library's
+    SLSQP statics: n equal links, joints of stiffness k between neighbours, the first link turned
+    by the servo angle phi held by its gain kp at the command u; the tip pinned at (chord, 0) by a
+    stiff quadratic penalty; BFGS energy minima followed in the command (continuation from a bulge
+    to ``side``) until the minimum on that side disappears (the chain falls to the other side)."""
+    l = length / n
+    pen = 1e7                                           # N/m: bar error ~ 1e-6 m under its few N
+    target = np.array([chord, 0.0])
+
+    def energy(x, u):
+        psi = x[0] + np.concatenate([[0.0], np.cumsum(x[1:])])
+        r = l * np.array([np.cos(psi).sum(), np.sin(psi).sum()]) - target
+        g = np.cumsum((pen * l * (-np.sin(psi) * r[0] + np.cos(psi) * r[1]))[::-1])[::-1]
+        g[0] += kp * (x[0] - u)
+        g[1:] += k * x[1:]
+        return 0.5 * kp * (x[0] - u) ** 2 + 0.5 * k * np.sum(x[1:] ** 2) + 0.5 * pen * r @ r, g
+
+    def solve(x0, u):
+        return scipy.optimize.minimize(energy, x0, args=(u,), jac=True, method="BFGS",
+                                       options={"gtol": 1e-10, "maxiter": 20000}).x
+
+    def on_side(x):                                     # the mid-length node's side of the bar
+        psi = x[0] + np.concatenate([[0.0], np.cumsum(x[1:])])
+        y = l * np.cumsum(np.sin(psi))
+        mid = y[n // 2 - 1] if n % 2 == 0 else 0.5 * (y[n // 2 - 1] + y[n // 2])
+        return np.sign(mid) == side
+
+    good, x = 0.0, solve(np.concatenate([[0.5 * side], np.full(n - 1, -side * math.pi / n)]), 0.0)
+    assert on_side(x)
+    bad = None
+    while bad is None:
+        xn = solve(x, -side * math.radians(good + 2.0))
+        if on_side(xn):
+            good, x = good + 2.0, xn
+        else:
+            bad = good + 2.0
+    while bad - good > 0.02:
+        mid = 0.5 * (good + bad)
+        xn = solve(x, -side * math.radians(mid))
+        good, x, bad = (mid, xn, bad) if on_side(xn) else (good, x, mid)
+    return 0.5 * (good + bad)
+
+
+def test_link_ends_snap_threshold_against_an_independent_quasi_static_solve():
+    """Five links (four joints, 003's k scaled by 5/10: the same continuum), paper setting: the
+    library's fold and the MuJoCo bisection against the penalty/BFGS fold solved above."""
+    n = 5
+    ov = [ENDS, f"rod.links={n}", f"rod.stiffness={0.8764 * n / 10!r}",
+          f"rod.joint_damping={0.0004511 * n / 10!r}"]
+    s = spine.load(SPEC, ov)
+    fold = _fold_by_penalty(n, 0.8764 * n / 10, s.motor.kp, s.length, s.length_constraint.length)
+    assert spine.static_fold(build(s), 1) == pytest.approx(fold, abs=0.1)        # measured 73.77 / 73.77
+    r = spine.threshold(SPEC, ov, tolerance_deg=0.5, lo_deg=70.0, hi_deg=80.0)
+    # a 1 s half-wave is slow next to the chain's modes: just above the fold (measured +1.3 deg)
+    assert fold - 0.1 <= r.amplitude_deg <= fold + 3.0, (r.amplitude_deg, fold)
+
+
+# ----------------------------------------------------------------------------------- the stable step
+STIFF_ROOT = "rod.stiffness=[" + ",".join(["500.0"] + ["0.8764"] * 9) + "]"   # needs dt < 1.6e-5 s
+
+
+@pytest.mark.parametrize("command", ["threshold", "states", "speed", "sweep"])
+def test_every_spine_command_refuses_a_timestep_above_the_stable_step(command, tmp_path, capsys):
+    out = tmp_path / ("r.csv" if command == "sweep" else "r.json")
+    code = cli.main(["spine", command, "--set", STIFF_ROOT, "--out", str(out)]
+                    + (["--lengths", "0.2,0.22"] if command == "sweep" else []))
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and not out.exists()
+    assert "simulation.timestep = 0.0001 s" in err
+    stable = float(err.split("stable step ")[1].split(" s")[0])
+    assert 1.4e-5 < stable < 1.8e-5            # the issue's independent estimate: 1.6e-5 s
+    assert f"--set simulation.timestep={0.5 * stable:.2g}" in err
+    # the step it asks for is accepted
+    assert spine.check_timestep(build(spine.load(SPEC, [STIFF_ROOT, "simulation.timestep=8e-6"]))) > 8e-6
+
+
+def test_the_refused_step_really_is_unstable():
+    """The estimate is the limit of the explicit spring: the same stiff root joint on a clamped
+    strip (no fluid, no damping) grows without bound just above it and stays bounded just below."""
+    rm = _cantilever(10, "element_centres", stiffness=[500.0] + [0.8764] * 9)
+    limit = 2.0 / highest_frequency(rm.model)
+    growth = {}
+    for f in (0.5, 0.95, 1.05):
+        m = rm.model
+        m.opt.timestep = f * limit
+        d = mujoco.MjData(m)
+        d.qpos[0] = 1e-3
+        peak = 0.0
+        for _ in range(4000):
+            mujoco.mj_step(m, d)
+            peak = max(peak, float(np.max(np.abs(d.qpos))))
+        growth[f] = peak / 1e-3
+    # bounded below the limit (symplectic Euler's stiff-mode amplitude factor 1/sqrt(1 - (omega dt/2)^2)
+    # is at most 3.2 at 0.95 of it; measured peaks 4.5x / 8.1x the start at 0.5 / 0.95), unbounded above
+    assert growth[0.95] < 3.5 * growth[0.5] and growth[1.05] > 1e3 * growth[0.5], growth
