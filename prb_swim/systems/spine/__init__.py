@@ -45,7 +45,8 @@ from prb_swim.systems.spine.statics import (COMPLETE, PAPER, SETTINGS, SPEC_PATH
                                             load, mid_deflection_points, nodes, project_arc, setting_of,
                                             static_fold, with_values)
 from prb_swim.systems.spine.studies import (DEFAULT_LENGTHS, LengthTrend, OptimizeResult, check_lengths,
-                                            compare_settings, format_comparison, length_trend, optimize)
+                                            compare_placements, compare_settings, format_comparison, format_placements,
+                                            length_trend, optimize, placement_overrides)
 
 __all__ = [
     # statics
@@ -58,7 +59,7 @@ __all__ = [
     "threshold", "SpeedResult", "speed", "METRICS", "evaluate_point",
     # studies
     "OptimizeResult", "optimize", "LengthTrend", "check_lengths", "length_trend", "compare_settings",
-    "format_comparison", "DEFAULT_LENGTHS",
+    "format_comparison", "DEFAULT_LENGTHS", "placement_overrides", "compare_placements", "format_placements",
     # gantry
     "SPEED_COLUMNS", "read_speeds", "LengthFit", "GantryFit", "fit_gantry", "gantry_record", "synthesize_speeds",
 ]

@@ -8,6 +8,8 @@ paper setting against the complete one.
   ``prb-swim spine sweep``), whose evaluator is :func:`~.dynamics.evaluate_point`.
 * :func:`compare_settings`, :func:`format_comparison`: threshold, speeds and the fitted gantry
   friction under each setting of :data:`~.statics.SETTINGS`.
+* :func:`compare_placements`, :func:`format_placements`: the quasi-static fold and the snap threshold
+  of 003's equal-links chain (``rod.joint_placement = "link_ends"``) beside ours, over link counts.
 """
 from __future__ import annotations
 
@@ -22,13 +24,14 @@ import scipy.optimize
 from prb_swim.core.errors import InputError, SpecError
 from prb_swim.core.io import REPO_DIR
 from prb_swim.engine.build import build
+from prb_swim.engine.spec import JOINT_PLACEMENTS
 from prb_swim.engine.stability import stable_timestep
 from prb_swim.systems.spine.dynamics import BudgetSpent, Counter, speed, states, threshold
 from prb_swim.systems.spine.gantry import fit_gantry, read_speeds
 from prb_swim.systems.spine.statics import SETTINGS, SPEC_PATH, gait_side, load, static_fold, with_values
 
 __all__ = ["OptimizeResult", "optimize", "LengthTrend", "check_lengths", "length_trend", "compare_settings",
-           "format_comparison", "DEFAULT_LENGTHS"]
+           "format_comparison", "DEFAULT_LENGTHS", "placement_overrides", "compare_placements", "format_placements"]
 
 #: The constraint lengths [m] of 003's length study.
 DEFAULT_LENGTHS = (0.18, 0.20, 0.22, 0.24, 0.26)
@@ -279,3 +282,67 @@ def format_comparison(res: dict) -> str:
     line("fit rmse [mm/s] / simulations", lambda r: f"{r['friction_rmse'] * 1e3:.2f} / {r['fit_simulations']}")
     line("wall time [s]", lambda r: f"{r['wall_time']:.0f}")
     return "\n".join(rows)
+
+
+# ---------------------------------------------------------------------- joint placement and link count
+def placement_overrides(spec, placement: str, links: int) -> list:
+    """Overrides [str] for ``links`` links under ``placement`` with the same continuum as ``spec``:
+    joint stiffness and damping scaled by links / (the spec's links) (each joint carries one link
+    length of compliance under either placement), and the timestep lowered, when needed, to half
+    the new chain's stable step (the stiffest mode's step shrinks as 1/N^2)."""
+    if placement not in JOINT_PLACEMENTS:
+        raise InputError(f"joint placement {placement!r}: must be one of {', '.join(JOINT_PLACEMENTS)}")
+    base = load(spec)
+    seg = base.segments[0]
+    if len(base.segments) != 1 or seg.stiffness is None or len(set(seg.stiffness)) != 1:
+        raise InputError("the placement study needs a one-segment rod with one stiffness value for every joint")
+    f = links / seg.links
+    ov = [f'rod.joint_placement="{placement}"', f"rod.links={int(links)}", f"rod.stiffness={seg.stiffness[0] * f!r}",
+          f"rod.joint_damping={seg.joint_damping[0] * f!r}"]
+    limit = stable_timestep(build(load(spec, ov)).model, 0.5)
+    if base.simulation.timestep > limit:
+        unit = 10.0 ** (math.floor(math.log10(limit)) - 1)
+        ov.append(f"simulation.timestep={math.floor(limit / unit) * unit:.2g}")   # two digits, rounded down
+    return ov
+
+
+def compare_placements(spec=None, links=(10, 20, 40), dynamic_links=(10,), frequency: float | None = None,
+                       tolerance_deg: float = 0.5, overrides=(), progress=None) -> list:
+    """The quasi-static fold [deg] (:func:`~.statics.static_fold`) of each placement at each link count
+    in ``links`` and, for those in ``dynamic_links``, the snap threshold [deg] at ``frequency`` [Hz]
+    (default the spec's) by :func:`~.dynamics.threshold` to ``tolerance_deg``. Each chain keeps the
+    spec's continuum (:func:`placement_overrides`); ``overrides`` apply on top (e.g. the complete
+    setting). Returns one dict per (placement, links): placement, links, timestep [s], fold_deg,
+    threshold_deg (None if not run), bracket_deg, simulations, wall_time [s]."""
+    base = load(spec, overrides)
+    rows = []
+    jobs = [(p, n) for p in JOINT_PLACEMENTS for n in links]
+    for i, (p, n) in enumerate(jobs):
+        t0 = time.time()
+        ov = list(overrides) + placement_overrides(base, p, n)
+        s = load(spec, ov)
+        row = {"placement": p, "links": int(n), "timestep": s.simulation.timestep,
+               "fold_deg": static_fold(build(s), 1), "threshold_deg": None, "bracket_deg": None, "simulations": 0}
+        if n in dynamic_links:
+            th = threshold(s, frequency=frequency, tolerance_deg=tolerance_deg,
+                           lo_deg=max(0.0, row["fold_deg"] - 5.0), hi_deg=row["fold_deg"] + 10.0)
+            row.update(threshold_deg=th.amplitude_deg, bracket_deg=th.bracket_deg, simulations=th.simulations,
+                       frequency=th.frequency)
+        row["wall_time"] = time.time() - t0
+        rows.append(row)
+        if progress is not None:
+            progress(i + 1, len(jobs), f"{p}, {n} links: fold {row['fold_deg']:.2f} deg")
+    return rows
+
+
+def format_placements(rows) -> str:
+    """The rows of :func:`compare_placements` as a Markdown table."""
+    out = ["| joints | links | timestep [s] | quasi-static fold [deg] | threshold [deg] (bracket, sims) |",
+           "|---|---|---|---|---|"]
+    names = {"element_centres": "element centres (ours)", "link_ends": "link ends (003's chain)"}
+    for r in rows:
+        th = "-" if r["threshold_deg"] is None else (
+            f"{r['threshold_deg']:.2f} ({r['bracket_deg'][0]:.2f}..{r['bracket_deg'][1]:.2f}, {r['simulations']})")
+        out.append(f"| {names.get(r['placement'], r['placement'])} | {r['links']} | {r['timestep']:.3g} | "
+                   f"{r['fold_deg']:.2f} | {th} |")
+    return "\n".join(out)
