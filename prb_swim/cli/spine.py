@@ -10,6 +10,11 @@ The spec is the first positional argument, the built-in ``models/bistable_spine.
                              [--max-simulations N] [--out R.json] [--plot P.png]
     prb-swim fit gantry SPEC SPEEDS.csv --out fits/NAME.json [--plot P.png]
 
+``--set rod.joint_placement='"link_ends"'`` runs 003's own chain (equal links, a joint between
+neighbours, the first link rigid with the servo) instead of ours (joints at element centres). Every
+simulation checks the stable step first: a ``simulation.timestep`` above it is refused (exit 2, naming
+the step needed; :func:`prb_swim.systems.spine.check_timestep`), never run into a wrong threshold.
+
 ``--spec SPEC`` (and ``fit gantry SPEEDS.csv --spec SPEC``) still work, with a deprecation line.
 ``spine sweep`` runs the lengths through :func:`prb_swim.scale.sweep.sweep` with the spine's sweep
 evaluator (system ``spine``), so it reports the speed a sweep file does.
