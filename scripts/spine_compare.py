@@ -2,6 +2,7 @@
 
     python scripts/spine_compare.py [SPEC] [SPEEDS.csv]
     python scripts/spine_compare.py placements [SPEC] [--links 10,20,40] [--dynamic 10,20] [--complete]
+                                               [--set KEY=VALUE ...]
 
 The first: paper setting (MuJoCo's native fluid, no added mass) against the complete one (drag
 callback with added mass): threshold, speeds and fitted gantry friction (defaults
@@ -10,7 +11,8 @@ models/bistable_spine.toml and models/data/spine_speeds.csv; about 6 minutes on 
 ``placements``: the quasi-static fold and (at the ``--dynamic`` link counts) the snap threshold at the
 spec's 0.5 Hz of 003's equal-links chain (``rod.joint_placement = "link_ends"``) beside ours (joints
 at element centres), each link count with the spec's continuum (k and c scaled by N / 10, the step
-halved below the stable one where needed); ``--complete`` runs them in the complete setting.
+halved below the stable one where needed); ``--complete`` runs them in the complete setting, ``--set``
+adds overrides (a rigid servo: ``--set motor.kp=1000.0 --set motor.torque_limit=0``).
 """
 import argparse
 import os
@@ -38,10 +40,12 @@ def placements(argv):
     ap.add_argument("--dynamic", default="10,20")
     ap.add_argument("--tolerance-deg", type=float, default=0.5)
     ap.add_argument("--complete", action="store_true")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args(argv)
     rows = spine.compare_placements(a.spec, links=[int(x) for x in a.links.split(",")],
                                     dynamic_links=[int(x) for x in a.dynamic.split(",") if x],
-                                    tolerance_deg=a.tolerance_deg, overrides=spine.COMPLETE if a.complete else (),
+                                    tolerance_deg=a.tolerance_deg,
+                                    overrides=(list(spine.COMPLETE) if a.complete else []) + a.set,
                                     progress=_note)
     print(spine.format_placements(rows))
 
