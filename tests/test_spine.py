@@ -460,3 +460,16 @@ def test_the_refused_step_really_is_unstable():
     # bounded below the limit (symplectic Euler's stiff-mode amplitude factor 1/sqrt(1 - (omega dt/2)^2)
     # is at most 3.2 at 0.95 of it; measured peaks 4.5x / 8.1x the start at 0.5 / 0.95), unbounded above
     assert growth[0.95] < 3.5 * growth[0.5] and growth[1.05] > 1e3 * growth[0.5], growth
+
+
+@pytest.mark.slow
+def test_threshold_of_003s_chain_is_near_its_80_deg_and_ours_above_85(capsys):
+    """The issue's acceptance through the CLI (paper setting, 10 links, 0.5 Hz): 003's chain within
+    4 deg of 003's 80 deg (measured 83.55), ours above 85 (measured 92.54)."""
+    got = {}
+    for name, extra in (("ends", ["--set", ENDS]), ("centres", [])):
+        assert cli.main(["spine", "threshold", *extra]) == 0
+        line = capsys.readouterr().out.splitlines()[0]
+        got[name] = float(line.split("): ")[1].split(" deg")[0])
+        assert ("link ends" in line) == (name == "ends")
+    assert abs(got["ends"] - 80.0) <= 4.0 and got["centres"] > 85.0, got
