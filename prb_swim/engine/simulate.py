@@ -6,6 +6,7 @@ none), drives the motor from the spec's waveform, checks every step for divergen
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from prb_swim.core.errors import SimulationDiverged
 from prb_swim.core.tables import read_table, write_table
-from prb_swim.engine import hydro
+from prb_swim.engine import hydro, implicit
 from prb_swim.engine.build import RodModel, bend_angles, build, retimed
 from prb_swim.engine.stepping import guarded
 
@@ -206,8 +207,11 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     every = max(1, int(round(1.0 / (sample_rate * dt))))
     n_samples = n_steps // every + 1
 
+    if implicit.applies(spec):              # the implicit stepper sets a flag on the model it steps
+        rm = RodModel(**{**rm.__dict__, "model": copy.deepcopy(rm.model)})
     rm, forces = hydro.runtime(rm)          # gravcomp moves into our kernel when there is one
     m = rm.model
+    stepper = implicit.stepper(rm, forces)  # linear drag stepped implicitly (None: mj_step)
     d = mujoco.MjData(m)
     qadr = rm.joint_qpos()
     ini = initial_joint_angles if initial_joint_angles is not None else spec.simulation.initial_joint_angles
@@ -284,7 +288,12 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
                 saved_q[:] = qpos
                 saved_v[:] = qvel
             t_before = d.time
-            mujoco.mj_step(m, d)
+            if stepper is None:
+                mujoco.mj_step(m, d)
+            elif sample:
+                stepper.step_sampled(m, d)
+            else:
+                stepper.step(m, d)
             guard.reset_seen(t_before)  # MuJoCo reset the state after a failure
             if sample:
                 # mj_step computed kinematics, sensors and our wrench for the state it started

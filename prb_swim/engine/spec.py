@@ -328,6 +328,7 @@ class Fluid:
     cn_linear: float = 0.0
     ct_linear: float = 0.0
     quadrature_points: int = 2
+    implicit: bool = True            # stokes: the linear drag stepped implicitly (engine.implicit)
 
     @property
     def has_callback(self) -> bool:
@@ -713,6 +714,7 @@ def _parse_fluid(t: Table) -> Fluid:
         cn_linear=t.number("cn", 0.0, nonnegative=True),
         ct_linear=t.number("ct_linear", 0.0, nonnegative=True),
         quadrature_points=t.integer("quadrature_points", 2, minimum=1),
+        implicit=t.boolean("implicit", True),
     )
     if f.quadrature_points > 8:
         raise SpecError(t.key("quadrature_points"), "must be at most 8")

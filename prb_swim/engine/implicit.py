@@ -1,0 +1,313 @@
+"""Linearly implicit step for the linear (``stokes``) drag: a swimmer stepped at its drive's time scale.
+
+At low Reynolds number the drag dominates the inertia, and an explicit drag force limits the step to
+``dt < 2 m / c`` per mode; with the drag implicit but the joint springs explicit (MuJoCo's implicit
+integrators treat damping, not stiffness, implicitly) the overdamped relaxation of the stiffest mode,
+rate ``k / c``, limits it to ``dt < 2 c / k``. Both are far below the drive period of a stiff, nearly
+inertia-free tail (1e-5 s for the Wiggins-Goldstein filament at 1 Hz). This module steps such models
+with the linearised backward-Euler update
+
+    (M + dt (C + B) + dt^2 K) qacc = qfrc_smooth + qfrc_constraint - dt K qvel
+
+and then MuJoCo's own semi-implicit Euler advance (``mj_Euler`` with ``mjDSBL_EULERDAMP`` set, so
+that it only integrates: ``qvel += dt qacc``, ``qpos += dt qvel``). Here
+
+- ``M`` is MuJoCo's joint-space inertia (armature and folded-in added mass included);
+- ``C = sum_i J_i^T D_i J_i`` is the drag's generalised damping matrix, assembled from the fluid
+  elements of :mod:`prb_swim.engine.hydro` (their linear coefficients ``lin``/``rlin``, the same
+  elements the force kernel uses) by the composite-rigid-body recursion: each body's 6x6 drag
+  "inertia" about its tree's com, summed over subtrees, projected on MuJoCo's ``cdof``. It is the
+  exact velocity Jacobian of the linear drag at the current configuration (tested by finite
+  differences of the force kernel);
+- ``B`` the dof damping (joint damping, the motor's back-EMF, ...) plus the velocity gains of
+  joint actuators with an affine bias (a position servo's ``kv``), ``K`` the joint stiffness plus
+  those actuators' position gains (``kp``).
+
+The right-hand side is MuJoCo's own: ``mj_forward`` computes every force at the state the step starts
+from (our passive callback adds the drag there, exactly as on the explicit path), and the constraint
+forces. Nothing else changes: kinematics, actuation, sensors, the stepping loop and its divergence rule
+are MuJoCo's and :mod:`prb_swim.engine.stepping`'s. For a linear system the update is unconditionally
+stable (backward Euler); it is first order, like MuJoCo's Euler and implicitfast, and reduces to the
+explicit path's result as ``dt -> 0`` (tested where both are stable). The position dependence of ``C``
+and ``K`` (the drag's direction turning with the links) stays explicit, as the Coriolis terms do under
+``implicitfast``.
+
+Only the linear law is treated so: the quadratic ``drag`` model keeps the explicit callback path (its
+regime is inertial, and its step is set by the joint stiffness, not by the drag). ``rk4`` models keep
+the explicit path too. The switch is the spec's ``environment.fluid.implicit`` (default ``true``; it
+applies to ``model = "stokes"`` only).
+
+Cost: one ``mj_forward`` (with the callback), one ``mj_fullM`` and one compiled kernel (assembly and a
+dense Cholesky solve of nv x nv, ~2-4 us at 20 links), one ``mj_Euler``: about 1.5-2x an explicit
+callback step, at a step set by the drive instead of the drag (see ``scripts/bench_stokes.py``).
+"""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from prb_swim.engine import hydro
+
+try:
+    import numba
+except ImportError:  # pragma: no cover
+    numba = None
+
+__all__ = ["applies", "ImplicitDrag", "damping_matrix", "stepper"]
+
+_EULERDAMP = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+_RK4 = int(mujoco.mjtIntegrator.mjINT_RK4)
+
+
+def applies(spec) -> bool:
+    """Whether ``spec`` is stepped with the implicit linear drag (fluid ``stokes`` with ``implicit``
+    on, and an integrator other than rk4)."""
+    fl = spec.fluid
+    return fl.model == "stokes" and getattr(fl, "implicit", True) and spec.simulation.integrator != "rk4"
+
+
+def _damping_matrix_py(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid, dof_parentid,
+                       e_body, e_pos, e_lin, e_rlin, body6, C):
+    """C (nv, nv) [N s/m ...] = sum_i J_i^T D_i J_i of the linear drag elements (see module doc).
+
+    body6 (nbody, 6, 6) is work space (overwritten): each body's drag 'inertia' in MuJoCo's com-based
+    motion coordinates [angular; linear at the tree's com], then its subtree's sum."""
+    nb = xpos.shape[0]
+    nv = C.shape[0]
+    for b in range(nb):
+        for i in range(6):
+            for j in range(6):
+                body6[b, i, j] = 0.0
+    for e in range(e_body.shape[0]):
+        b = e_body[e]
+        R = xmat[b]
+        c = subtree_com[rootid[b]]
+        px, py, pz = e_pos[e, 0], e_pos[e, 1], e_pos[e, 2]
+        r0 = xpos[b, 0] + R[0] * px + R[1] * py + R[2] * pz - c[0]
+        r1 = xpos[b, 1] + R[3] * px + R[4] * py + R[5] * pz - c[1]
+        r2 = xpos[b, 2] + R[6] * px + R[7] * py + R[8] * pz - c[2]
+        # world-frame element matrices Dw = R diag(lin) R^T, Drw = R diag(rlin) R^T
+        Dw = np.empty((3, 3))
+        Dr = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                sr = 0.0
+                for k in range(3):
+                    s += R[3 * i + k] * e_lin[e, k] * R[3 * j + k]
+                    sr += R[3 * i + k] * e_rlin[e, k] * R[3 * j + k]
+                Dw[i, j] = s
+                Dr[i, j] = sr
+        # S = [-[r]x | I] maps [w; v] to the element's velocity; X = [r]x
+        X = np.array([[0.0, -r2, r1], [r2, 0.0, -r0], [-r1, r0, 0.0]])
+        # blocks of S^T Dw S: ang-ang X^T Dw X, ang-lin -X^T Dw, lin-lin Dw
+        DX = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += Dw[i, k] * X[k, j]
+                DX[i, j] = s
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += X[k, i] * DX[k, j]
+                body6[b, i, j] += s + Dr[i, j]
+                body6[b, i, 3 + j] -= DX[j, i]      # -(X^T Dw)_{ij} = -(Dw X)_{ji} (Dw symmetric)
+                body6[b, 3 + i, j] -= DX[i, j]
+                body6[b, 3 + i, 3 + j] += Dw[i, j]
+    for b in range(nb - 1, 0, -1):
+        p = parentid[b]
+        if p > 0:
+            for i in range(6):
+                for j in range(6):
+                    body6[p, i, j] += body6[b, i, j]
+    for i in range(nv):
+        for j in range(nv):
+            C[i, j] = 0.0
+    F = np.empty(6)
+    for i in range(nv):
+        b = dof_bodyid[i]
+        for k in range(6):
+            s = 0.0
+            for m in range(6):
+                s += body6[b, k, m] * cdof[i, m]
+            F[k] = s
+        j = i
+        while j >= 0:
+            s = 0.0
+            for k in range(6):
+                s += cdof[j, k] * F[k]
+            C[i, j] = s
+            C[j, i] = s
+            j = dof_parentid[j]
+
+
+def _solve_py(M, C, dt, damp, stiff, qvel, rhs, qacc):
+    """qacc = (M + dt (C + diag damp) + dt^2 diag stiff)^-1 (rhs - dt stiff qvel), a dense Cholesky
+    solve (M is overwritten with the factor)."""
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(n):
+            M[i, j] += dt * C[i, j]
+        M[i, i] += dt * damp[i] + dt * dt * stiff[i]
+        qacc[i] = rhs[i] - dt * stiff[i] * qvel[i]
+    for j in range(n):
+        s = M[j, j]
+        for k in range(j):
+            s -= M[j, k] * M[j, k]
+        if s <= 0.0:
+            return False
+        s = math.sqrt(s)
+        M[j, j] = s
+        for i in range(j + 1, n):
+            t = M[i, j]
+            for k in range(j):
+                t -= M[i, k] * M[j, k]
+            M[i, j] = t / s
+    for i in range(n):
+        t = qacc[i]
+        for k in range(i):
+            t -= M[i, k] * qacc[k]
+        qacc[i] = t / M[i, i]
+    for i in range(n - 1, -1, -1):
+        t = qacc[i]
+        for k in range(i + 1, n):
+            t -= M[k, i] * qacc[k]
+        qacc[i] = t / M[i, i]
+    return True
+
+
+def _update_py(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid, dof_parentid, e_body, e_pos,
+               e_lin, e_rlin, body6, C, M, dt, damp, stiff, qvel, qfrc_smooth, qfrc_constraint, rhs, qacc):
+    """The whole correction after ``mj_forward``: assemble C, solve for qacc (written in place)."""
+    _damping_matrix(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid, dof_parentid,
+                    e_body, e_pos, e_lin, e_rlin, body6, C)
+    for i in range(rhs.shape[0]):
+        rhs[i] = qfrc_smooth[i] + qfrc_constraint[i]
+    return _solve(M, C, dt, damp, stiff, qvel, rhs, qacc)
+
+
+if numba is not None:
+    _damping_matrix = numba.njit(cache=True)(_damping_matrix_py)
+    _solve = numba.njit(cache=True)(_solve_py)
+    _update = numba.njit(cache=True)(_update_py)
+else:  # pragma: no cover
+    _damping_matrix, _solve, _update = _damping_matrix_py, _solve_py, _update_py
+
+
+def _joint_gains(m: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """(damping (nv,), stiffness (nv,)) the implicit update treats implicitly: dof damping and hinge /
+    slide stiffness, plus the gains of joint actuators with a fixed gain and an affine bias
+    (``force = g ctrl + b0 + b1 q + b2 qdot``: stiffness ``-b1 gear^2``, damping ``-b2 gear^2``)."""
+    damp = np.array(m.dof_damping, float).copy()
+    stiff = np.zeros(m.nv)
+    for j in range(m.njnt):
+        if int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            stiff[m.jnt_dofadr[j]] += float(np.ravel(m.jnt_stiffness[j])[0])
+    for a in range(m.nu):
+        if (int(m.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT)
+                or int(m.actuator_dyntype[a]) != int(mujoco.mjtDyn.mjDYN_NONE)
+                or int(m.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_AFFINE)):
+            continue
+        j = int(m.actuator_trnid[a, 0])
+        if int(m.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            continue
+        g = float(m.actuator_gear[a, 0])
+        dof = int(m.jnt_dofadr[j])
+        stiff[dof] += max(-float(m.actuator_biasprm[a, 1]), 0.0) * g * g
+        damp[dof] += max(-float(m.actuator_biasprm[a, 2]), 0.0) * g * g
+    return damp, stiff
+
+
+class ImplicitDrag:
+    """The implicit step of one model (see the module doc); :meth:`step` replaces ``mj_step``.
+
+    ``forces``: the model's :class:`~prb_swim.engine.hydro.FluidForces` (its callback must be installed
+    while stepping; it supplies the drag at the start of the step). ``model`` is modified: its
+    ``mjDSBL_EULERDAMP`` flag is set (pass the runtime copy, not a model shared with other code).
+    :meth:`refresh_sensors` recomputes the acceleration-stage sensors (force/torque) for the
+    corrected acceleration.
+    """
+
+    def __init__(self, model: mujoco.MjModel, forces: hydro.FluidForces):
+        self.model = m = model
+        m.opt.disableflags |= _EULERDAMP
+        fe = forces.fe
+        self.e_body = np.ascontiguousarray(fe.body, np.int64)
+        self.e_pos = np.ascontiguousarray(fe.pos, float)
+        self.e_lin = np.ascontiguousarray(fe.lin, float)
+        self.e_rlin = np.ascontiguousarray(fe.rlin, float)
+        self.rootid = np.ascontiguousarray(m.body_rootid, np.int64)
+        self.parentid = np.ascontiguousarray(m.body_parentid, np.int64)
+        self.dof_bodyid = np.ascontiguousarray(m.dof_bodyid, np.int64)
+        self.dof_parentid = np.ascontiguousarray(m.dof_parentid, np.int64)
+        self.damp, self.stiff = _joint_gains(m)
+        nv = m.nv
+        self.body6 = np.zeros((m.nbody, 6, 6))
+        self.C = np.zeros((nv, nv))
+        self.M = np.zeros((nv, nv))
+        self.rhs = np.zeros(nv)
+        self.qacc = np.zeros(nv)
+        self.has_acc_sensors = any(int(m.sensor_needstage[i]) == int(mujoco.mjtStage.mjSTAGE_ACC)
+                                   for i in range(m.nsensor))
+
+    def damping(self, d: mujoco.MjData) -> np.ndarray:
+        """The drag's generalised damping matrix C (nv, nv) at ``d``'s configuration (forwarded)."""
+        C = np.zeros((self.model.nv, self.model.nv))
+        _damping_matrix(d.xpos, d.xmat, d.subtree_com, d.cdof, self.rootid, self.parentid, self.dof_bodyid,
+                        self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, C)
+        return C
+
+    def step(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """One step: ``mj_forward``, the implicit acceleration, ``mj_Euler`` (with MuJoCo's checks)."""
+        mujoco.mj_checkPos(m, d)
+        mujoco.mj_checkVel(m, d)
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, self.M)
+        dt = m.opt.timestep
+        if _update(d.xpos, d.xmat, d.subtree_com, d.cdof, self.rootid, self.parentid, self.dof_bodyid,
+                   self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.C,
+                   self.M, dt, self.damp, self.stiff, d.qvel, d.qfrc_smooth, d.qfrc_constraint, self.rhs,
+                   self.qacc):
+            d.qacc[:] = self.qacc
+        else:  # not positive definite (a broken state): leave MuJoCo's qacc; the guard will see it
+            d.qacc[:] = np.nan
+        mujoco.mj_checkAcc(m, d)
+        mujoco.mj_Euler(m, d)
+
+    def refresh_sensors(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """Recompute the acceleration-dependent quantities (cacc, cfrc_int, the force/torque sensors)
+        for the corrected ``qacc``; call between :func:`mujoco.mj_forward`'s work and the advance, i.e.
+        use :meth:`step_sampled` instead of :meth:`step` on a step whose sensors are recorded."""
+        if self.has_acc_sensors:
+            mujoco.mj_rnePostConstraint(m, d)
+            mujoco.mj_sensorAcc(m, d)
+
+    def step_sampled(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """:meth:`step`, with the sensors (and ``cacc``/``cfrc_int``) of the start state recomputed
+        for the implicit acceleration before the advance."""
+        mujoco.mj_checkPos(m, d)
+        mujoco.mj_checkVel(m, d)
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, self.M)
+        dt = m.opt.timestep
+        ok = _update(d.xpos, d.xmat, d.subtree_com, d.cdof, self.rootid, self.parentid, self.dof_bodyid,
+                     self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.C,
+                     self.M, dt, self.damp, self.stiff, d.qvel, d.qfrc_smooth, d.qfrc_constraint, self.rhs,
+                     self.qacc)
+        d.qacc[:] = self.qacc if ok else np.nan
+        mujoco.mj_checkAcc(m, d)
+        self.refresh_sensors(m, d)
+        mujoco.mj_Euler(m, d)
+
+
+def stepper(rm, forces: hydro.FluidForces | None) -> ImplicitDrag | None:
+    """The implicit stepper of the runtime model ``rm`` (from :func:`prb_swim.engine.hydro.runtime`),
+    or None when its spec keeps the explicit path (see :func:`applies`)."""
+    if forces is None or not applies(rm.spec):
+        return None
+    return ImplicitDrag(rm.model, forces)
