@@ -69,11 +69,12 @@ def applies(spec) -> bool:
 
 
 def _damping_matrix_py(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid, dof_parentid,
-                       e_body, e_pos, e_lin, e_rlin, body6, C):
+                       e_body, e_pos, e_lin, e_rlin, body6, work, C):
     """C (nv, nv) [N s/m ...] = sum_i J_i^T D_i J_i of the linear drag elements (see module doc).
 
     body6 (nbody, 6, 6) is work space (overwritten): each body's drag 'inertia' in MuJoCo's com-based
-    motion coordinates [angular; linear at the tree's com], then its subtree's sum."""
+    motion coordinates [angular; linear at the tree's com], then its subtree's sum; work (5, 3, 6)
+    more work space (no allocation in the kernel)."""
     nb = xpos.shape[0]
     nv = C.shape[0]
     for b in range(nb):
@@ -88,9 +89,11 @@ def _damping_matrix_py(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_body
         r0 = xpos[b, 0] + R[0] * px + R[1] * py + R[2] * pz - c[0]
         r1 = xpos[b, 1] + R[3] * px + R[4] * py + R[5] * pz - c[1]
         r2 = xpos[b, 2] + R[6] * px + R[7] * py + R[8] * pz - c[2]
-        # world-frame element matrices Dw = R diag(lin) R^T, Drw = R diag(rlin) R^T
-        Dw = np.empty((3, 3))
-        Dr = np.empty((3, 3))
+        # world-frame element matrices Dw = R diag(lin) R^T, Dr = R diag(rlin) R^T (work[0], work[1])
+        Dw = work[0]
+        Dr = work[1]
+        X = work[2]
+        DX = work[3]
         for i in range(3):
             for j in range(3):
                 s = 0.0
@@ -101,9 +104,10 @@ def _damping_matrix_py(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_body
                 Dw[i, j] = s
                 Dr[i, j] = sr
         # S = [-[r]x | I] maps [w; v] to the element's velocity; X = [r]x
-        X = np.array([[0.0, -r2, r1], [r2, 0.0, -r0], [-r1, r0, 0.0]])
-        # blocks of S^T Dw S: ang-ang X^T Dw X, ang-lin -X^T Dw, lin-lin Dw
-        DX = np.empty((3, 3))
+        X[0, 0], X[0, 1], X[0, 2] = 0.0, -r2, r1
+        X[1, 0], X[1, 1], X[1, 2] = r2, 0.0, -r0
+        X[2, 0], X[2, 1], X[2, 2] = -r1, r0, 0.0
+        # blocks of S^T Dw S: ang-ang X^T Dw X, ang-lin -X^T Dw, lin-ang -Dw X, lin-lin Dw
         for i in range(3):
             for j in range(3):
                 s = 0.0
@@ -128,7 +132,7 @@ def _damping_matrix_py(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_body
     for i in range(nv):
         for j in range(nv):
             C[i, j] = 0.0
-    F = np.empty(6)
+    F = work[4, 0]
     for i in range(nv):
         b = dof_bodyid[i]
         for k in range(6):
@@ -182,10 +186,10 @@ def _solve_py(M, C, dt, damp, stiff, qvel, rhs, qacc):
 
 
 def _update_py(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid, dof_parentid, e_body, e_pos,
-               e_lin, e_rlin, body6, C, M, dt, damp, stiff, qvel, qfrc_smooth, qfrc_constraint, rhs, qacc):
+               e_lin, e_rlin, body6, work, C, M, dt, damp, stiff, qvel, qfrc_smooth, qfrc_constraint, rhs, qacc):
     """The whole correction after ``mj_forward``: assemble C, solve for qacc (written in place)."""
     _damping_matrix(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid, dof_parentid,
-                    e_body, e_pos, e_lin, e_rlin, body6, C)
+                    e_body, e_pos, e_lin, e_rlin, body6, work, C)
     for i in range(rhs.shape[0]):
         rhs[i] = qfrc_smooth[i] + qfrc_constraint[i]
     return _solve(M, C, dt, damp, stiff, qvel, rhs, qacc)
@@ -248,6 +252,7 @@ class ImplicitDrag:
         self.damp, self.stiff = _joint_gains(m)
         nv = m.nv
         self.body6 = np.zeros((m.nbody, 6, 6))
+        self.work = np.zeros((5, 3, 6))
         self.C = np.zeros((nv, nv))
         self.M = np.zeros((nv, nv))
         self.rhs = np.zeros(nv)
@@ -259,7 +264,7 @@ class ImplicitDrag:
         """The drag's generalised damping matrix C (nv, nv) at ``d``'s configuration (forwarded)."""
         C = np.zeros((self.model.nv, self.model.nv))
         _damping_matrix(d.xpos, d.xmat, d.subtree_com, d.cdof, self.rootid, self.parentid, self.dof_bodyid,
-                        self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, C)
+                        self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.work, C)
         return C
 
     def step(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
@@ -270,7 +275,7 @@ class ImplicitDrag:
         mujoco.mj_fullM(m, d, self.M)
         dt = m.opt.timestep
         if _update(d.xpos, d.xmat, d.subtree_com, d.cdof, self.rootid, self.parentid, self.dof_bodyid,
-                   self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.C,
+                   self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.work, self.C,
                    self.M, dt, self.damp, self.stiff, d.qvel, d.qfrc_smooth, d.qfrc_constraint, self.rhs,
                    self.qacc):
             d.qacc[:] = self.qacc
@@ -296,7 +301,7 @@ class ImplicitDrag:
         mujoco.mj_fullM(m, d, self.M)
         dt = m.opt.timestep
         ok = _update(d.xpos, d.xmat, d.subtree_com, d.cdof, self.rootid, self.parentid, self.dof_bodyid,
-                     self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.C,
+                     self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.work, self.C,
                      self.M, dt, self.damp, self.stiff, d.qvel, d.qfrc_smooth, d.qfrc_constraint, self.rhs,
                      self.qacc)
         d.qacc[:] = self.qacc if ok else np.nan

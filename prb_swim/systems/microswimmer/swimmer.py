@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import bisect
 import copy
+import dataclasses
 import functools
 import math
 import os
@@ -142,9 +143,11 @@ class SwimmerSpec:
     viscosity: float = 0.0964                # [Pa s]
     fluid_density: float = 864.0             # [kg/m^3]
     added_mass: bool = True
+    implicit_drag: bool = True               # the engine's implicit linear-drag step (engine.implicit)
     cycles: int = 10                         # simulated drive cycles
     settle_cycles: int = 4                   # of which the first are the transient
     timestep: float = 1e-5                   # [s]
+    extrapolate: bool = False                # Richardson: indices 2 I(dt) - I(2 dt) (evaluate)
     samples_per_cycle: int = 100
     motor: dict = field(default_factory=lambda: dict(MOTOR_DEFAULTS))  # DCMotor fields (SI)
     compensator: dict = field(default_factory=lambda: dict(COMPENSATOR_DEFAULTS))  # design targets
@@ -189,9 +192,11 @@ def parse_swimmer(data: dict, *, source: str = "") -> SwimmerSpec:
         viscosity=fl.number("viscosity", d.viscosity, positive=True),
         fluid_density=fl.number("density", d.fluid_density, nonnegative=True),
         added_mass=fl.boolean("added_mass", d.added_mass),
+        implicit_drag=fl.boolean("implicit", d.implicit_drag),
         cycles=sim.integer("cycles", d.cycles, minimum=2),
         settle_cycles=sim.integer("settle_cycles", d.settle_cycles, minimum=0),
         timestep=sim.number("timestep", d.timestep, positive=True),
+        extrapolate=sim.boolean("extrapolate", d.extrapolate),
         samples_per_cycle=sim.integer("samples_per_cycle", d.samples_per_cycle, minimum=8),
     )
     if kw["taper"] > 1:
@@ -430,7 +435,7 @@ def rod_spec(sw: SwimmerSpec, mount: str = "slider") -> dict:
                         "fluid": {"model": "stokes", "preset": preset,
                                   "viscosity": sw.viscosity / (UM / UL),          # Pa s -> mg / (mm s)
                                   "density": sw.fluid_density / (UM / UL ** 3),
-                                  "added_mass": sw.added_mass}},
+                                  "added_mass": sw.added_mass, "implicit": sw.implicit_drag}},
         "simulation": {"timestep": sw.timestep, "integrator": "implicitfast",
                        "duration": sw.cycles / sw.frequency,
                        "sample_rate": sw.samples_per_cycle * sw.frequency},
@@ -559,7 +564,21 @@ def indices(sw: SwimmerSpec, clamped: Run | None, slide: Run | None) -> dict:
 
 
 def evaluate(sw: SwimmerSpec, runs=("clamped", "slider")) -> dict:
-    """Run the design point ``sw`` (both rigs by default) and return its indices."""
+    """Run the design point ``sw`` (both rigs by default) and return its indices.
+
+    With ``sw.extrapolate`` (``[simulation] extrapolate``) each index is Richardson-extrapolated from
+    runs at ``timestep`` and twice it, ``2 I(dt) - I(2 dt)``: the step's first-order error (the
+    implicit step's, :mod:`prb_swim.engine.implicit`, and the compensator's sampling) cancels, for
+    1.5x the cost of the ``dt`` run (``vx_drift`` and non-finite indices are the ``dt`` run's)."""
+    fine = _evaluate_once(sw, runs)
+    if not sw.extrapolate:
+        return fine
+    coarse = _evaluate_once(dataclasses.replace(sw, timestep=2 * sw.timestep), runs)
+    return {k: (2 * v - coarse[k] if k != "vx_drift" and math.isfinite(v) and math.isfinite(coarse[k]) else v)
+            for k, v in fine.items()}
+
+
+def _evaluate_once(sw: SwimmerSpec, runs) -> dict:
     clamped = run_point(sw, "clamped") if "clamped" in runs else None
     slide = run_point(sw, "slider") if "slider" in runs else None
     return indices(sw, clamped, slide)
