@@ -18,6 +18,7 @@ the builder); ``simulate``, ``info`` and ``demo`` run rod specs.
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 
@@ -26,7 +27,7 @@ import mujoco
 from prb_swim.cli import common
 from prb_swim.core.errors import InputError, require_positive
 from prb_swim.core.io import DATA_DIR
-from prb_swim.engine import metrics
+from prb_swim.engine import implicit, metrics
 from prb_swim.engine.build import RodModel, build
 from prb_swim.engine.fluid import fluid
 from prb_swim.engine.simulate import simulate
@@ -102,11 +103,26 @@ def info_lines(rm) -> list[str]:
     lines = [f"{rm.spec.name}: {rm.spec.n_links} links, length {g.length:.6g} m, nq {rm.model.nq}",
              f"timestep {rm.model.opt.timestep:.3g} s; stiffest undamped mode needs dt < "
              f"{stable_timestep(rm.model, 1.0):.3g} s",
+             *step_lines(rm),
              f"{'joint':>12} {'s [m]':>10} {'k_y [Nm/rad]':>13} {'k_z [Nm/rad]':>13} {'k_x [Nm/rad]':>13}"
              f" {'link mass [kg]':>15}"]
     for i, s in enumerate(g.s_joint):
         lines.append(f"{i:>12d} {s:>10.5f} {g.k_bend[i, 0]:>13.5g} {g.k_bend[i, 1]:>13.5g} {g.k_twist[i]:>13.5g}"
                      f" {rm.inertias[i + 1].mass:>15.5g}")
+    return lines
+
+
+def step_lines(rm) -> list[str]:
+    """The steps the drive and the fluid path need (:func:`prb_swim.engine.implicit.step_limits`)."""
+    lim = implicit.step_limits(rm)
+    lines = []
+    if math.isfinite(lim["drive"]):
+        lines.append(f"the drive needs dt <= {lim['drive']:.3g} s (1000 steps a period: ~1 % on a thrust at first order)")
+    if "explicit" in lim:
+        imp = "any dt" if math.isinf(lim["implicit"]) else f"dt < {lim['implicit']:.3g} s"
+        lines.append(f"linear drag: the explicit path needs dt < {lim['explicit']:.3g} s, the implicit path "
+                     f"is stable at {imp}; this spec steps {lim['path']} "
+                     f"(environment.fluid.implicit)")
     return lines
 
 

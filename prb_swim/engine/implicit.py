@@ -43,19 +43,21 @@ callback step, at a step set by the drive instead of the drag (see ``scripts/ben
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import mujoco
 import numpy as np
 
 from prb_swim.engine import hydro
+from prb_swim.engine.stability import drag_step_limits, drive_timestep, joint_gains, stable_timestep
 
 try:
     import numba
 except ImportError:  # pragma: no cover
     numba = None
 
-__all__ = ["applies", "ImplicitDrag", "damping_matrix", "stepper"]
+__all__ = ["applies", "ImplicitDrag", "stepper", "step_limits"]
 
 _EULERDAMP = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
 _RK4 = int(mujoco.mjtIntegrator.mjINT_RK4)
@@ -203,30 +205,6 @@ else:  # pragma: no cover
     _damping_matrix, _solve, _update = _damping_matrix_py, _solve_py, _update_py
 
 
-def _joint_gains(m: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
-    """(damping (nv,), stiffness (nv,)) the implicit update treats implicitly: dof damping and hinge /
-    slide stiffness, plus the gains of joint actuators with a fixed gain and an affine bias
-    (``force = g ctrl + b0 + b1 q + b2 qdot``: stiffness ``-b1 gear^2``, damping ``-b2 gear^2``)."""
-    damp = np.array(m.dof_damping, float).copy()
-    stiff = np.zeros(m.nv)
-    for j in range(m.njnt):
-        if int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-            stiff[m.jnt_dofadr[j]] += float(np.ravel(m.jnt_stiffness[j])[0])
-    for a in range(m.nu):
-        if (int(m.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT)
-                or int(m.actuator_dyntype[a]) != int(mujoco.mjtDyn.mjDYN_NONE)
-                or int(m.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_AFFINE)):
-            continue
-        j = int(m.actuator_trnid[a, 0])
-        if int(m.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-            continue
-        g = float(m.actuator_gear[a, 0])
-        dof = int(m.jnt_dofadr[j])
-        stiff[dof] += max(-float(m.actuator_biasprm[a, 1]), 0.0) * g * g
-        damp[dof] += max(-float(m.actuator_biasprm[a, 2]), 0.0) * g * g
-    return damp, stiff
-
-
 class ImplicitDrag:
     """The implicit step of one model (see the module doc); :meth:`step` replaces ``mj_step``.
 
@@ -249,7 +227,7 @@ class ImplicitDrag:
         self.parentid = np.ascontiguousarray(m.body_parentid, np.int64)
         self.dof_bodyid = np.ascontiguousarray(m.dof_bodyid, np.int64)
         self.dof_parentid = np.ascontiguousarray(m.dof_parentid, np.int64)
-        self.damp, self.stiff = _joint_gains(m)
+        self.damp, self.stiff = joint_gains(m)
         nv = m.nv
         self.body6 = np.zeros((m.nbody, 6, 6))
         self.work = np.zeros((5, 3, 6))
@@ -316,3 +294,22 @@ def stepper(rm, forces: hydro.FluidForces | None) -> ImplicitDrag | None:
     if forces is None or not applies(rm.spec):
         return None
     return ImplicitDrag(rm.model, forces)
+
+
+def step_limits(rm) -> dict:
+    """Stable steps [s] of the built model ``rm`` at rest under its linear drag (see
+    :func:`prb_swim.engine.stability.drag_step_limits`): ``explicit`` (today's callback path),
+    ``implicit`` (this module's), ``springs`` (the undamped spring bound), plus ``drive``
+    (:func:`prb_swim.engine.stability.drive_timestep` of the spec's motor frequency) and ``path``:
+    the path :func:`prb_swim.engine.simulate.simulate` takes ("implicit" or "explicit"). Models without
+    a stokes fluid get only ``springs``, ``drive`` and ``path``."""
+    spec = rm.spec
+    motor = spec.motor
+    out = {"springs": stable_timestep(rm.model, 1.0),
+           "drive": drive_timestep(motor.frequency if motor is not None and motor.control == "position" else 0.0),
+           "path": "implicit" if applies(spec) else "explicit"}
+    if spec.fluid.model != "stokes":
+        return out
+    stepper_ = ImplicitDrag(copy.deepcopy(rm.model), hydro.FluidForces(rm))
+    out.update(drag_step_limits(rm.model, stepper_.damping))
+    return out
