@@ -10,6 +10,7 @@ Independent references used here:
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import mujoco
@@ -17,7 +18,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from prb_swim.engine import hydro
+from prb_swim.engine import hydro, implicit
 from prb_swim.engine.build import build
 from prb_swim.engine.simulate import simulate
 from prb_swim.engine.stability import stable_timestep
@@ -615,3 +616,73 @@ def test_clamped_rod_apparent_weight_on_mount(case):
     np.testing.assert_allclose(tr.base_force[-1], [0.0, 0.0, -W], rtol=0, atol=1e-6 * W)
     # Torque about site_base of -W z at (L/2) x: (L/2) x  x  (-W z) = +(L/2) W y.
     np.testing.assert_allclose(tr.base_torque[-1], [0.0, 0.5 * L * W, 0.0], rtol=0, atol=1e-6 * W * L)
+
+
+# --------------------------------------------------------------------------------------------------
+# 5. The implicit linear drag (engine.implicit): its damping matrix, and its step against the explicit one.
+
+@pytest.mark.parametrize("fname", ["stokes", "stokes-sphere"])
+@pytest.mark.parametrize("rname", list(REF_RODS))
+def test_drag_damping_matrix_is_the_force_jacobian(rname, fname):
+    """C = sum J^T D J from the composite recursion equals -d(qfrc_fluid)/d(qvel), by central
+    differences of the force kernel (exact for a linear law), at random 3D states with a head."""
+    cfg = REF_RODS[rname]
+    spec = make_spec(cfg["section"], REF_FLUIDS[fname], length=0.15, links=4, head=cfg["head"],
+                     bending="spatial", torsion=True, rest_curvature=cfg["rest_curvature"])
+    rm = build(spec)
+    m = rm.model
+    ff = hydro.FluidForces(rm)
+    imp = implicit.ImplicitDrag(copy.deepcopy(m), ff)
+    rng = np.random.default_rng(7)
+    root = m.joint("root")
+    qa = root.qposadr[0]
+    for _ in range(3):
+        d = mujoco.MjData(m)
+        quat = rng.normal(size=4)
+        d.qpos[qa + 3:qa + 7] = quat / np.linalg.norm(quat)
+        d.qpos[rm.joint_qpos()] = rng.uniform(-0.6, 0.6, len(rm.joint_qpos()))
+        d.qvel[:] = rng.normal(0, 1.0, m.nv)
+        mujoco.mj_forward(m, d)
+        C = imp.damping(d)
+        fd = np.zeros((m.nv, m.nv))
+        v0 = d.qvel.copy()
+        for j in range(m.nv):
+            for sgn in (1, -1):
+                d.qvel[:] = v0
+                d.qvel[j] += sgn * 1e-3
+                mujoco.mj_forward(m, d)
+                fd[:, j] -= sgn * ff.generalized(d) / 2e-3
+        np.testing.assert_allclose(C, fd, rtol=0, atol=1e-9 * np.abs(fd).max())
+        np.testing.assert_allclose(C, C.T, rtol=0, atol=1e-12 * np.abs(C).max())
+        assert np.linalg.eigvalsh(C).min() > -1e-12 * np.abs(C).max()     # dissipative
+
+
+def test_implicit_step_only_for_linear_drag():
+    """The quadratic law keeps MuJoCo's own step (the callback path, unchanged); stokes takes the
+    implicit step unless environment.fluid.implicit = false; rk4 keeps the explicit path."""
+    base = make_spec(circle(0.006), {"model": "drag"}, links=3)
+    assert not implicit.applies(build(base).spec)
+    st = make_spec(circle(0.006), {"model": "stokes", "viscosity": 1.0}, links=3)
+    assert implicit.applies(build(st).spec)
+    off = make_spec(circle(0.006), {"model": "stokes", "viscosity": 1.0, "implicit": False}, links=3)
+    assert not implicit.applies(build(off).spec)
+    rk = {**st, "simulation": {"integrator": "rk4"}}
+    assert not implicit.applies(build(rk).spec)
+
+
+def test_implicit_matches_explicit_where_both_stable():
+    """A flapping rod in a viscous fluid, clamped-hinge servo: at a step both paths resolve, the
+    implicit and explicit trajectories agree to first order in dt (the gap halves with dt)."""
+    def run(dt, imp):
+        spec = make_spec(circle(0.004), {"model": "stokes", "viscosity": 2.0, "implicit": imp}, length=0.1,
+                         links=5, mount={"type": "hinge"}, gravity=(0.0, 0.0, 0.0),
+                         material={"youngs_modulus": 5e6, "density": 1100.0})
+        spec["motor"] = {"control": "position", "kp": 0.05, "kv": 1e-4, "amplitude_deg": 20.0, "frequency": 5.0}
+        return simulate(build(spec), 0.4, timestep=dt, sample_rate=500.0)
+    gaps = []
+    for dt in (4e-5, 2e-5):
+        a, b = run(dt, False), run(dt, True)
+        scale = np.abs(a.tip_pos[:, 2]).max()
+        gaps.append(np.abs(a.tip_pos[:, 2] - b.tip_pos[:, 2]).max() / scale)
+    assert gaps[1] < 2e-3
+    assert 1.6 < gaps[0] / gaps[1] < 2.4
