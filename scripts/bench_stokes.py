@@ -10,7 +10,7 @@
    extrapolation). Printed: both wall times and their ratio, the largest relative deviation of vx
    and fx between them (and the point where it occurs), and Table 3 (our guidelines) of both.
 
-    python scripts/bench_stokes.py [--workers 2] [--skip-filament] [--skip-study] [--keep DIR]
+    python scripts/bench_stokes.py [--workers 2] [--skip-filament] [--skip-study] [--filament-all] [--keep DIR]
 
 Figures are ratios measured in one run; say how loaded the machine was (the load average is printed).
 """
@@ -37,11 +37,15 @@ STUDY = os.path.join(REPO_DIR, "models", "microswimmer_study.toml")
 OLD = {"simulation.timestep": 1e-5, "fluid.implicit": False, "simulation.extrapolate": False}
 
 
-def filament() -> None:
+def filament(every: bool = False) -> None:
     print("Wiggins-Goldstein filament, 20 links, 2 cycles (thrust over the second), error vs linear theory")
     for sp in (2.0, 4.0):
         T, _ = wg.theory(sp)
-        for name, dt, imp in (("explicit", wg.explicit_step(sp), False), ("implicit", 1e-3, True)):
+        small = wg.explicit_step(sp)
+        runs = [("explicit", small, False), ("implicit", 1e-3, True)]
+        if every:
+            runs += [("implicit", small, True), ("implicit", 1e-4, True), ("implicit", 2e-3, True)]
+        for name, dt, imp in runs:
             t0 = time.perf_counter()
             thrust = wg.simulated_thrust(sp, dt, imp)
             el = time.perf_counter() - t0
@@ -95,13 +99,15 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--skip-filament", action="store_true")
     ap.add_argument("--skip-study", action="store_true")
+    ap.add_argument("--filament-all", action="store_true",
+                    help="also the implicit path at the explicit step, 1e-4 and 2e-3 s")
     ap.add_argument("--keep", default=None, metavar="DIR", help="write the study CSVs here")
     args = ap.parse_args(argv)
     load = os.getloadavg()
     print(f"prb_swim linear-drag benchmark: mujoco {mujoco.__version__}, {os.cpu_count()} CPUs, "
           f"load average {load[0]:.2f} at start")
     if not args.skip_filament:
-        filament()
+        filament(args.filament_all)
     if not args.skip_study:
         study(args.workers, args.keep)
     print(f"load average {os.getloadavg()[0]:.2f} at the end")

@@ -44,8 +44,9 @@ FREE = {"name": "free", "rod": {"length": 0.05, "links": 3, "section": {"shape":
         "head": {"shape": "ellipsoid", "length": 0.02, "diameter": 0.01, "density": 1100.0, "com": [0.0, 0.0, -0.001]},
         "mount": {"type": "free"},
         "motor": {"control": "position", "kp": 0.05, "kv": 1e-4, "amplitude_deg": 30.0, "frequency": 5.0},
-        "environment": {"fluid": {"model": "stokes", "viscosity": 0.05}},
+        "environment": {"fluid": {"model": "stokes", "viscosity": 0.05, "implicit": False}},
         "simulation": {"timestep": 1e-4, "duration": 0.25, "sample_rate": 400.0}}
+# (the batched path is the explicit callback path: implicit stokes designs are refused, see below)
 # MuJoCo's native fluid (no kernel; MuJoCo's gravity compensation) on a gantry with dry friction
 NATIVE = {"name": "native", "rod": dict(STRIP, links=3),
           "mount": {"type": "gantry", "euler_deg": [90.0, 0.0, 0.0], "frictionloss": 0.001, "damping": 0.01,
@@ -106,6 +107,15 @@ def test_chunk_of_one_step_on_other_mounts_and_fluids(spec):
             assert rel(getattr(r, f), getattr(tr, f)) < 1e-9, f
     if spec is FREE:
         assert abs(ref[0].head_pos[-1, 0] - ref[0].head_pos[0, 0]) > 1e-5     # it swims
+
+
+def test_implicit_linear_drag_is_not_batched():
+    """A stokes design on the implicit step (the default) is refused by the batched path, which
+    holds an explicit force; the sweep's batch executor sends it to the process pool instead."""
+    spec = copy.deepcopy(FREE)
+    del spec["environment"]["fluid"]["implicit"]
+    with pytest.raises(InputError, match="implicit"):
+        batch.simulate_batch([spec, with_(spec, motor__frequency=3.0)])
 
 
 def test_error_grows_linearly_with_the_chunk_length():

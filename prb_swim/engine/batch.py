@@ -36,7 +36,9 @@ the callback path exactly, up to round-off (the same generalised force reaches M
 length (measured in ``tests/test_batch.py``). The motor command is never held: it is set every
 step. ``integrator = "rk4"`` evaluates a callback at four stages inside a step, so a held force is
 not the callback path even at ``chunk=1``: such designs are refused (:class:`InputError`), and the
-sweep runs them on the process pool. Chunks never cross a sample, so every sampled quantity is that
+sweep runs them on the process pool; so are designs with the implicit linear drag of
+:mod:`prb_swim.engine.implicit` (``stokes`` with ``environment.fluid.implicit``, the default), whose
+step is not MuJoCo's ``mj_step`` (set ``implicit = false`` to batch them on the explicit path). Chunks never cross a sample, so every sampled quantity is that
 of the state it is sampled at.
 
 Base wrench: as :func:`prb_swim.engine.simulate.simulate` records it, MuJoCo's force/torque sensor
@@ -60,7 +62,7 @@ import mujoco
 import numpy as np
 
 from prb_swim.core.errors import InputError, SimulationDiverged
-from prb_swim.engine import hydro
+from prb_swim.engine import hydro, implicit
 from prb_swim.engine.build import RodModel, build, retimed
 from prb_swim.engine.simulate import RodIds, Trajectory, curvature_angles
 from prb_swim.engine.stepping import MAX_SPEED, WARNINGS, hint
@@ -204,6 +206,10 @@ def _prepare(model, timestep=None) -> _Design:
     if spec.simulation.integrator == "rk4":
         raise InputError("simulation.integrator: the batched path holds forces over a step, which RK4's four "
                          "callback stages do not; run rk4 designs with simulate() (the sweep's process executor)")
+    if implicit.applies(spec):
+        raise InputError("environment.fluid.implicit: the batched path holds an explicit force over a step; "
+                         "the implicit linear drag steps through simulate() (the sweep's process executor), "
+                         "or set environment.fluid.implicit = false")
     if timestep is not None and timestep != rm.model.opt.timestep:
         rm = RodModel(**{**rm.__dict__, "model": retimed(rm.model, spec, timestep)})
     rt, forces = hydro.runtime(rm)

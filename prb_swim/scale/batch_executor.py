@@ -16,6 +16,7 @@ import math
 
 from prb_swim.core.errors import PrbSwimError, one_line
 from prb_swim.core.pool import Pool
+from prb_swim.engine import implicit
 from prb_swim.engine.batch import simulate_batch, structure_key
 from prb_swim.engine.build import build
 from prb_swim.engine.spec import load_spec, overrides_for
@@ -36,7 +37,8 @@ def plan(base: str, values_list: list):
     Returns:
         (groups, errors, built): ``groups`` lists of indices into ``values_list`` whose models share
         one :func:`~prb_swim.engine.batch.structure_key`, duration and sample rate (a point that
-        cannot be batched, rk4, is a group of its own); ``errors`` {index: one-line error} for points
+        cannot be batched, rk4 or the implicit linear drag of :mod:`prb_swim.engine.implicit`, is a
+        group of its own); ``errors`` {index: one-line error} for points
         whose spec or model is bad (the sweep records them as failed, as the serial evaluator would);
         ``built`` {index: RodModel} the models built here (reused by :func:`evaluate` in this process).
     """
@@ -49,7 +51,10 @@ def plan(base: str, values_list: list):
             errors[i] = one_line(exc)
             continue
         sim = rm.spec.simulation
-        key = ("rk4", i) if sim.integrator == "rk4" else (structure_key(rm), sim.duration, sim.sample_rate)
+        if sim.integrator == "rk4" or implicit.applies(rm.spec):   # simulate()'s own stepping: no batch
+            key = ("single", i)
+        else:
+            key = (structure_key(rm), sim.duration, sim.sample_rate)
         by_key.setdefault(key, []).append(i)
         built[i] = rm
     return list(by_key.values()), errors, built
@@ -129,7 +134,7 @@ def run_batch(sweep, base: str, points: list, todo: list, workers: int, done, no
              f"(chunk {chunk})" + (f", {min(workers, len(batches))} workers" if workers > 1 else ""))
     if singles:
         note(f"sweep {sweep.name}: note: {len(singles)} point(s) share their model structure with no other "
-             "point (the axes change it, or rk4): running them on the process pool")
+             "point (the axes change it, rk4, or the implicit stokes drag): running them on the process pool")
     if workers == 1 or len(batches) < 2:
         for b in batches:
             res = evaluate(base, [values[j] for j in b], chunk=chunk, backend=backend,
