@@ -11,6 +11,7 @@
    and fx between them (and the point where it occurs), and Table 3 (our guidelines) of both.
 
     python scripts/bench_stokes.py [--workers 2] [--skip-filament] [--skip-study] [--filament-all] [--keep DIR]
+                                   [--stride N] [--table RESULTS.csv]
 
 Figures are ratios measured in one run; say how loaded the machine was (the load average is printed).
 """
@@ -27,6 +28,7 @@ import mujoco
 import numpy as np
 
 from prb_swim.core.io import REPO_DIR
+from prb_swim.scale.designs import design_points
 from prb_swim.scale.sweep import load_sweep, run_sweep
 from prb_swim.systems.microswimmer import report
 
@@ -53,8 +55,11 @@ def filament(every: bool = False) -> None:
                   f"wall {el:7.2f} s", flush=True)
 
 
-def study(workers: int, keep: str | None) -> None:
+def study(workers: int, keep: str | None, stride: int = 1) -> None:
     base = load_sweep(STUDY)
+    if stride > 1:   # every stride-th point (stride 11: 14 points, every distribution, geometry, frequency)
+        base = dataclasses.replace(base, design="points", points=tuple(design_points(base)[::stride]))
+        print(f"  the study's every {stride}th point: {len(base.points)} points")
     old = dataclasses.replace(base, fixed={**base.fixed, **OLD})
     tmp = keep or tempfile.mkdtemp(prefix="bench_stokes_")
     os.makedirs(tmp, exist_ok=True)
@@ -82,6 +87,9 @@ def study(workers: int, keep: str | None) -> None:
                 worst[k] = (dev, f"{a['swimmer.geometry']} {a['swimmer.frequency']:g} Hz {a['swimmer.distribution']}")
     for k, (dev, where) in worst.items():
         print(f"  max |new - old| / |old| of {k}: {100 * dev:.3f} % ({where})")
+    if stride > 1:
+        print(f"  (results in {tmp})")
+        return
     g_old, g_new = report.guidelines(rows["old"]), report.guidelines(rows["new"])
     same = 0
     print("  Table 3 (ours): geometry, objective: old pick | new pick")
@@ -94,6 +102,17 @@ def study(workers: int, keep: str | None) -> None:
     print(f"  Table 3 rows unchanged: {same} / {len(g_old)}  (results in {tmp})")
 
 
+def table_margins(path: str) -> None:
+    """Table 3 (our guidelines) of a results file with each pick's margin over the runner-up."""
+    rows = report.read_results(path)
+    print(f"  Table 3 (ours) from {path}: geometry, objective: pick (margin over the runner-up)")
+    for g in report.guidelines(rows):
+        m = g["margin"]
+        print(f"    {g['geometry']:<20} {g['objective']:<19} {g['distribution']!s:<24} "
+              f"{'' if m is None else f'{100 * m:.2f} %'} over {g['runner_up']}; mean rank: "
+              f"{g['mean_rank_distribution']}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--workers", type=int, default=2)
@@ -102,6 +121,10 @@ def main(argv=None) -> int:
     ap.add_argument("--filament-all", action="store_true",
                     help="also the implicit path at the explicit step, 1e-4 and 2e-3 s")
     ap.add_argument("--keep", default=None, metavar="DIR", help="write the study CSVs here")
+    ap.add_argument("--stride", type=int, default=1,
+                    help="compare old and new on every N-th point of the study only (default 1: all 144)")
+    ap.add_argument("--table", default=None, metavar="CSV",
+                    help="print Table 3 with each pick's margin from this results file")
     args = ap.parse_args(argv)
     load = os.getloadavg()
     print(f"prb_swim linear-drag benchmark: mujoco {mujoco.__version__}, {os.cpu_count()} CPUs, "
@@ -109,7 +132,9 @@ def main(argv=None) -> int:
     if not args.skip_filament:
         filament(args.filament_all)
     if not args.skip_study:
-        study(args.workers, args.keep)
+        study(args.workers, args.keep, args.stride)
+    if args.table:
+        table_margins(args.table)
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
     return 0
 
