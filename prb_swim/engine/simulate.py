@@ -2,7 +2,9 @@
 
 :func:`simulate` steps MuJoCo with the spec's fluid path (our callback, MuJoCo's native model, or
 none), drives the motor from the spec's waveform, checks every step for divergence, and samples a
-:class:`Trajectory` at ``sample_rate``.
+:class:`Trajectory` at ``sample_rate``. A ``stokes`` fluid is stepped with the implicit linear drag of
+:mod:`prb_swim.engine.implicit` (``environment.fluid.implicit``, default true), any other with
+``mj_step``.
 """
 from __future__ import annotations
 
