@@ -6,8 +6,8 @@
    path at half its stable step (the engine's estimate) and on the implicit path at dt = 1e-3 s.
 2. The 144-point microswimmer study (models/microswimmer_study.toml) on ``--workers`` processes:
    "old" is today's path (``simulation.timestep = 1e-5``, ``fluid.implicit = false``, no
-   extrapolation), "new" the study file as shipped (implicit drag, its timestep, Richardson
-   extrapolation). Printed: both wall times and their ratio, the largest relative deviation of vx
+   extrapolation: the study file as shipped), "new" the implicit drag at 2e-4 s with Richardson
+   extrapolation over 2e-4 / 4e-4 s. Printed: both wall times and their ratio, the largest relative deviation of vx
    and fx between them (and the point where it occurs), and Table 3 (our guidelines) of both.
 
     python scripts/bench_stokes.py [--workers 2] [--skip-filament] [--skip-study] [--filament-all] [--keep DIR]
@@ -37,6 +37,9 @@ import test_wiggins_goldstein as wg  # noqa: E402  (the filament and its theory 
 
 STUDY = os.path.join(REPO_DIR, "models", "microswimmer_study.toml")
 OLD = {"simulation.timestep": 1e-5, "fluid.implicit": False, "simulation.extrapolate": False}
+#: the implicit path at 20x the step with Richardson extrapolation over dt and 2 dt (4e-4 s is the
+#: longest step the 500 Hz compensator accepts)
+NEW = {"simulation.timestep": 2e-4, "fluid.implicit": True, "simulation.extrapolate": True}
 
 
 def filament(every: bool = False) -> None:
@@ -61,6 +64,7 @@ def study(workers: int, keep: str | None, stride: int = 1) -> None:
         base = dataclasses.replace(base, design="points", points=tuple(design_points(base)[::stride]))
         print(f"  the study's every {stride}th point: {len(base.points)} points")
     old = dataclasses.replace(base, fixed={**base.fixed, **OLD})
+    base = dataclasses.replace(base, fixed={**base.fixed, **NEW})
     tmp = keep or tempfile.mkdtemp(prefix="bench_stokes_")
     os.makedirs(tmp, exist_ok=True)
     times, rows = {}, {}

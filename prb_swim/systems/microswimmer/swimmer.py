@@ -143,7 +143,10 @@ class SwimmerSpec:
     viscosity: float = 0.0964                # [Pa s]
     fluid_density: float = 864.0             # [kg/m^3]
     added_mass: bool = True
-    implicit_drag: bool = True               # the engine's implicit linear-drag step (engine.implicit)
+    implicit_drag: bool = False              # [fluid] implicit: the engine's implicit linear-drag step
+                                             # (engine.implicit); off: at the 1e-5 s the motor and its
+                                             # compensator need, the explicit path is stable (to ~8e-5 s)
+                                             # and cheaper per step (docs/performance.md)
     cycles: int = 10                         # simulated drive cycles
     settle_cycles: int = 4                   # of which the first are the transient
     timestep: float = 1e-5                   # [s]
