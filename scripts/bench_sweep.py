@@ -41,9 +41,15 @@ import time  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from prb_swim import scale as sw  # noqa: E402
+from prb_swim.engine import batch, hydro  # noqa: E402
+from prb_swim.engine.build import build  # noqa: E402
+from prb_swim.engine.simulate import simulate  # noqa: E402
+from prb_swim.engine.spec import load_spec, overrides_for  # noqa: E402
+from prb_swim.scale.designs import design_points  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 BASE = os.path.join(ROOT, "models", "flapping_strip.toml")
@@ -99,6 +105,37 @@ def worst_difference(rows, ref) -> float:
     return d
 
 
+def per_step(designs: int = 16, duration: float = 0.2, links: int = 10) -> None:
+    """Microseconds per design-step: simulate() one design at a time, simulate_batch() all at once, a
+    bare mj_step loop with the callback installed and one without it (two repeats)."""
+    sweep = make_sweep(designs, duration, links)
+    rms = [build(load_spec(BASE, overrides_for({**sweep.fixed, **p}))) for p in design_points(sweep)]
+    n = int(round(duration / rms[0].model.opt.timestep))
+    simulate(rms[0], 0.01)
+    batch.simulate_batch(rms[:2], duration=0.01)
+
+    def bare(with_callback: bool) -> None:
+        for r in rms:
+            rt, ff = hydro.runtime(r) if with_callback else (r, None)
+            m = rt.model
+            d = mujoco.MjData(m)
+            with hydro.installed(ff):
+                for _ in range(n):
+                    d.ctrl[0] = 0.1
+                    mujoco.mj_step(m, d)
+
+    for _ in range(2):
+        t = {}
+        for name, fn in (("simulate()", lambda: [simulate(r) for r in rms]),
+                         ("simulate_batch", lambda: batch.simulate_batch(rms)),
+                         ("mj_step + callback", lambda: bare(True)), ("mj_step, no fluid", lambda: bare(False))):
+            t0 = time.perf_counter()
+            fn()
+            t[name] = (time.perf_counter() - t0) / (n * len(rms)) * 1e6
+        print("per design-step [us]: " + ", ".join(f"{k} {v:.1f}" for k, v in t.items())
+              + f"; serial / batched {t['simulate()'] / t['simulate_batch']:.2f}x", flush=True)
+
+
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -108,8 +145,6 @@ def machine() -> str:
     except OSError:
         pass
     load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",) * 3
-    import mujoco
-
     return (f"{cpu}; {os.cpu_count()} logical CPUs; load average {load[0]:.2f}; Python "
             f"{platform.python_version()}, mujoco {mujoco.__version__}, numpy {np.__version__}")
 
@@ -120,7 +155,13 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=1.0, help="simulated seconds per design")
     ap.add_argument("--links", type=int, default=10)
     ap.add_argument("--only", nargs="+", choices=RUNS, default=list(RUNS))
+    ap.add_argument("--per-step", action="store_true",
+                    help="only the per design-step costs of the serial and batched paths (16 designs, 0.2 s)")
     args = ap.parse_args(argv)
+    if args.per_step:
+        print(f"machine: {machine()}")
+        per_step()
+        return 0
     sweep = make_sweep(args.designs, args.duration, args.links)
     print(f"machine: {machine()}")
     print(f"sweep: {args.designs} designs (lhs over frequency, amplitude, damping, cd) of the flapping strip, "
