@@ -162,8 +162,12 @@ def run_demo(args) -> int:
 
 
 def run_info(args) -> int:
-    for line in info_lines(build(common.spec_of(args), args.set)):
+    spec = common.spec_of(args)
+    system = registry.system_of(spec)
+    for line in info_lines(system.build(spec, args.set)):
         print(line)
+    if system.units:
+        print(f"  (a {system.name} model: {system.units}; steps in seconds)")
     return 0
 
 
