@@ -253,7 +253,7 @@ def test_rigid_tail_power_and_no_thrust():
     form 1/2 c_rot (A omega)^2 with c_rot = c_n L^3 / 3 for the per-element Stokes law."""
     out = []
     for dt in (1e-5, 5e-6):
-        sw = swimmer(**{"simulation.timestep": dt})
+        sw = swimmer(**{"simulation.timestep": dt, "swimmer.drag": "stokes"})
         tg = ms.tail_geometry(sw)
         L = tg.length
         cn = 6 * math.pi * sw.viscosity * tg.base_radius / (L / sw.joints)

@@ -22,6 +22,7 @@ from prb_swim.cli import microswimmer as cli_ms
 from prb_swim.cli.main import main
 from prb_swim.core.errors import InputError
 from prb_swim.media import microswimmer_plots as mp
+from prb_swim.systems.microswimmer import comparison as cmp
 from prb_swim.systems.microswimmer import report as mr
 
 FREQS = (30.0, 50.0, 70.0, 90.0)
@@ -296,6 +297,88 @@ def test_normalise_names():
         mr.normalise_geometry("spiral")
 
 
+# ------------------------------------------------------------------- ranks, ties, the tolerance
+def test_rank_scores_share_ranks_on_exact_ties_whatever_the_order():
+    vals = {"a": 1.0, "b": 2.0, "c": 2.0, "d": 0.5}
+    for order in (vals, dict(reversed(list(vals.items())))):
+        r = {x["name"]: x for x in cmp.rank_scores(order)}
+        assert (r["b"]["rank"], r["c"]["rank"], r["a"]["rank"], r["d"]["rank"]) == (1, 1, 3, 4)
+        assert r["b"]["tied"] and r["c"]["tied"] and not r["a"]["tied"]
+        assert r["a"]["shortfall"] == pytest.approx(0.5) and r["d"]["shortfall"] == pytest.approx(0.75)
+    # a cost: lower is better; zero, negative or infinite share the last rank with an infinite shortfall
+    r = {x["name"]: x for x in cmp.rank_scores({"a": 1.0, "b": math.inf, "c": -1.0, "d": 1.0, "e": 1.5},
+                                               higher_is_better=False)}
+    assert (r["a"]["rank"], r["d"]["rank"], r["e"]["rank"], r["b"]["rank"], r["c"]["rank"]) == (1, 1, 3, 4, 4)
+    assert r["e"]["shortfall"] == pytest.approx(0.5) and math.isinf(r["b"]["shortfall"])
+
+
+def test_assess_counts_a_pick_within_the_tolerance_as_agreeing():
+    vals = {"a": 1.0, "b": 0.995, "c": 0.98, "d": None}
+    b = cmp.assess(vals, "b")
+    assert (b["rank"], b["agree"], b["n"], b["best"], b["tie"]) == (2, True, 3, ["a"], False)
+    assert b["shortfall"] == pytest.approx(0.005) and b["within"] == ["a", "b"]
+    c = cmp.assess(vals, "c")
+    assert c["rank"] == 3 and c["agree"] is False and c["shortfall"] == pytest.approx(0.02)
+    assert cmp.assess(vals, "c", tolerance=0.03)["agree"] is True
+    assert cmp.assess(vals, "d")["rank"] is None and cmp.assess(vals, "d")["agree"] is None
+    tie = cmp.assess({"x": 3.0, "y": 3.0, "z": 1.0}, "y")
+    assert tie["tie"] and tie["best"] == ["x", "y"] and tie["rank"] == 1 and tie["agree"] is True
+    cost = cmp.assess({"a": 1.0, "b": 1.009, "c": 1.02}, "b", higher_is_better=False)
+    assert cost["agree"] is True and cost["shortfall"] == pytest.approx(0.009)
+    with pytest.raises(ValueError):
+        cmp.assess(vals, "a", tolerance=-0.1)
+
+
+def test_relative_scores_average_every_frequency():
+    pf = {30.0: {"a": 2.0, "b": 1.0, "c": 1.0}, 90.0: {"a": 4.0, "b": 8.0}}      # c lacks 90 Hz: not scored
+    assert cmp.relative_scores(pf) == pytest.approx({"a": (1 + 0.5) / 2, "b": (0.5 + 1) / 2})
+    cost = cmp.relative_scores({30.0: {"a": 1.0, "b": 2.0}, 90.0: {"a": math.inf, "b": 4.0}}, False)
+    assert cost == pytest.approx({"a": 0.5, "b": (0.5 + 1) / 2})
+
+
+def _speed_rows(vx90: dict):
+    """One tail; every candidate at 1.0 (x f/30) but the given 90 Hz speeds [relative units]."""
+    rows = make_rows(lambda g, d, f: 1.0, geometries=GEOS[:1])
+    for d, v in vx90.items():
+        find(rows, "cylindrical", d, 90.0).update(vx=1e-4 * v, fx=1e-6 * v)
+    return rows
+
+
+def test_table3_reports_exact_ties_and_near_ties_by_the_tolerance():
+    # an exact tie (vx and fx) between uniform and the paper's descending linear: a tie, never broken by
+    # the candidates' order, and the paper's pick agrees (rank 1)
+    rows = _speed_rows({"uniform": 9.0, "descending linear": 9.0})
+    (s, _e) = mr.guidelines(rows)
+    assert s["tied"] == ["uniform", "descending linear"]
+    c = mr.compare_guidelines([s])[0]
+    assert (c["paper"], c["paper_rank"], c["agree"], c["paper_shortfall"]) == ("descending linear", 1, True, 0.0)
+    assert "uniform = descending linear (tie)" in mr.report_text(rows)
+    # 0.5 % behind: rank 2 and agreeing; 2 % behind: rank 2 and not agreeing
+    for lag, ok in ((0.995, True), (0.98, False)):
+        c = mr.compare_guidelines(mr.guidelines(_speed_rows({"uniform": 9.0, "descending linear": 9.0 * lag}))[:1])[0]
+        assert c["paper_rank"] == 2 and c["agree"] is ok and c["paper_shortfall"] == pytest.approx(1 - lag)
+        assert c["within"] == (["uniform", "descending linear"] if ok else ["uniform"])
+
+
+def test_table3_all_frequency_rank_is_not_decided_at_90_hz():
+    # uniform is first at 30-70 Hz and 0.5 % behind exponential a=1 at 90 Hz (where the priority rule
+    # decides); descending linear (the paper's pick) is second everywhere, 10 % behind
+    def qs(g, d, f):
+        if d == "uniform":
+            return 2.0 if f < 90 else 2.0 * 0.995
+        return {"exponential a=1": 1.5 if f < 90 else 2.0, "descending linear": 1.8}.get(d, 1.0)
+
+    rows = make_rows(qs, geometries=GEOS[:1])
+    s = mr.guidelines(rows)[0]
+    c = mr.compare_guidelines([s])[0]
+    assert s["distribution"] == "exponential a=1"
+    assert c["paper_rank"] == 3 and c["agree"] is False and c["paper_shortfall"] == pytest.approx(0.1)
+    assert list(c["paper_ranks_by_frequency"].values()) == [2, 2, 2, 3]
+    assert c["all_f_best"] == ["uniform"] and c["all_f_rank"] == 2 and c["all_f_agree"] is False
+    rel = {"uniform": (3 + 0.995) / 4, "descending linear": (3 * 0.9 + 0.9) / 4}
+    assert c["all_f_shortfall"] == pytest.approx(1 - rel["descending linear"] / rel["uniform"])
+
+
 # ---------------------------------------------------------------------------------------- trends
 # cases: T1* one per (geometry, distribution) series; T2, T5 per (geometry, f, index); T3, T3b per
 # (two geometries, f, index); T4 per (geometry, index); T6 per (f, index); T5b per non-flat geometry
@@ -405,7 +488,9 @@ def test_fig8_and_heatmaps_write_pngs(tmp_path):
 def test_report_text_sections():
     text = mr.report_text(make_rows(*table3_design()))
     for part in ("## Table 3", "## The paper's trends", "## Failed points", "None.", "**Caveat.**",
-                 "Agreement with the paper's Table 3: 8/8 by the priority rule, 8/8 by mean rank."):
+                 "Agreement with the paper's Table 3 (its pick within 1 % of our best): 8/8 by the priority "
+                 "rule, 8/8 over all frequencies; the paper's pick is our best (or tied for it) in 8/8; "
+                 "8/8 by mean rank."):
         assert part in text
     assert "## Drag laws" not in text
     assert "0.64 N of thrust" in text and "rankings and trends, not magnitudes" in text

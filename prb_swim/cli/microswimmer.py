@@ -24,7 +24,7 @@ from prb_swim.core.errors import InputError
 from prb_swim.engine import dcmotor
 from prb_swim.media import microswimmer_plots
 from prb_swim.scale import run_sweep
-from prb_swim.systems.microswimmer import report, swimmer
+from prb_swim.systems.microswimmer import report, swimmer, theory
 
 __all__ = ["register", "run", "motor", "reproduce_guidelines", "run_study", "DEFAULT_RESULTS"]
 
@@ -153,6 +153,16 @@ def run_study(out: str = DEFAULT_RESULTS, workers: int = 1, args=None) -> str:
     return out
 
 
+def _sperm(rows) -> list:
+    """The sperm numbers of the results' tails (the default swimmer under each drag law the results
+    name, else the default law) at the results' frequencies."""
+    ok = [r for r in rows if not r.get("error")]
+    laws = report.drag_laws(ok) or [swimmer.SwimmerSpec().drag]
+    geos = [g for g in swimmer.GEOMETRIES if any(r.get(report.GEOMETRY) == g for r in ok)]
+    freqs = sorted({float(r[report.FREQUENCY]) for r in ok})
+    return theory.sperm_numbers(None, drags=laws, geometries=geos, frequencies=freqs)
+
+
 def reproduce_guidelines(args) -> int:
     """``reproduce microswimmer-guidelines``: prints the report; --out writes it (.md/.txt) or our
     Table 3 (.csv); --plot draws Fig. 8. Without RESULTS runs the shipped study first (:func:`run_study`)."""
@@ -166,6 +176,7 @@ def reproduce_guidelines(args) -> int:
     if not results:
         results = [run_study(DEFAULT_RESULTS, workers=args.workers, args=args)]
     rep = report.reproduce(results)
+    rep.text = report.report_text(rep.rows, sperm=_sperm(rep.rows), optimum=theory.optimum_sperm())
     if args.plot:
         microswimmer_plots.fig8(rep.rows, args.plot, drag=rep.drag)
     if out:

@@ -38,6 +38,12 @@ from scipy.stats import rankdata, spearmanr
 from prb_swim.core.errors import InputError
 from prb_swim.core.io import DATA_DIR
 from prb_swim.core.tables import read_table
+from prb_swim.systems.microswimmer import comparison
+from prb_swim.systems.microswimmer.text import sperm_lines
+from prb_swim.systems.microswimmer.text import failed_lines as _failed_lines
+from prb_swim.systems.microswimmer.text import fmt as _fmt
+from prb_swim.systems.microswimmer.text import mark as _mark
+from prb_swim.systems.microswimmer.text import pct as _pct
 
 __all__ = [
     "GEOMETRY", "FREQUENCY", "DISTRIBUTION", "DRAG", "INDICES", "HIGHER_IS_BETTER", "REQUIRED",
@@ -45,7 +51,7 @@ __all__ = [
     "OBJECTIVES", "DRAG_LAWS", "PAPER_CSV", "CAVEAT", "INDEX_TEXT", "OBJECTIVE_TEXT",
     "normalise_distribution", "normalise_geometry", "read_results", "failed_points", "paper_guidelines",
     "drag_laws", "ResultsTable", "guidelines", "compare_guidelines", "verdict", "trends", "drag_comparison",
-    "table_csv", "report_text", "results_source", "Reproduction", "reproduce",
+    "DECIDING", "sperm_lines", "table_csv", "report_text", "results_source", "Reproduction", "reproduce",
 ]
 
 GEOMETRY = "swimmer.geometry"
@@ -71,9 +77,9 @@ DISTRIBUTIONS = GROUP_1 + EXPONENTIAL + (BASELINE,)
 #: the distributions Table 3 chooses from (group 1 + group 2)
 CANDIDATES = GROUP_1 + EXPONENTIAL
 OBJECTIVES = ("speed_and_force", "efficiency_and_cotm")
+#: the index that decides each objective (002 Sec. 5.2 note 1: speed before force, CoT before efficiency)
+DECIDING = {"speed_and_force": "vx", "efficiency_and_cotm": "cot_m"}
 DRAG_LAWS = ("stokes", "rft")
-#: the report lists failed points one by one up to this many, else grouped by error type
-MAX_FAILED_LISTED = 20
 PAPER_CSV = os.path.join(DATA_DIR, "microswimmer_guidelines.csv")
 
 #: how the report names each objective and index
@@ -384,13 +390,18 @@ def _guideline(t: ResultsTable, g: str, objective: str, cands: list) -> dict:
             k = None if r is None else _objective_key(r, objective)
             if k is not None and (d not in best or k > best[d][0]):
                 best[d] = (k, f, r)
-    order = sorted(best, key=lambda d: best[d][0], reverse=True)   # stable: candidate order breaks ties
+    order = sorted(best, key=lambda d: best[d][0], reverse=True)   # equal keys: reported in "tied"
+    index = DECIDING[objective]
     out = {"geometry": g, "objective": objective, "drag": t.drag, "distribution": None, "frequency": None,
            "point": None, "vx": None, "fx": None, "efficiency": None, "cot_m": None, "runner_up": None,
-           "runner_up_frequency": None, "margin": None, "candidates": len(order)}
+           "runner_up_frequency": None, "margin": None, "candidates": len(order), "tied": [],
+           "scores": {d: t.value(g, d, best[d][1], index) for d in order},
+           "per_frequency": {f: {d: v for d in cands if (v := t.value(g, d, f, index)) is not None}
+                             for f in t.frequencies}}
     if order:
         _, f, r = best[order[0]]
         out.update(distribution=order[0], frequency=f, point=r.get("point"),
+                   tied=[d for d in order if best[d][0] == best[order[0]][0]],
                    **{i: t.value(g, order[0], f, i) for i in INDICES})
     if len(order) > 1:
         _, f2, r2 = best[order[1]]
@@ -432,13 +443,19 @@ def _mean_rank(t: ResultsTable, g: str, objective: str, cands: list, priority: l
     return {"mean_rank_distribution": win, "mean_rank": means[win], "mean_rank_frequencies": full}
 
 
-def compare_guidelines(ours, paper_csv=PAPER_CSV) -> list[dict]:
+def compare_guidelines(ours, paper_csv=PAPER_CSV, tolerance=comparison.TOLERANCE) -> list[dict]:
     """Our Table 3 (:func:`guidelines`) beside the paper's, one dict per row of ``ours``: geometry,
-    objective, drag, ours (our distribution), mean_rank (our mean-rank winner), paper (the paper's,
-    normalised), agree / mean_rank_agree (True/False; None if either side has no recommendation);
-    our figures ours_frequency [Hz], ours_vx_mm_s, ours_fx_n, ours_efficiency, ours_cot_m_j_m,
-    runner_up, margin; the paper's as printed: paper_vx_mm_s, paper_fx_n, paper_efficiency,
-    paper_cotm_w_m (its CoTm unit)."""
+    objective, drag, ours (our distribution; the first of ``tied`` when several tie exactly), tied,
+    mean_rank (our mean-rank winner), paper (the paper's, normalised); the paper's pick among ours by
+    the priority rule (its best point over the frequencies, judged on the deciding index vx or
+    cot_m): paper_rank, paper_of (candidates ranked), paper_shortfall [-] (from our best), within
+    (the candidates within ``tolerance``) and agree (the pick within ``tolerance`` of our best; None
+    if either side has no recommendation or the pick has no result); the same over all frequencies
+    (each distribution's deciding index relative to the best at each frequency, averaged:
+    :func:`comparison.relative_scores`): all_f_best, all_f_rank, all_f_shortfall, all_f_agree, and
+    paper_ranks_by_frequency {f: rank}; mean_rank_agree (names equal); our figures ours_frequency
+    [Hz], ours_vx_mm_s, ours_fx_n, ours_efficiency, ours_cot_m_j_m, runner_up, margin; the paper's as
+    printed: paper_vx_mm_s, paper_fx_n, paper_efficiency, paper_cotm_w_m (its CoTm unit)."""
     paper = paper_guidelines(paper_csv)
     out = []
     for o in ours:
@@ -446,10 +463,21 @@ def compare_guidelines(ours, paper_csv=PAPER_CSV) -> list[dict]:
         pd = p.get("distribution")
         mine, mr = o.get("distribution"), o.get("mean_rank_distribution")
         vx = o.get("vx")
+        hib = HIGHER_IS_BETTER[DECIDING[o["objective"]]]
+        a = comparison.assess(o.get("scores", {}), pd, hib, tolerance)
+        pf = o.get("per_frequency", {})
+        rel = comparison.relative_scores(pf, hib)
+        b = comparison.assess(rel, pd, True, tolerance)
+        by_f = {f: next((r["rank"] for r in comparison.rank_scores(v, hib) if r["name"] == pd), None)
+                for f, v in pf.items()}
         out.append({
             "geometry": o["geometry"], "objective": o["objective"], "drag": o.get("drag"),
-            "ours": mine, "mean_rank": mr, "paper": pd,
-            "agree": None if mine is None or pd is None else mine == pd,
+            "ours": mine, "tied": list(o.get("tied") or ([mine] if mine else [])), "mean_rank": mr, "paper": pd,
+            "paper_rank": a["rank"], "paper_of": a["n"], "paper_shortfall": a["shortfall"], "within": a["within"],
+            "agree": None if mine is None or pd is None else a["agree"],
+            "all_f_best": b["best"], "all_f_rank": b["rank"], "all_f_shortfall": b["shortfall"],
+            "all_f_agree": None if not rel or pd is None else b["agree"], "paper_ranks_by_frequency": by_f,
+            "tolerance": tolerance,
             "mean_rank_agree": None if mr is None or pd is None else mr == pd,
             "ours_frequency": o.get("frequency"), "ours_vx_mm_s": None if vx is None else vx * 1e3,
             "ours_fx_n": o.get("fx"), "ours_efficiency": o.get("efficiency"), "ours_cot_m_j_m": o.get("cot_m"),
@@ -642,22 +670,6 @@ def drag_comparison(rows) -> dict:
 
 
 # ----------------------------------------------------------------------------------------- report
-def _fmt(v, spec=".3g") -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "–"
-    if isinstance(v, float) and math.isinf(v):
-        return "inf" if v > 0 else "-inf"
-    return format(v, spec)
-
-
-def _mark(v) -> str:
-    return "–" if v is None else ("✓" if v else "✗")
-
-
-def _cell(s) -> str:
-    return " ".join(str(s).split()).replace("|", "\\|")
-
-
 def _paper_figures(c: dict) -> str:
     if c["objective"] == "speed_and_force":
         if c["paper_vx_mm_s"] is None:
@@ -668,22 +680,37 @@ def _paper_figures(c: dict) -> str:
     return f"eff. {_fmt(c['paper_efficiency'], 'g')}, CoTm {_fmt(c['paper_cotm_w_m'], 'g')} W/m"
 
 
+def _tied(c) -> str:
+    t = c.get("tied") or []
+    return " = ".join(t) + " (tie)" if len(t) > 1 else (c["ours"] or "–")
+
+
 def _table3_lines(cmp: list) -> list:
+    tol = cmp[0]["tolerance"] if cmp else comparison.TOLERANCE
     out = ["| geometry | objective | ours | at f [Hz] | v_x [mm/s] | F_x [N] | efficiency | CoT_m [J/m] "
-           "| runner-up (margin) | mean-rank winner | paper | paper's figures | agree | mean-rank agrees |",
-           "|" + "---|" * 14]
+           "| paper | paper's rank | shortfall | agree | all f: rank, shortfall | all f agree | rank at each f "
+           "| within tolerance | paper's figures |",
+           "|" + "---|" * 17]
     for c in cmp:
-        ru = "–" if c["runner_up"] is None else f"{c['runner_up']} ({_fmt(100 * c['margin'], '.2g')} %)"
-        out.append(f"| {c['geometry'].replace('_', ' ')} | {OBJECTIVE_TEXT[c['objective']]} | {c['ours'] or '–'} "
+        by_f = "/".join("–" if r is None else str(r) for r in c["paper_ranks_by_frequency"].values())
+        rank = "–" if c["paper_rank"] is None else f"{c['paper_rank']} of {c['paper_of']}"
+        allf = "–" if c["all_f_rank"] is None else f"{c['all_f_rank']}, {_pct(c['all_f_shortfall'])}"
+        out.append(f"| {c['geometry'].replace('_', ' ')} | {OBJECTIVE_TEXT[c['objective']]} | {_tied(c)} "
                    f"| {_fmt(c['ours_frequency'], 'g')} | {_fmt(c['ours_vx_mm_s'])} | {_fmt(c['ours_fx_n'])} "
-                   f"| {_fmt(c['ours_efficiency'])} | {_fmt(c['ours_cot_m_j_m'])} | {ru} | {c['mean_rank'] or '–'} "
-                   f"| {c['paper'] or '–'} | {_paper_figures(c)} | {_mark(c['agree'])} "
-                   f"| {_mark(c['mean_rank_agree'])} |")
+                   f"| {_fmt(c['ours_efficiency'])} | {_fmt(c['ours_cot_m_j_m'])} | {c['paper'] or '–'} "
+                   f"| {rank} | {_pct(c['paper_shortfall'])} | {_mark(c['agree'])} | {allf} "
+                   f"| {_mark(c['all_f_agree'])} | {by_f or '–'} | {', '.join(c['within']) or '–'} "
+                   f"| {_paper_figures(c)} |")
     n = sum(1 for c in cmp if c["agree"] is not None)
     k = sum(1 for c in cmp if c["agree"])
+    ka = sum(1 for c in cmp if c["all_f_agree"])
+    na = sum(1 for c in cmp if c["all_f_agree"] is not None)
+    e = sum(1 for c in cmp if c["paper"] is not None and c["paper"] in c["tied"])
     m = sum(1 for c in cmp if c["mean_rank_agree"])
     nm = sum(1 for c in cmp if c["mean_rank_agree"] is not None)
-    out += ["", f"Agreement with the paper's Table 3: {k}/{n} by the priority rule, {m}/{nm} by mean rank."]
+    out += ["", f"Agreement with the paper's Table 3 (its pick within {100 * tol:g} % of our best): {k}/{n} by the "
+                f"priority rule, {ka}/{na} over all frequencies; the paper's pick is our best (or tied for it) in "
+                f"{e}/{n}; {m}/{nm} by mean rank."]
     return out
 
 
@@ -703,8 +730,9 @@ def _trend_lines(tr: list, show: int = 5) -> list:
 def table_csv(rows, paper_csv=PAPER_CSV) -> str:
     """Our Table 3 beside the paper's (:func:`compare_guidelines`), every drag law, as CSV text."""
     cols = ("drag", "geometry", "objective", "distribution", "frequency_hz", "vx_m_s", "fx_n", "efficiency",
-            "cot_m_j_m", "runner_up", "margin", "mean_rank_distribution", "mean_rank", "paper_distribution",
-            "agree", "mean_rank_agree", "paper_vx_mm_s", "paper_fx_n", "paper_efficiency", "paper_cotm_w_m")
+            "cot_m_j_m", "tied", "runner_up", "margin", "mean_rank_distribution", "mean_rank", "paper_distribution",
+            "paper_rank", "paper_shortfall", "agree", "all_f_rank", "all_f_shortfall", "all_f_agree", "tolerance",
+            "mean_rank_agree", "paper_vx_mm_s", "paper_fx_n", "paper_efficiency", "paper_cotm_w_m")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
@@ -713,16 +741,20 @@ def table_csv(rows, paper_csv=PAPER_CSV) -> str:
         ours = guidelines(rows, law)
         for o, c in zip(ours, compare_guidelines(ours, paper_csv)):
             vals = (law, o["geometry"], o["objective"], o["distribution"], o["frequency"], o["vx"], o["fx"],
-                    o["efficiency"], o["cot_m"], o["runner_up"], o["margin"], o["mean_rank_distribution"],
-                    o["mean_rank"], c["paper"], c["agree"], c["mean_rank_agree"], c["paper_vx_mm_s"],
-                    c["paper_fx_n"], c["paper_efficiency"], c["paper_cotm_w_m"])
+                    o["efficiency"], o["cot_m"], ";".join(c["tied"]), o["runner_up"], o["margin"],
+                    o["mean_rank_distribution"], o["mean_rank"], c["paper"], c["paper_rank"], c["paper_shortfall"],
+                    c["agree"], c["all_f_rank"], c["all_f_shortfall"], c["all_f_agree"], c["tolerance"],
+                    c["mean_rank_agree"], c["paper_vx_mm_s"], c["paper_fx_n"], c["paper_efficiency"],
+                    c["paper_cotm_w_m"])
             w.writerow(["" if v is None else (f"{v:.9g}" if isinstance(v, float) else v) for v in vals])
     return buf.getvalue()
 
 
-def report_text(rows, paper_csv=PAPER_CSV) -> str:
-    """The markdown report: our Table 3 beside the paper's with agreement marks, the trends, the
-    drag-law comparison (when the rows hold two laws), the failed points and :data:`CAVEAT`."""
+def report_text(rows, paper_csv=PAPER_CSV, sperm=None, optimum=None) -> str:
+    """The markdown report: our Table 3 beside the paper's with ranks, shortfalls and agreement marks,
+    the trends, the tails' sperm numbers beside the linear-theory optimum (``sperm``, ``optimum``:
+    :func:`sperm_lines`; left out when None), the drag-law comparison (when the rows hold two laws),
+    the failed points and :data:`CAVEAT`."""
     ok = [r for r in rows if not r.get("error")]
     failed = failed_points(rows)
     laws = drag_laws(ok)
@@ -736,8 +768,13 @@ def report_text(rows, paper_csv=PAPER_CSV) -> str:
            f"distributions: {', '.join(dists) or '–'}; drag law: {', '.join(laws) or 'one (not named)'}.", "",
            "Priority rule (002 Sec. 5.2 note 1): speed and force -> the point with the highest v_x over all "
            "frequencies (tie: F_x); efficiency and CoT_m -> the lowest positive finite CoT_m (tie: efficiency). "
-           "Mean-rank winner: the best mean rank over the frequencies. Candidates: groups 1 and 2 (not beam). "
-           "Margin: the runner-up's relative shortfall in the deciding index.", ""]
+           "Exact ties are shown as ties (a = b), never broken by list order. Candidates: groups 1 and 2 (not "
+           "beam). The paper's pick is ranked among them on the deciding index (v_x or CoT_m) at its best point "
+           "(rank 1 = ours; exact ties share a rank) with its shortfall from our best; a row agrees when that "
+           f"shortfall is at most {100 * comparison.TOLERANCE:g} %. 'All f' ranks each distribution by its "
+           "deciding index relative to the best at each frequency, averaged over the frequencies (the priority "
+           "rule alone is decided at one frequency: 90 Hz for speed); 'rank at each f' is the pick's rank "
+           "at each frequency, lowest first.", ""]
     for law in (laws or [None]):
         suffix = f" (drag law: {law})" if law else ""
         ours = guidelines(rows, law)
@@ -746,6 +783,7 @@ def report_text(rows, paper_csv=PAPER_CSV) -> str:
         out += ["", f"## The paper's trends{suffix}", ""]
         out += _trend_lines(trends(rows, law))
         out.append("")
+    out += sperm_lines(sperm, optimum)
     dc = drag_comparison(rows)
     if dc["compared"]:
         a, b = dc["laws"]
@@ -766,50 +804,6 @@ def report_text(rows, paper_csv=PAPER_CSV) -> str:
                 ""]
     out += ["## Failed points", ""] + _failed_lines(failed) + ["", CAVEAT, ""]
     return "\n".join(out)
-
-
-def _short(err: str, n: int = 160) -> str:
-    err = _cell(err)
-    return err if len(err) <= n else err[:n - 3] + "..."
-
-
-def _point_list(points) -> str:
-    """"0-3, 7, 9-11" for integer points in order; other ids listed as they are."""
-    if not all(isinstance(p, int) for p in points):
-        return ", ".join(str(p) for p in points)
-    out, start, prev = [], None, None
-    for p in sorted(points):
-        if prev is not None and p == prev + 1:
-            prev = p
-            continue
-        if start is not None:
-            out.append(f"{start}" if start == prev else f"{start}-{prev}")
-        start = prev = p
-    if start is not None:
-        out.append(f"{start}" if start == prev else f"{start}-{prev}")
-    return ", ".join(out)
-
-
-def _failed_lines(failed: list, per_point: int = MAX_FAILED_LISTED) -> list:
-    """One row per failed point when there are at most ``per_point``, else one per error type (the
-    text before the first colon) with its points and one example message."""
-    if not failed:
-        return ["None."]
-    if len(failed) <= per_point:
-        out = ["| point | geometry | distribution | f [Hz] | drag | error |", "|---|---|---|---|---|---|"]
-        for r in failed:
-            out.append(f"| {r.get('point')} | {r.get(GEOMETRY)} | {r.get(DISTRIBUTION)} "
-                       f"| {_fmt(r.get(FREQUENCY), 'g')} | {r.get(DRAG) or '–'} | {_short(r.get('error', ''))} |")
-        return out
-    groups = {}
-    for r in failed:
-        groups.setdefault(str(r["error"]).split(":")[0].strip(), []).append(r)
-    out = [f"{len(failed)} failed points, by error type.", "",
-           "| error type | count | points | example |", "|---|---|---|---|"]
-    for kind, rs in sorted(groups.items(), key=lambda kv: -len(kv[1])):
-        out.append(f"| {_short(kind, 60)} | {len(rs)} | {_point_list([r.get('point') for r in rs])} "
-                   f"| {_short(rs[0]['error'])} |")
-    return out
 
 
 # ---------------------------------------------------------------------------------------- reproduce
@@ -835,12 +829,12 @@ class Reproduction:
     drag: str | None
 
 
-def reproduce(results_path, paper_csv=PAPER_CSV) -> Reproduction:
+def reproduce(results_path, paper_csv=PAPER_CSV, sperm=None, optimum=None) -> Reproduction:
     """Read ``results_path`` and build the report (:class:`Reproduction`); writes nothing.
 
     ``results_path``: one results CSV, or a list of them; each may be given as ``LAW=PATH`` to
     label a file without a ``swimmer.drag`` column (``["stokes=a.csv", "rft=b.csv"]`` compares the
-    two drag laws)."""
+    two drag laws). ``sperm``, ``optimum``: the sperm-number section (:func:`report_text`)."""
     items = [results_path] if isinstance(results_path, (str, os.PathLike)) else list(results_path)
     if not items:
         raise InputError("RESULTS: no results file given")
@@ -849,5 +843,5 @@ def reproduce(results_path, paper_csv=PAPER_CSV) -> Reproduction:
         path, law = results_source(item)
         rows += read_results(path, drag=law)
     laws = drag_laws([r for r in rows if not r.get("error")])
-    return Reproduction(rows=rows, text=report_text(rows, paper_csv), csv=table_csv(rows, paper_csv),
+    return Reproduction(rows=rows, text=report_text(rows, paper_csv, sperm, optimum), csv=table_csv(rows, paper_csv),
                         drag=laws[0] if laws else None)

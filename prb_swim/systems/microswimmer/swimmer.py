@@ -93,6 +93,8 @@ SEGMENT_BREAKS = (0.2444, 0.4008, 0.5850, 0.7674)
 LENGTHS = {"cylindrical": 4.3e-3, "flat": 4.3e-3, "conical": 6.6e-3, "conical_with_sphere": 5.5e-3}
 DRAG_LAWS = ("stokes", "rft", "sphere")
 STIFFNESS_RULES = ("element", "paper")
+#: 002's joint count (Sec. 3.1 note 3: 11 rigid elements, 10 joints): the rule "paper" holds k = E I / L there
+PAPER_JOINTS = 10
 #: model units of the MuJoCo model (see module doc): metres and kilograms per unit
 UL, UM = 1e-3, 1e-6
 UF = UM * UL            # force unit [N] (seconds unchanged)
@@ -125,7 +127,7 @@ class SwimmerSpec:
     distribution: str = "uniform"
     frequency: float = 50.0                  # [Hz]
     amplitude_deg: float = 30.0
-    drag: str = "stokes"
+    drag: str = "rft"
     contrast: float = 10.0
     stiffness_rule: str = "element"
     stiffness_scale: float = 1.0             # multiplies every joint stiffness (a design knob)
@@ -338,11 +340,25 @@ def segment_factors(distribution: str, contrast: float = 10.0) -> np.ndarray | N
     raise SpecError("swimmer.distribution", f"must be one of {', '.join(DISTRIBUTIONS)}, got {distribution!r}")
 
 
+def bending_scale(sw: SwimmerSpec) -> float:
+    """The tail's bending stiffness over the EcoFlex beam's E I [-]: 1 under rule "element" (beam
+    theory), 1 / :data:`PAPER_JOINTS` under rule "paper" (002's joint k = E I / L at its 10 joints,
+    held as the continuum stiffness B = k L / 10 = E I / 10, so the chain converges with the joints)."""
+    return 1.0 if sw.stiffness_rule == "element" else 1.0 / PAPER_JOINTS
+
+
 def reference_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> float:
-    """k_ref [N m/rad] = E I_mean / l, l the element length (rule "element") or the tail (rule "paper")."""
+    """k_ref [N m/rad] = B / (L / joints), B = E I_mean x :func:`bending_scale`: rule "element" gives
+    E I / l with l the joint spacing; rule "paper" gives 002's E I / L at 10 joints (scaled with the
+    joint count so that the bending stiffness B stays fixed)."""
     tg = tg or tail_geometry(sw)
-    ell = tg.length / sw.joints if sw.stiffness_rule == "element" else tg.length
-    return sw.youngs_modulus * tg.mean_I / ell
+    return sw.youngs_modulus * tg.mean_I * bending_scale(sw) * sw.joints / tg.length
+
+
+def bending_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> float:
+    """B [N m^2] of the reference (base) segment: k_ref times the joint spacing L / joints."""
+    tg = tg or tail_geometry(sw)
+    return reference_stiffness(sw, tg) * tg.length / sw.joints
 
 
 def joint_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> np.ndarray:
@@ -352,7 +368,6 @@ def joint_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> np.ndarr
     n = sw.joints
     if f is None:
         # the as-cast tail: beam theory of its own section, k = 1 / integral(ds / E I) over each element
-        ell = tg.length / n
         k = np.empty(n)
         for j in range(n):
             xs, ws = np.polynomial.legendre.leggauss(8)
@@ -360,9 +375,7 @@ def joint_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> np.ndarr
             uu = 0.5 * (b - a) * xs + 0.5 * (a + b)
             I = _second_moment(tg, uu)
             k[j] = 1.0 / np.sum(0.5 * (b - a) * ws / (sw.youngs_modulus * I)) / tg.length
-        if sw.stiffness_rule == "paper":
-            k = k * ell / tg.length
-        return k * sw.stiffness_scale
+        return k * bending_scale(sw) * sw.stiffness_scale
     return reference_stiffness(sw, tg) * f[segment_of_joints(n)] * sw.stiffness_scale
 
 
