@@ -11,6 +11,7 @@ import pytest
 
 from prb_swim.engine import dcmotor
 from prb_swim.systems.microswimmer import swimmer as ms
+from prb_swim.systems.microswimmer import theory
 from prb_swim.engine.build import build
 from prb_swim.core.errors import SpecError
 from prb_swim.engine.metrics import cycle_mean
@@ -404,3 +405,92 @@ metrics = ["vx", "fx", "efficiency", "cot_m"]
     assert len(res.read_text().splitlines()) == 3
     assert main(["reproduce", "microswimmer-guidelines", str(res)]) == 0
     assert "2 points: 2 succeeded, 0 failed" in capsys.readouterr().out
+
+
+# --- drag-law convergence with the joint count --------------------------------------------------
+def _speed_thrust(joints, drag):
+    r = ms.evaluate(swimmer(**{"tail.joints": joints, "swimmer.drag": drag}))
+    return r["vx"], r["fx"]
+
+
+@pytest.mark.slow
+def test_default_drag_converges_with_the_joint_count():
+    """Cylindrical tail, 90 Hz, RFT (the default): speed and thrust at 10 and 20 joints against 40
+    (the acceptance: 20 within 2.5 %, 10 within 10 %; measured over the full default window they are
+    +1.9 / +2.0 % and +9.2 / +9.7 %, docs/microswimmer.md)."""
+    ref = _speed_thrust(40, "rft")
+    for n, tol in ((20, 0.025), (10, 0.10)):
+        v, f = _speed_thrust(n, "rft")
+        assert abs(v / ref[0] - 1) < tol and abs(f / ref[1] - 1) < tol, (n, v / ref[0], f / ref[1])
+
+
+def test_papers_per_element_drag_grows_with_the_joint_count():
+    """002's 6 pi mu R per element: the drag per unit length doubles with the joints, and so does
+    the tail's normal drag coefficient (the sperm number grows as joints^(1/4)); speed follows."""
+    a = theory.tail_sperm(swimmer(**{"swimmer.drag": "stokes"}))
+    b = theory.tail_sperm(swimmer(**{"swimmer.drag": "stokes", "tail.joints": 20}))
+    assert b["xi_n"] / a["xi_n"] == pytest.approx(20 / 10, rel=1e-9)
+    assert b["sp"] / a["sp"] == pytest.approx(2 ** 0.25, rel=1e-9)
+    r = theory.tail_sperm(swimmer(**{"tail.joints": 20}))
+    assert r["xi_n"] == pytest.approx(theory.tail_sperm(swimmer())["xi_n"], rel=1e-9)   # RFT: per length
+    (v10, _), (v20, _) = _speed_thrust(10, "stokes"), _speed_thrust(20, "stokes")
+    assert v20 > 1.15 * v10
+
+
+# --- linear theory of the angle-driven tail -----------------------------------------------------
+def test_linear_theory_small_sperm_number_closed_form():
+    """Sp -> 0: eta = s - i Sp^4 q(s), q'''' = s with the same ends, q = s^5/120 - s^3/12 + s^2/6, so
+    t = (1 - r)/2 Sp^4 integral(s q' - q) = (1 - r)/2 (7/360) Sp^4."""
+    for sp in (0.2, 0.3):
+        assert theory.linear_thrust(sp) == pytest.approx(0.25 * 7 / 360 * sp ** 4, rel=2e-3)
+    assert theory.linear_thrust(0.3, xi_ratio=0.0) == pytest.approx(2 * theory.linear_thrust(0.3), rel=1e-12)
+
+
+def test_linear_theory_against_a_collocation_solve():
+    """The exponential solution against scipy's solve_bvp of the same boundary-value problem
+    (eta, eta', eta'', eta''' as a first-order complex system), and the optimum near Sp = 1.88."""
+    from scipy.integrate import solve_bvp
+
+    for sp in (2.0, 4.0):
+        x = np.linspace(0, 1, 101)
+        sol = solve_bvp(lambda s, y: np.vstack([y[1], y[2], y[3], -1j * sp ** 4 * y[0]]),
+                        lambda a, b: np.array([a[0], a[1] - 1, b[2], b[3]]),
+                        x, np.zeros((4, x.size), complex), tol=1e-6)
+        assert sol.success
+        s = np.linspace(0, 1, 4001)
+        y = sol.sol(s)
+        t_ref = -0.25 * np.trapezoid(np.real(1j * y[0] * np.conj(y[1])), s)
+        assert theory.linear_thrust(sp) == pytest.approx(t_ref, rel=1e-4)
+    sp_opt, t_opt = theory.optimum_sperm()
+    assert sp_opt == pytest.approx(1.88, abs=0.01) and t_opt == pytest.approx(0.0301, abs=2e-4)
+    assert theory.linear_thrust(sp_opt) > theory.linear_thrust(sp_opt * 1.1)
+
+
+def test_sperm_number_of_the_default_tail_by_hand():
+    """RFT on the 0.202 mg cylinder (L = 4.3 mm): Sp = L (c_n omega / E I)^(1/4) with
+    c_n = 4 pi mu / (ln(2 L / a) + 0.5) written out here."""
+    sw = swimmer()
+    tg = ms.tail_geometry(sw)
+    a, L = tg.base_radius, tg.length
+    cn = 4 * math.pi * 0.0964 / (math.log(2 * L / a) + 0.5)
+    ei = 1.25e5 * math.pi * a ** 4 / 4
+    r = theory.tail_sperm(sw)
+    assert r["xi_n"] == pytest.approx(cn, rel=1e-9) and r["bending"] == pytest.approx(ei, rel=1e-9)
+    assert r["sp"] == pytest.approx(L * (cn * 2 * math.pi * 90.0 / ei) ** 0.25, rel=1e-9)
+    # 002's rule "paper" (k = E I / L at its 10 joints) is a tail 10x softer: Sp x 10^(1/4)
+    p = theory.tail_sperm(swimmer(**{"tail.stiffness_rule": "paper"}))
+    assert p["sp"] / r["sp"] == pytest.approx(10 ** 0.25, rel=1e-9)
+
+
+def test_profile_thrust_against_the_exact_uniform_solution():
+    """The box-scheme solve of a piecewise tail: a uniform one is the exact solution; every segment
+    c times stiffer is the uniform tail at Sp / c^(1/4); softening toward the tip helps at fixed base
+    stiffness (the study's design), stiffening toward it hurts."""
+    for sp in (2.0, 7.0):
+        assert theory.profile_thrust(sp, np.ones(5)) == pytest.approx(theory.linear_thrust(sp), rel=1e-5)
+        assert theory.profile_thrust(sp, 16 * np.ones(5)) == pytest.approx(theory.linear_thrust(sp / 2), rel=1e-5)
+    t = theory.distribution_thrust(7.0, ("uniform", "exponential a=3", "ascending linear", "beam"))
+    assert set(t) == {"uniform", "exponential a=3", "ascending linear"}
+    assert t["exponential a=3"] > t["uniform"] > t["ascending linear"]
+    with pytest.raises(ValueError):
+        theory.profile_thrust(2.0, np.ones(4))

@@ -160,7 +160,14 @@ def _sperm(rows) -> list:
     laws = report.drag_laws(ok) or [swimmer.SwimmerSpec().drag]
     geos = [g for g in swimmer.GEOMETRIES if any(r.get(report.GEOMETRY) == g for r in ok)]
     freqs = sorted({float(r[report.FREQUENCY]) for r in ok})
-    return theory.sperm_numbers(None, drags=laws, geometries=geos, frequencies=freqs)
+    rows = theory.sperm_numbers(None, drags=laws, geometries=geos, frequencies=freqs)
+    if freqs:                                   # the distributions' linear theory at the extreme frequencies
+        ends = (freqs[0], freqs[-1])
+        dists = [d for d in report.CANDIDATES if any(r.get(report.DISTRIBUTION) == d for r in ok)]
+        for r in rows:
+            if r["frequency"] in ends:
+                r["thrust"] = theory.distribution_thrust(r["sp"], dists)
+    return rows
 
 
 def reproduce_guidelines(args) -> int:

@@ -13,7 +13,7 @@ from .report import (
     reproduce, table_csv, trends,
 )
 from .swimmer import (
-    METRICS, STUDY, STUDY_RFT, Run, SwimmerSpec, build_model, evaluate, evaluate_point, indices,
+    METRICS, STUDY, STUDY_BW90, STUDY_STOKES, Run, SwimmerSpec, build_model, evaluate, evaluate_point, indices,
     is_swimmer_spec, load_swimmer, parse_swimmer, rod_spec, run_point,
 )
 
@@ -21,6 +21,6 @@ __all__ = [
     "report", "swimmer",
     "Reproduction", "ResultsTable", "compare_guidelines", "drag_comparison", "guidelines", "read_results",
     "report_text", "reproduce", "table_csv", "trends",
-    "METRICS", "STUDY", "STUDY_RFT", "Run", "SwimmerSpec", "build_model", "evaluate", "evaluate_point",
+    "METRICS", "STUDY", "STUDY_BW90", "STUDY_STOKES", "Run", "SwimmerSpec", "build_model", "evaluate", "evaluate_point",
     "indices", "is_swimmer_spec", "load_swimmer", "parse_swimmer", "rod_spec", "run_point",
 ]

@@ -81,7 +81,7 @@ __all__ = [
     "GEOMETRIES", "DISTRIBUTIONS", "SEGMENT_BREAKS", "METRICS", "SwimmerSpec", "load_swimmer",
     "parse_swimmer", "tail_geometry", "segment_of_joints", "segment_factors", "joint_stiffness",
     "rod_spec", "Run", "run_point", "indices", "evaluate", "evaluate_point", "build_model",
-    "is_swimmer_spec", "STUDY", "STUDY_RFT", "UL", "UM", "UF", "UT",
+    "is_swimmer_spec", "STUDY", "STUDY_STOKES", "STUDY_BW90", "UL", "UM", "UF", "UT",
 ]
 
 GEOMETRIES = ("cylindrical", "conical", "conical_with_sphere", "flat")
@@ -107,10 +107,11 @@ MOTOR_DEFAULTS = {"rotor_inertia": 1e-12, "viscous_friction": 5e-12}
 #: The compensator's design targets (above 002's minimum of 45 deg and a bandwidth covering 90 Hz;
 #: see :func:`prb_swim.engine.dcmotor.default_design`).
 COMPENSATOR_DEFAULTS = {"kind": "lead", "bandwidth_hz": 500.0, "phase_margin_deg": 60.0}
-#: The shipped 144-point design study (4 geometries x 4 frequencies x 9 distributions), and the same
-#: study under resistive-force theory.
+#: The shipped 144-point design study (4 geometries x 4 frequencies x 9 distributions) under the
+#: defaults, the same under 002's literal per-element Stokes drag, and with a 90 Hz compensator.
 STUDY = os.path.join(REPO_DIR, "models", "microswimmer_study.toml")
-STUDY_RFT = os.path.join(REPO_DIR, "models", "microswimmer_study_rft.toml")
+STUDY_STOKES = os.path.join(REPO_DIR, "models", "microswimmer_study_stokes.toml")
+STUDY_BW90 = os.path.join(REPO_DIR, "models", "microswimmer_study_bw90.toml")
 #: The indices :func:`evaluate_point` (and :func:`indices` with both runs) returns, in its order (SI):
 #: fx [N], p_elec_clamped [W], vx [m/s], vx_drift [-], p_elec / p_mech / p_copper [W], efficiency [-],
 #: cot_m [J/m], tracking_ratio [-], tip_amplitude [m].

@@ -50,6 +50,17 @@ def sperm_lines(sperm: list, optimum: tuple | None = None) -> list:
         for g in dict.fromkeys(r["geometry"] for r in sperm if r["drag"] == law):
             v = {r["frequency"]: r["sp"] for r in sperm if r["drag"] == law and r["geometry"] == g}
             out.append(f"| {law} | {g.replace('_', ' ')} | " + " | ".join(fmt(v.get(f), ".3g") for f in freqs) + " |")
+    lt = [r for r in sperm if r.get("thrust")]
+    if lt:
+        out += ["", "Linear theory of the distributions (every one starts from the same base stiffness, as in the "
+                    "study): the thrust of each relative to uniform at the tail's Sp, best first.", "",
+                "| drag | geometry | f [Hz] | Sp | thrust / uniform's, best first |", "|---|---|---|---|---|"]
+        for r in lt:
+            t = r["thrust"]
+            u = t.get("uniform") or max(t.values())
+            order = sorted(t, key=t.get, reverse=True)
+            out.append(f"| {r['drag']} | {r['geometry'].replace('_', ' ')} | {r['frequency']:g} | {r['sp']:.3g} | "
+                       + ", ".join(f"{d} {t[d] / u:.3f}" for d in order) + " |")
     return out + [""]
 
 

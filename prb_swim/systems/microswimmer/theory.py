@@ -27,13 +27,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import optimize
+from scipy import optimize, sparse
+from scipy.sparse import linalg as splinalg
 
 from prb_swim.engine.build import build
 from prb_swim.engine.hydro import elements
 from prb_swim.systems.microswimmer import swimmer as sw_mod
 
-__all__ = ["XI_RATIO", "modes", "linear_thrust", "optimum_sperm", "tail_sperm", "sperm_numbers"]
+__all__ = ["XI_RATIO", "modes", "linear_thrust", "profile_thrust", "distribution_thrust", "optimum_sperm", "tail_sperm", "sperm_numbers"]
 
 #: xi_t / xi_n of a slender filament in resistive-force theory (the usual 1/2)
 XI_RATIO = 0.5
@@ -66,6 +67,45 @@ def linear_thrust(sp: float, xi_ratio: float = XI_RATIO, points: int = 2001) -> 
     return float(-(1.0 - xi_ratio) / 2 * integral)
 
 
+def profile_thrust(sp: float, factors, breaks=sw_mod.SEGMENT_BREAKS, xi_ratio: float = XI_RATIO,
+                   intervals: int = 4000) -> float:
+    """t(Sp) [-] of a tail whose bending stiffness is piecewise constant: ``factors`` (len(breaks) + 1,)
+    times the base segment's B (the sperm number ``sp`` is the base segment's), segments split at
+    ``breaks`` (fractions of L). The first-order system (eta, eta', M = b eta'', M') is solved by the
+    midpoint box scheme (second order; every break is a node, so the jumps in b are exact) as one
+    sparse linear system with the four end conditions."""
+    f = np.asarray(factors, float)
+    edges = np.concatenate([[0.0], np.asarray(breaks, float), [1.0]])
+    if f.shape != (len(edges) - 1,) or np.any(f <= 0):
+        raise ValueError("factors: one positive value per segment")
+    per = np.maximum(2, np.round(np.diff(edges) * intervals).astype(int))
+    s = np.concatenate([np.linspace(a, b, n, endpoint=False) for a, b, n in zip(edges[:-1], edges[1:], per)] + [[1.0]])
+    h = np.diff(s)
+    b = np.repeat(f, per)                                 # b on every interval
+    n, m = len(s), len(s) - 1
+    iv = np.arange(m)
+    rows, cols, vals = [], [], []
+
+    def put(r, c, v):
+        rows.append(r), cols.append(c), vals.append(np.broadcast_to(np.asarray(v, complex), r.shape))
+
+    for sign, off in ((-1.0, 0), (1.0, 4)):      # y_i block (-I - h A / 2), y_(i+1) block (I - h A / 2)
+        for k in range(4):
+            put(4 * iv + k, 4 * iv + off + k, sign)
+        put(4 * iv + 0, 4 * iv + off + 1, -0.5 * h)
+        put(4 * iv + 1, 4 * iv + off + 2, -0.5 * h / b)
+        put(4 * iv + 2, 4 * iv + off + 3, -0.5 * h)
+        put(4 * iv + 3, 4 * iv + off + 0, 0.5j * h * sp ** 4)
+    base = 4 * m                                  # eta(0) = 0, eta'(0) = 1, M(1) = M'(1) = 0
+    put(base + np.arange(4), np.array([0, 1, 4 * m + 2, 4 * m + 3]), 1.0)
+    rhs = np.zeros(4 * n, complex)
+    rhs[base + 1] = 1.0
+    a = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(4 * n, 4 * n))
+    y = splinalg.spsolve(a, rhs).reshape(n, 4)
+    g = np.real(1j * y[:, 0] * np.conj(y[:, 1]))
+    return float(-(1.0 - xi_ratio) / 2 * np.sum(0.5 * h * (g[1:] + g[:-1])))
+
+
 def optimum_sperm(xi_ratio: float = XI_RATIO) -> tuple[float, float]:
     """(Sp*, t(Sp*)): the sperm number of the largest linear-theory thrust and that thrust."""
     r = optimize.minimize_scalar(lambda x: -linear_thrust(x, xi_ratio), bounds=(0.5, 6.0), method="bounded",
@@ -90,16 +130,32 @@ def tail_sperm(sw) -> dict:
     return {"sp": float(sp), "xi_n": xi_n, "xi_t": xi_t, "bending": float(b)}
 
 
+def distribution_thrust(sp: float, distributions, contrast: float = 10.0, intervals: int = 1000) -> dict:
+    """{distribution: t} [-]: the linear-theory thrust (:func:`profile_thrust`) of each stiffness
+    distribution of 002 (:func:`prb_swim.systems.microswimmer.swimmer.segment_factors`; all start from
+    the same base stiffness, whose sperm number is ``sp``). ``beam`` is left out (no segment law)."""
+    out = {}
+    for d in distributions:
+        f = sw_mod.segment_factors(d, contrast)
+        if f is not None:
+            out[d] = profile_thrust(sp, f, intervals=intervals)
+    return out
+
+
 def sperm_numbers(base=None, drags=("rft",), geometries=sw_mod.GEOMETRIES,
-                  frequencies=(30.0, 50.0, 70.0, 90.0)) -> list[dict]:
+                  frequencies=(30.0, 50.0, 70.0, 90.0), distributions=()) -> list[dict]:
     """Each tail's sperm number under each drag law and frequency [Hz], for the swimmer spec ``base``
     (a TOML path, a dict or None: the defaults; its distribution is replaced by the uniform one).
-    Returns dicts: geometry, drag, frequency, sp, xi_n, xi_t, bending (:func:`tail_sperm`)."""
+    Returns dicts: geometry, drag, frequency, sp, xi_n, xi_t, bending (:func:`tail_sperm`), and
+    with ``distributions`` "thrust": their linear-theory thrust at that Sp (:func:`distribution_thrust`)."""
     out = []
     for drag in drags:
         for g in geometries:
             for f in frequencies:
                 sw = sw_mod.load_swimmer(base, {"swimmer.geometry": g, "swimmer.drag": drag,
                                                 "swimmer.frequency": float(f), "swimmer.distribution": "uniform"})
-                out.append({"geometry": g, "drag": drag, "frequency": float(f), **tail_sperm(sw)})
+                row = {"geometry": g, "drag": drag, "frequency": float(f), **tail_sperm(sw)}
+                if distributions:
+                    row["thrust"] = distribution_thrust(row["sp"], distributions, sw.contrast)
+                out.append(row)
     return out
