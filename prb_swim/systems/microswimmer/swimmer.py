@@ -19,18 +19,24 @@ Our reading of 002 (every figure the paper lacks is marked *assumed*):
   ``k = E I / l`` in [1e-9, 1e-8] N m. These three figures are inconsistent in grams: 0.202 g in a
   4.3 mm EcoFlex cylinder needs a radius of 3.75 mm (a stub 7.5 mm wide and 4.3 mm long, not a
   flagellum) whose E I / l is ~1e-2 N m, a million times the stated range, and which no Stokes drag
-  at 90 Hz bends by more than 0.1 deg. In **milligrams** all three agree: 0.202 mg gives a 0.118 mm
-  radius and ``E I / L`` = 4.5e-9 N m (cylinder), 1.1e-9 (flat), 2.2e-9 (conical): the paper's range.
-  We therefore take ``tail.mass = 2.02e-7`` kg (the key is there to test the other reading).
+  at 90 Hz bends by more than 0.1 deg. In **milligrams** they agree: 0.202 mg gives a 0.118 mm
+  radius and ``E I / L`` (eq. 2 with l the tail length) = 4.5e-9 N m (cylinder), 2.0e-9 (conical),
+  2.4e-9 (conical with sphere), 1.2e-9 (flat): the paper's range. We therefore take
+  ``tail.mass = 2.02e-7`` kg (the key is there to test the other reading). The joint stiffness that
+  beam theory gives this tail is ten times that (see Stiffness).
 - **Geometries** (equal mass): cylindrical (4.3 mm) and flat (4.3 mm, rectangular section of aspect
   width/thickness = 4, *assumed*); conical (6.6 mm, a linear taper to a tip diameter of 0.1 x the base,
   *assumed*: a sharp tip has no section); conical with a spherical tip mass (5.5 mm): the same base and
   tip diameters as the conical tail, shortened to 5.5 mm; the mass that saves (1/6 of the total) is the
   EcoFlex sphere centred at the tip (our reading of "the length has been adjusted ... to accommodate the
   same amount of mass").
-- **Stiffness.** The reference ``k_ref = E I_mean / l`` with ``l`` the element length L/10 (beam
-  theory for our joint rule; ``tail.stiffness_rule = "paper"`` uses the whole flagellum length as 002's
-  eq. 2 reads, 10x softer). The five segments (breaks at 24.44/40.08/58.50/76.74 % of L) are mapped
+- **Stiffness.** The reference ``k_ref = E I_mean / l`` with ``l`` the joint spacing L/joints (beam
+  theory for our joint rule: the chain is a beam of bending stiffness B = E I at any joint count; rule
+  ``"element"``, the default). This breaks 002's stated k range [1e-9, 1e-8] N m (l.135) by its own
+  factor of 10: 002's eq. 2 takes l as the whole flagellum length (l.89, l.211), which at its 10 joints
+  is a tail ten times softer than the EcoFlex beam. ``tail.stiffness_rule = "paper"`` is that reading:
+  002's k = E I / L at 10 joints, held as the fixed bending stiffness B = E I / 10 (so k = E I joints /
+  (10 L) at other joint counts). The five segments (breaks at 24.44/40.08/58.50/76.74 % of L) are mapped
   onto the 10 joints by the joint's position (:func:`segment_of_joints`: two joints per segment).
   Distributions over the five segments, each starting from ``k_ref`` at the base as 002 says group 1
   does: uniform; ascending/descending linear to ``contrast`` x / 1/``contrast`` x (contrast 10,
@@ -41,13 +47,17 @@ Our reading of 002 (every figure the paper lacks is marked *assumed*):
   but names eight distributions; ``beam`` is our ninth. Joint damping ``1e-6 sqrt(4 k m)`` with k in
   N m/rad and m the element mass M/11 in kg, evaluated in SI as printed (the rule is not
   dimensionally consistent).
-- **Drag.** ``drag = "stokes"``: 002's ``6 pi mu R v`` per element, acting perpendicular to the element
-  (its dampers are placed perpendicular to each segment), none along it; ``"rft"``: resistive-force
-  theory (Lighthill/Gray-Hancock slender body coefficients); ``"sphere"``: 6 pi mu R isotropic (a
-  control: it cannot propel). Head: a sphere of the head's volume (6 pi mu r, 8 pi mu r^3).
+- **Drag.** ``drag = "rft"`` (the default): resistive-force theory (Lighthill/Gray-Hancock slender body
+  coefficients per unit length), which converges with the joint count. ``"stokes"``: 002's eq. 3 read
+  literally, ``6 pi mu R v`` per element acting perpendicular to the element (its dampers are placed
+  perpendicular to each segment), none along it: its drag per unit length grows with the joint count
+  (the speed of the default tail at 90 Hz goes 6.1 / 7.5 / 9.9 mm/s at 10 / 20 / 40 joints).
+  ``"sphere"``: 6 pi mu R isotropic (a control: it cannot propel). Head: a sphere of the head's volume
+  (6 pi mu r, 8 pi mu r^3).
 - **Head** (*assumed*: Fig. 3's dimensions are not in our text): a prolate ellipsoid 1.0 mm x 0.5 mm
   of EcoFlex. **Motor**: :class:`prb_swim.engine.dcmotor.DCMotor` (assumed figures, documented there), lead
-  compensator designed for the motor with the rigid tail as load (60 deg / 500 Hz targets).
+  compensator designed for the motor with the rigid tail as load (60 deg / 500 Hz targets;
+  ``compensator.bandwidth_hz = 90`` is 002 l.85's "30 to 90 Hz" read literally: 0.71 of the stroke at 90 Hz).
   **Drive**: ``theta_ref = A sin(2 pi f t)``, A = 30 deg (*assumed*).
 
 Units: the tail's link inertias (~1e-16 kg m^2) are below MuJoCo's smallest admissible inertia
