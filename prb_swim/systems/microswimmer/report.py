@@ -6,7 +6,9 @@ CSV. This module only reads that CSV and compares it with the paper:
 
 - :func:`read_results`: the results CSV, numbers parsed, names normalised;
 - :func:`guidelines`: our Table 3, by the paper's priority rule (Sec. 5.2 note 1) and by mean rank;
-- :func:`compare_guidelines`: our Table 3 beside the paper's (``prb_swim/data/microswimmer_guidelines.csv``);
+- :func:`compare_guidelines`: our Table 3 beside the paper's (``prb_swim/data/microswimmer_guidelines.csv``):
+  the paper's pick's rank and shortfall from our best, agreeing within :data:`.comparison.TOLERANCE`
+  (exact ties reported as ties; :mod:`.comparison`), also over all frequencies;
 - :func:`trends`: each trend the paper states (Sec. 4.2-4.4, 5.1) as a count of agreeing cases;
 - :func:`drag_comparison`: guidelines, trends and speed rankings under two drag laws;
 - :func:`report_text`, :func:`table_csv`, :func:`reproduce`: the report (text and CSV, returned, never
