@@ -24,6 +24,7 @@ drag as the engine applies it (the mean over the tail of its fluid elements' nor
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -130,7 +131,7 @@ def tail_sperm(sw) -> dict:
     return {"sp": float(sp), "xi_n": xi_n, "xi_t": xi_t, "bending": float(b)}
 
 
-def distribution_thrust(sp: float, distributions, contrast: float = 10.0, intervals: int = 1000) -> dict:
+def distribution_thrust(sp: float, distributions, contrast: float = 10.0, intervals: int = 500) -> dict:
     """{distribution: t} [-]: the linear-theory thrust (:func:`profile_thrust`) of each stiffness
     distribution of 002 (:func:`prb_swim.systems.microswimmer.swimmer.segment_factors`; all start from
     the same base stiffness, whose sperm number is ``sp``). ``beam`` is left out (no segment law)."""
@@ -138,8 +139,13 @@ def distribution_thrust(sp: float, distributions, contrast: float = 10.0, interv
     for d in distributions:
         f = sw_mod.segment_factors(d, contrast)
         if f is not None:
-            out[d] = profile_thrust(sp, f, intervals=intervals)
+            out[d] = _cached_profile_thrust(float(sp), tuple(float(x) for x in f), int(intervals))
     return out
+
+
+@functools.lru_cache(maxsize=512)
+def _cached_profile_thrust(sp: float, factors: tuple, intervals: int) -> float:
+    return profile_thrust(sp, np.array(factors), intervals=intervals)
 
 
 def sperm_numbers(base=None, drags=("rft",), geometries=sw_mod.GEOMETRIES,
