@@ -19,18 +19,24 @@ Our reading of 002 (every figure the paper lacks is marked *assumed*):
   ``k = E I / l`` in [1e-9, 1e-8] N m. These three figures are inconsistent in grams: 0.202 g in a
   4.3 mm EcoFlex cylinder needs a radius of 3.75 mm (a stub 7.5 mm wide and 4.3 mm long, not a
   flagellum) whose E I / l is ~1e-2 N m, a million times the stated range, and which no Stokes drag
-  at 90 Hz bends by more than 0.1 deg. In **milligrams** all three agree: 0.202 mg gives a 0.118 mm
-  radius and ``E I / L`` = 4.5e-9 N m (cylinder), 1.1e-9 (flat), 2.2e-9 (conical): the paper's range.
-  We therefore take ``tail.mass = 2.02e-7`` kg (the key is there to test the other reading).
+  at 90 Hz bends by more than 0.1 deg. In **milligrams** they agree: 0.202 mg gives a 0.118 mm
+  radius and ``E I / L`` (eq. 2 with l the tail length) = 4.5e-9 N m (cylinder), 2.0e-9 (conical),
+  2.4e-9 (conical with sphere), 1.2e-9 (flat): the paper's range. We therefore take
+  ``tail.mass = 2.02e-7`` kg (the key is there to test the other reading). The joint stiffness that
+  beam theory gives this tail is ten times that (see Stiffness).
 - **Geometries** (equal mass): cylindrical (4.3 mm) and flat (4.3 mm, rectangular section of aspect
   width/thickness = 4, *assumed*); conical (6.6 mm, a linear taper to a tip diameter of 0.1 x the base,
   *assumed*: a sharp tip has no section); conical with a spherical tip mass (5.5 mm): the same base and
   tip diameters as the conical tail, shortened to 5.5 mm; the mass that saves (1/6 of the total) is the
   EcoFlex sphere centred at the tip (our reading of "the length has been adjusted ... to accommodate the
   same amount of mass").
-- **Stiffness.** The reference ``k_ref = E I_mean / l`` with ``l`` the element length L/10 (beam
-  theory for our joint rule; ``tail.stiffness_rule = "paper"`` uses the whole flagellum length as 002's
-  eq. 2 reads, 10x softer). The five segments (breaks at 24.44/40.08/58.50/76.74 % of L) are mapped
+- **Stiffness.** The reference ``k_ref = E I_mean / l`` with ``l`` the joint spacing L/joints (beam
+  theory for our joint rule: the chain is a beam of bending stiffness B = E I at any joint count; rule
+  ``"element"``, the default). This breaks 002's stated k range [1e-9, 1e-8] N m (l.135) by its own
+  factor of 10: 002's eq. 2 takes l as the whole flagellum length (l.89, l.211), which at its 10 joints
+  is a tail ten times softer than the EcoFlex beam. ``tail.stiffness_rule = "paper"`` is that reading:
+  002's k = E I / L at 10 joints, held as the fixed bending stiffness B = E I / 10 (so k = E I joints /
+  (10 L) at other joint counts). The five segments (breaks at 24.44/40.08/58.50/76.74 % of L) are mapped
   onto the 10 joints by the joint's position (:func:`segment_of_joints`: two joints per segment).
   Distributions over the five segments, each starting from ``k_ref`` at the base as 002 says group 1
   does: uniform; ascending/descending linear to ``contrast`` x / 1/``contrast`` x (contrast 10,
@@ -41,13 +47,17 @@ Our reading of 002 (every figure the paper lacks is marked *assumed*):
   but names eight distributions; ``beam`` is our ninth. Joint damping ``1e-6 sqrt(4 k m)`` with k in
   N m/rad and m the element mass M/11 in kg, evaluated in SI as printed (the rule is not
   dimensionally consistent).
-- **Drag.** ``drag = "stokes"``: 002's ``6 pi mu R v`` per element, acting perpendicular to the element
-  (its dampers are placed perpendicular to each segment), none along it; ``"rft"``: resistive-force
-  theory (Lighthill/Gray-Hancock slender body coefficients); ``"sphere"``: 6 pi mu R isotropic (a
-  control: it cannot propel). Head: a sphere of the head's volume (6 pi mu r, 8 pi mu r^3).
+- **Drag.** ``drag = "rft"`` (the default): resistive-force theory (Lighthill/Gray-Hancock slender body
+  coefficients per unit length), which converges with the joint count. ``"stokes"``: 002's eq. 3 read
+  literally, ``6 pi mu R v`` per element acting perpendicular to the element (its dampers are placed
+  perpendicular to each segment), none along it: its drag per unit length grows with the joint count
+  (the speed of the default tail at 90 Hz goes 6.1 / 7.5 / 9.9 mm/s at 10 / 20 / 40 joints).
+  ``"sphere"``: 6 pi mu R isotropic (a control: it cannot propel). Head: a sphere of the head's volume
+  (6 pi mu r, 8 pi mu r^3).
 - **Head** (*assumed*: Fig. 3's dimensions are not in our text): a prolate ellipsoid 1.0 mm x 0.5 mm
   of EcoFlex. **Motor**: :class:`prb_swim.engine.dcmotor.DCMotor` (assumed figures, documented there), lead
-  compensator designed for the motor with the rigid tail as load (60 deg / 500 Hz targets).
+  compensator designed for the motor with the rigid tail as load (60 deg / 500 Hz targets;
+  ``compensator.bandwidth_hz = 90`` is 002 l.85's "30 to 90 Hz" read literally: 0.71 of the stroke at 90 Hz).
   **Drive**: ``theta_ref = A sin(2 pi f t)``, A = 30 deg (*assumed*).
 
 Units: the tail's link inertias (~1e-16 kg m^2) are below MuJoCo's smallest admissible inertia
@@ -82,7 +92,7 @@ __all__ = [
     "GEOMETRIES", "DISTRIBUTIONS", "SEGMENT_BREAKS", "METRICS", "SwimmerSpec", "load_swimmer",
     "parse_swimmer", "tail_geometry", "segment_of_joints", "segment_factors", "joint_stiffness",
     "rod_spec", "Run", "run_point", "indices", "evaluate", "evaluate_point", "build_model",
-    "is_swimmer_spec", "STUDY", "STUDY_RFT", "UL", "UM", "UF", "UT",
+    "is_swimmer_spec", "STUDY", "STUDY_STOKES", "STUDY_BW90", "UL", "UM", "UF", "UT",
 ]
 
 GEOMETRIES = ("cylindrical", "conical", "conical_with_sphere", "flat")
@@ -94,6 +104,8 @@ SEGMENT_BREAKS = (0.2444, 0.4008, 0.5850, 0.7674)
 LENGTHS = {"cylindrical": 4.3e-3, "flat": 4.3e-3, "conical": 6.6e-3, "conical_with_sphere": 5.5e-3}
 DRAG_LAWS = ("stokes", "rft", "sphere")
 STIFFNESS_RULES = ("element", "paper")
+#: 002's joint count (Sec. 3.1 note 3: 11 rigid elements, 10 joints): the rule "paper" holds k = E I / L there
+PAPER_JOINTS = 10
 #: model units of the MuJoCo model (see module doc): metres and kilograms per unit
 UL, UM = 1e-3, 1e-6
 UF = UM * UL            # force unit [N] (seconds unchanged)
@@ -106,10 +118,11 @@ MOTOR_DEFAULTS = {"rotor_inertia": 1e-12, "viscous_friction": 5e-12}
 #: The compensator's design targets (above 002's minimum of 45 deg and a bandwidth covering 90 Hz;
 #: see :func:`prb_swim.engine.dcmotor.default_design`).
 COMPENSATOR_DEFAULTS = {"kind": "lead", "bandwidth_hz": 500.0, "phase_margin_deg": 60.0}
-#: The shipped 144-point design study (4 geometries x 4 frequencies x 9 distributions), and the same
-#: study under resistive-force theory.
+#: The shipped 144-point design study (4 geometries x 4 frequencies x 9 distributions) under the
+#: defaults, the same under 002's literal per-element Stokes drag, and with a 90 Hz compensator.
 STUDY = os.path.join(REPO_DIR, "models", "microswimmer_study.toml")
-STUDY_RFT = os.path.join(REPO_DIR, "models", "microswimmer_study_rft.toml")
+STUDY_STOKES = os.path.join(REPO_DIR, "models", "microswimmer_study_stokes.toml")
+STUDY_BW90 = os.path.join(REPO_DIR, "models", "microswimmer_study_bw90.toml")
 #: The indices :func:`evaluate_point` (and :func:`indices` with both runs) returns, in its order (SI):
 #: fx [N], p_elec_clamped [W], vx [m/s], vx_drift [-], p_elec / p_mech / p_copper [W], efficiency [-],
 #: cot_m [J/m], tracking_ratio [-], tip_amplitude [m].
@@ -126,7 +139,7 @@ class SwimmerSpec:
     distribution: str = "uniform"
     frequency: float = 50.0                  # [Hz]
     amplitude_deg: float = 30.0
-    drag: str = "stokes"
+    drag: str = "rft"
     contrast: float = 10.0
     stiffness_rule: str = "element"
     stiffness_scale: float = 1.0             # multiplies every joint stiffness (a design knob)
@@ -346,11 +359,25 @@ def segment_factors(distribution: str, contrast: float = 10.0) -> np.ndarray | N
     raise SpecError("swimmer.distribution", f"must be one of {', '.join(DISTRIBUTIONS)}, got {distribution!r}")
 
 
+def bending_scale(sw: SwimmerSpec) -> float:
+    """The tail's bending stiffness over the EcoFlex beam's E I [-]: 1 under rule "element" (beam
+    theory), 1 / :data:`PAPER_JOINTS` under rule "paper" (002's joint k = E I / L at its 10 joints,
+    held as the continuum stiffness B = k L / 10 = E I / 10, so the chain converges with the joints)."""
+    return 1.0 if sw.stiffness_rule == "element" else 1.0 / PAPER_JOINTS
+
+
 def reference_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> float:
-    """k_ref [N m/rad] = E I_mean / l, l the element length (rule "element") or the tail (rule "paper")."""
+    """k_ref [N m/rad] = B / (L / joints), B = E I_mean x :func:`bending_scale`: rule "element" gives
+    E I / l with l the joint spacing; rule "paper" gives 002's E I / L at 10 joints (scaled with the
+    joint count so that the bending stiffness B stays fixed)."""
     tg = tg or tail_geometry(sw)
-    ell = tg.length / sw.joints if sw.stiffness_rule == "element" else tg.length
-    return sw.youngs_modulus * tg.mean_I / ell
+    return sw.youngs_modulus * tg.mean_I * bending_scale(sw) * sw.joints / tg.length
+
+
+def bending_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> float:
+    """B [N m^2] of the reference (base) segment: k_ref times the joint spacing L / joints."""
+    tg = tg or tail_geometry(sw)
+    return reference_stiffness(sw, tg) * tg.length / sw.joints
 
 
 def joint_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> np.ndarray:
@@ -360,7 +387,6 @@ def joint_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> np.ndarr
     n = sw.joints
     if f is None:
         # the as-cast tail: beam theory of its own section, k = 1 / integral(ds / E I) over each element
-        ell = tg.length / n
         k = np.empty(n)
         for j in range(n):
             xs, ws = np.polynomial.legendre.leggauss(8)
@@ -368,9 +394,7 @@ def joint_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> np.ndarr
             uu = 0.5 * (b - a) * xs + 0.5 * (a + b)
             I = _second_moment(tg, uu)
             k[j] = 1.0 / np.sum(0.5 * (b - a) * ws / (sw.youngs_modulus * I)) / tg.length
-        if sw.stiffness_rule == "paper":
-            k = k * ell / tg.length
-        return k * sw.stiffness_scale
+        return k * bending_scale(sw) * sw.stiffness_scale
     return reference_stiffness(sw, tg) * f[segment_of_joints(n)] * sw.stiffness_scale
 
 
