@@ -43,7 +43,7 @@ def test_record_round_trips_exactly(tmp_path):
     save_record(rec, path)
     back = load_record(path)
     assert back == rec
-    assert back.schema == SCHEMA == "prb_swim.fit/1"
+    assert back.schema == SCHEMA == "prb_swim.fit/2"
     # infinite bounds are stored as null and come back infinite
     assert back.parameters["offset"].bounds == (-math.inf, math.inf)
     raw = json.loads(path.read_text())

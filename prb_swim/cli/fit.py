@@ -2,14 +2,21 @@
 
 ::
 
-    prb-swim fit deflection SPEC TRACE --out fits/NAME.json [--plot PNG] [--truncate F] [--starts N]
-                            [--set KEY=VALUE ...] [--workers N] [--quiet]
+    prb-swim fit deflection SPEC TRACE --out fits/NAME.json [--plot PNG] [--report FIT.html] [--video MP4]
+                            [--truncate F] [--starts N] [--independent] [--set KEY=VALUE ...]
+                            [--workers N] [--quiet]
 
 ``SPEC`` is the clamped strip's spec (TOML), ``TRACE`` the tracked tip (CSV: t [s], x, y[, z] [m]).
 The old spellings still work for one release, with a deprecation line: ``fit deflection TRACE --spec
 SPEC`` and ``--threads N`` (now ``--workers N``).
+
+``--report FIT.html`` (on every ``fit`` command: :func:`add_report`, :func:`write_report`) writes the
+self-contained HTML report of :mod:`prb_swim.media.fit_report`.
 """
 from __future__ import annotations
+
+import os
+import tempfile
 
 from prb_swim.cli import common
 from prb_swim.core.errors import InputError
@@ -19,8 +26,46 @@ from prb_swim.fitting import deflection
 from prb_swim.fitting.fitter import FitResult, Parameter
 from prb_swim.fitting.traces import deflection_signal, read_trace
 from prb_swim.media.deflection_plots import plot_fit
+from prb_swim.media.fit_report import write_fit_report
 
-__all__ = ["register", "run_deflection", "report_lines"]
+__all__ = ["register", "run_deflection", "report_lines", "add_report", "write_report", "check_report"]
+
+
+def add_report(p, video: bool = True) -> None:
+    """``--report FIT.html`` (and ``--video MP4``) of a ``fit`` command."""
+    p.add_argument("--report", metavar="HTML", help="write a self-contained HTML report of the fit (data and fit, "
+                                                    "residuals and their autocorrelation, parameters with bounds, "
+                                                    "intervals and flags, correlations, starts, provenance)")
+    if video:
+        p.add_argument("--video", metavar="MP4", help="an H.264 MP4 (e.g. the tracked or side-by-side video) to "
+                                                      "embed in the report")
+
+
+def check_report(args) -> None:
+    """Before any work: the report's video exists (the outputs' directories are checked with --out)."""
+    video = getattr(args, "video", None)
+    if video and not getattr(args, "report", None):
+        raise InputError("--video: needs --report FIT.html (the video goes into the report)")
+    if video and not os.path.isfile(video):
+        raise InputError(f"--video: {video}: no such file")
+
+
+def write_report(args, record, result=None, plot=None, title: str = "") -> None:
+    """Write ``--report`` if asked: the record, the result, and the command's figure (``--plot``'s PNG,
+    or ``plot(path)`` drawn into a temporary file)."""
+    path = getattr(args, "report", None)
+    if not path:
+        return
+    video = getattr(args, "video", None)
+    if getattr(args, "plot", None) or plot is None:
+        figs = [("data and fit (the command's --plot figure)", args.plot)] if getattr(args, "plot", None) else []
+        write_fit_report(path, record, result, figures=figs, video=video, title=title)
+    else:
+        with tempfile.TemporaryDirectory(prefix="prb_report_") as tmp:
+            png = os.path.join(tmp, "fit.png")
+            plot(png)
+            write_fit_report(path, record, result, figures=[("data and fit", png)], video=video, title=title)
+    common.say(args, f"  wrote {path}")
 
 
 def register(sub, parents) -> None:
@@ -32,9 +77,13 @@ def register(sub, parents) -> None:
     common.add_set(fd)
     common.add_out(fd, "fit record to write (fits/NAME.json)", required=True)
     common.add_plot(fd, "PNG of the measured against the fitted trace")
+    add_report(fd)
     fd.add_argument("--truncate", type=float, default=0.8,
                     help="fit until the oscillation amplitude has fallen to this fraction (default 0.8)")
     fd.add_argument("--starts", type=int, default=4, help="multistart count (default 4)")
+    fd.add_argument("--independent", action="store_true",
+                    help="treat the residuals as independent (default: a time series; the intervals account "
+                         "for their autocorrelation)")
     common.add_workers(fd, "N > 1: evaluate each residual with its Jacobian points in one batched rollout "
                            "on N threads (same fit, faster; default 1: one simulation at a time)")
     common.alias(fd, "--threads", "workers", "--workers N", type=int)
@@ -64,15 +113,19 @@ def run_deflection(args) -> int:
         raise InputError(f"--starts: must be at least 1, got {args.starts}")
     if args.workers is None or args.workers < 1:
         raise InputError(f"--workers: must be at least 1, got {args.workers}")
-    common.check_outputs(args.out, args.plot)
+    common.check_outputs(args.out, args.plot, args.report)
+    check_report(args)
     defl = deflection_signal(read_trace(trace_path))
     spec = load_spec(spec_path, args.set)
     threads = args.workers if args.workers > 1 else None
-    res = deflection.fit_deflection(defl, spec, truncate=frac, starts=args.starts, threads=threads)
+    res = deflection.fit_deflection(defl, spec, truncate=frac, starts=args.starts, threads=threads,
+                                    correlated=not args.independent)
     if not res.success:
         raise InputError(f"{trace_path}: the fit did not converge ({res.message})")
     argv = ["prb-swim", "fit", "deflection", spec_path, trace_path, "--out", args.out]
     argv += (["--plot", args.plot] if args.plot else []) + ["--truncate", repr(frac), "--starts", str(args.starts)]
+    argv += (["--report", args.report] if args.report else []) + (["--video", args.video] if args.video else [])
+    argv += ["--independent"] if args.independent else []
     for item in args.set:
         argv += ["--set", item]
     prov = provenance(data_path=trace_path, spec_path=spec_path, argv=argv, spec_data=spec.raw)
@@ -84,6 +137,8 @@ def run_deflection(args) -> int:
         plot_fit(res, args.plot)
     save_record(record, args.out)
     common.say(args, f"  wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
+    write_report(args, record, res, plot=lambda p: plot_fit(res, p),
+                 title=f"fit deflection: {os.path.basename(trace_path)} with {spec.name}")
     return 0
 
 
@@ -121,7 +176,8 @@ def report_lines(res: FitResult) -> list:
         else:
             body = f"{val:.5g} {unit}"
             cis = _fmt_ci(p, res)
-        flag = "  (at a bound)" if p.name in res.at_bound else ""
+        flags = res.flags.get(p.name, ())
+        flag = f"  [{', '.join(flags)}]" if flags else ""
         lines.append(f"  {p.name:<19} {body:<24} {cis}{flag}")
     lines.append(f"  model first mode: f_d {mode['f_damped']:.4g} Hz, zeta {mode['zeta']:.4g}, "
                  f"decay {mode['decay_rate']:.4g} 1/s")
@@ -129,4 +185,11 @@ def report_lines(res: FitResult) -> list:
     lines.append(f"  RMSE {res.rmse * 1e3:.4g} mm ({res.rmse / a0 * 100:.3g} % of the initial deflection); "
                  f"nfev {res.nfev}, {ex['simulations']} simulations (dt {ex['timestep_s']:.3g} s), "
                  f"{len(res.starts)} starts (best: {res.best_start}), wall time {res.wall_time:.2f} s")
+    info = res.interval_info or {}
+    if info.get("method") == "wald-hac":
+        lines.append(f"  intervals: residuals correlated over {info['bandwidth_samples']} frames (AR(1) "
+                     f"{info['ar1_coefficient']:.2f}), {info['effective_samples']:.0f} effective of {res.n_data} "
+                     f"residuals")
+    for w in res.warnings:
+        lines.append(f"  warning: {w}")
     return lines

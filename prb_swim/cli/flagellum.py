@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from prb_swim.cli import common
+from prb_swim.cli import fit as cli_fit
 from prb_swim.core.errors import InputError, require_positive
 from prb_swim.core.records import provenance, save_record
 from prb_swim.core.tables import write_table
@@ -311,6 +312,7 @@ def add_fit_speeds_arguments(parser) -> None:
                         help="rig: canister drag / arm damping shared by all cases; coefficients: filament C_D, C_L")
     parser.add_argument("--out", required=True, metavar="PATH", help="fit record to write (fits/NAME.json)")
     common.add_plot(parser, "PNG of measured and fitted speeds")
+    cli_fit.add_report(parser, video=False)
     common.add_workers(parser, "parallel simulations (default 1: serial)")
     parser.add_argument("--parameters", default=",".join(mg.DEFAULT_RIG),
                         help=f"rig parameters to fit, comma-separated (of {', '.join(mg.RIG_PARAMETERS)}; "
@@ -368,7 +370,7 @@ def run_fit_speeds(args) -> int:
     _positive_int("starts", args.starts)
     _positive_int("rigid-links", args.rigid_links)
     require_positive("duration", args.duration)
-    common.check_outputs(args.out, args.plot)
+    common.check_outputs(args.out, args.plot, args.report)
     data = merry_go_round.read_speeds(args.speeds, args.column)  # bad data fails here, before any simulation
     spec_path = common.spec_of(args)
     spec = merry_go_round.load_rig_spec(spec_path, list(args.set))
@@ -391,6 +393,9 @@ def run_fit_speeds(args) -> int:
         plots.plot_speeds_fit(res, args.plot)
     save_record(rec, args.out)
     common.say(args, f"  wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
+    one = next(iter(res.fits.values())) if len(res.fits) == 1 else None
+    cli_fit.write_report(args, rec, one, plot=lambda p: plots.plot_speeds_fit(res, p),
+                         title=f"fit speeds ({args.fit}): {args.speeds}")
     return 0
 
 
@@ -403,6 +408,7 @@ def add_drag_lift_arguments(parser) -> None:
     common.add_set(parser)
     parser.add_argument("--out", required=True, metavar="PATH", help="fit record to write (fits/NAME.json)")
     common.add_plot(parser, "PNG of the measured against the fitted marker paths and residuals")
+    cli_fit.add_report(parser)
     parser.add_argument("--fraction", type=float, default=None,
                         help="motor speed as a fraction of omega_max = 51 r/min (default: the spec's speed)")
     parser.add_argument("--direction", type=int, choices=(1, -1), default=None,
@@ -474,7 +480,8 @@ def run_drag_lift(args) -> int:
     if links is not None and links < 1:
         raise InputError(f"--links: must be at least 1, got {links}")
     plot = args.plot
-    common.check_outputs(args.out, plot)
+    common.check_outputs(args.out, plot, args.report)
+    cli_fit.check_report(args)
     overrides = list(args.set)
     md = drag_lift.read_markers(args.markers)              # bad data fails here, before any simulation
     spec = load_spec(spec_path, overrides)
@@ -500,4 +507,6 @@ def run_drag_lift(args) -> int:
         plots.plot_drag_lift_fit(res, plot)
     save_record(record, args.out)
     common.say(args, f"  wrote {args.out}" + (f" and {plot}" if plot else ""))
+    cli_fit.write_report(args, record, res, plot=lambda p: plots.plot_drag_lift_fit(res, p),
+                         title=f"fit drag-lift: {args.markers} with {spec.name}")
     return 0

@@ -22,6 +22,7 @@ import os
 import sys
 
 from prb_swim.cli import common
+from prb_swim.cli import fit as cli_fit
 from prb_swim.core.errors import InputError
 from prb_swim.core.records import save_record
 from prb_swim.engine.build import build
@@ -53,6 +54,7 @@ def register(sub, parents) -> None:
     common.add_set(fg)
     fg.add_argument("--out", required=True, metavar="PATH", help="fit record to write (fits/NAME.json)")
     common.add_plot(fg, "PNG of measured and simulated speeds")
+    cli_fit.add_report(fg, video=False)
     common.add_quiet(fg)
     fg.set_defaults(func=run_fit_gantry)
 
@@ -286,7 +288,7 @@ def gantry_lines(fit) -> list:
 def run_fit_gantry(args) -> int:
     """``prb-swim fit gantry SPEC SPEEDS.csv --out REC.json [--plot PNG]`` (old spelling
     ``fit gantry SPEEDS.csv --spec SPEC``): fit, print, then write the plot and the record."""
-    common.check_outputs(args.out, args.plot)
+    common.check_outputs(args.out, args.plot, args.report)
     meas = spine.read_speeds(args.speeds)       # bad data fails here, before any simulation
     spec_path = common.spec_of(args)
     base = spine.load(spec_path, list(args.set or ()))
@@ -299,4 +301,6 @@ def run_fit_gantry(args) -> int:
         spine_plots.plot_gantry(fit, meas, args.plot)
     save_record(rec, args.out)
     common.say(args, f"  wrote {args.out}")
+    cli_fit.write_report(args, rec, None, plot=lambda p: spine_plots.plot_gantry(fit, meas, p),
+                         title=f"fit gantry: {args.speeds}")
     return 0

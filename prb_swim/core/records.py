@@ -4,21 +4,30 @@ A record (``fits/NAME.json``) is what every fit writes and what a spec can load 
 from (see README, "Fit records")::
 
     {
-      "schema": "prb_swim.fit/1",
+      "schema": "prb_swim.fit/2",
       "kind": "deflection",
       "parameters": {
         "stiffness": {"value": 0.8764, "unit": "N m/rad", "bounds": [0.2, 3.5],
-                      "ci95": [0.87, 0.88], "stderr": 0.002},
+                      "ci95": [0.87, 0.88], "stderr": 0.002, "interval": "wald-hac", "flags": []},
         ...
       },
-      "statistics": {"cost": ..., "rmse": ..., "nfev": ..., "status": ..., "message": ..., "n_data": ...},
+      "statistics": {"cost": ..., "rmse": ..., "nfev": ..., "status": ..., "message": ..., "n_data": ...,
+                     "warnings": [...], "intervals": {...}},
       "provenance": {"data_path": ..., "data_sha256": ..., "spec_path": ..., "spec_sha256": ...,
                      "command": ..., "package_version": ..., "mujoco_version": ..., "date": ...},
       "extra": {...}
     }
 
 Bounds that are infinite are stored as ``null``; ``ci95``/``stderr`` are ``null`` when the fit could
-not estimate them. Records round-trip exactly: ``load_record(p) == r`` after ``save_record(r, p)``
+not estimate them. No interval extends beyond its parameter's bounds: :class:`Param` clips one that
+does and flags it (``clipped_lower``/``clipped_upper``), and flags a value on a bound
+(``at_lower_bound``/``at_upper_bound``; its interval is then one-sided, ``one_sided``). ``interval``
+names how the interval was made (``wald-iid``, ``wald-hac``, ``profile``; see docs/fitting.md).
+
+Schema history: ``prb_swim.fit/1`` had no ``interval`` and ``flags``; such records still load (the
+flags are derived from the values and bounds) and are written back in their own schema.
+
+Records round-trip exactly: ``load_record(p) == r`` after ``save_record(r, p)``
 (floats are written with ``repr`` precision; statistics, provenance and extra are normalised to
 JSON types when the record is made, so what is compared is what is stored).
 """
@@ -41,10 +50,15 @@ from prb_swim.core.errors import InputError
 from prb_swim.core.io import atomic_write_text, read_text
 from prb_swim.core.version import __version__
 
-__all__ = ["SCHEMA", "Param", "FitRecord", "save_record", "load_record", "record_from_json", "file_sha256",
+__all__ = ["SCHEMA", "SCHEMAS", "FLAGS", "Param", "at_bound", "FitRecord", "save_record", "load_record", "record_from_json", "file_sha256",
            "provenance", "jsonable"]
 
-SCHEMA = "prb_swim.fit/1"
+SCHEMA = "prb_swim.fit/2"
+#: every schema :func:`record_from_json` reads (the oldest first)
+SCHEMAS = ("prb_swim.fit/1", SCHEMA)
+#: the flags a parameter may carry (see the module docstring)
+FLAGS = ("at_lower_bound", "at_upper_bound", "one_sided", "clipped_lower", "clipped_upper", "not_estimable",
+         "profile_failed")
 
 
 def jsonable(v: Any) -> Any:
@@ -77,6 +91,20 @@ def _opt_float(v):
     return f if math.isfinite(f) else None
 
 
+def at_bound(value: float, lower: float, upper: float) -> tuple:
+    """The flags ``at_lower_bound``/``at_upper_bound`` of ``value`` within (lower, upper): on a bound
+    to 1e-6 of the bounds' span (1e-9 of the bound's size when the span is infinite)."""
+    span = upper - lower
+    out = []
+    for name, b in (("at_lower_bound", lower), ("at_upper_bound", upper)):
+        if not math.isfinite(b):
+            continue
+        tol = 1e-6 * span if math.isfinite(span) else 1e-9 * max(1.0, abs(b))
+        if abs(value - b) <= tol:
+            out.append(name)
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class Param:
     """One identified parameter.
@@ -85,8 +113,12 @@ class Param:
         name: parameter name (the key in the record). value: best estimate, in ``unit``.
         unit: SI unit string, e.g. "N m/rad".
         bounds: (lower, upper) the fit was constrained to (+-inf when unbounded).
-        ci95: (lower, upper) 95 % confidence interval, or None when not estimable.
+        ci95: (lower, upper) 95 % confidence interval, or None when not estimable; never beyond
+            ``bounds`` (one that is given beyond them is clipped and flagged).
         stderr: standard error (linearised), or None.
+        interval: how ``ci95`` was made ("wald-iid", "wald-hac", "profile"; None: not said, as in
+            schema 1 records).
+        flags: a tuple of :data:`FLAGS` (the bound flags are added from value, bounds and ci95).
     """
 
     name: str
@@ -95,24 +127,48 @@ class Param:
     bounds: tuple = (-math.inf, math.inf)
     ci95: tuple | None = None
     stderr: float | None = None
+    interval: str | None = None
+    flags: tuple = ()
 
     def __post_init__(self):
         object.__setattr__(self, "value", float(self.value))
         lo, hi = self.bounds
         object.__setattr__(self, "bounds", (float(lo) if lo is not None else -math.inf,
                                             float(hi) if hi is not None else math.inf))
+        lo, hi = self.bounds
+        flags = [str(f) for f in (self.flags or ())]
+        for f in flags:
+            if f not in FLAGS:
+                raise ValueError(f"parameter {self.name}: unknown flag {f!r} (known: {', '.join(FLAGS)})")
         if self.ci95 is not None:
             a, b = self.ci95
             a, b = _opt_float(a), _opt_float(b)
+            if a is not None and b is not None:
+                if a < lo:
+                    a = lo
+                    flags.append("clipped_lower")
+                if b > hi:
+                    b = hi
+                    flags.append("clipped_upper")
             object.__setattr__(self, "ci95", None if a is None or b is None else (a, b))
+        flags += at_bound(self.value, lo, hi)
+        if "at_lower_bound" in flags or "at_upper_bound" in flags:
+            flags.append("one_sided")
+        object.__setattr__(self, "flags", tuple(f for f in FLAGS if f in flags))
         object.__setattr__(self, "stderr", _opt_float(self.stderr))
+        if self.interval is not None:
+            object.__setattr__(self, "interval", str(self.interval))
 
-    def to_json(self) -> dict:
+    def to_json(self, schema: str = SCHEMA) -> dict:
         lo, hi = self.bounds
-        return {"value": self.value, "unit": self.unit,
-                "bounds": [lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None],
-                "ci95": None if self.ci95 is None else list(self.ci95),
-                "stderr": self.stderr}
+        out = {"value": self.value, "unit": self.unit,
+               "bounds": [lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None],
+               "ci95": None if self.ci95 is None else list(self.ci95),
+               "stderr": self.stderr}
+        if schema != SCHEMAS[0]:
+            out["interval"] = self.interval
+            out["flags"] = list(self.flags)
+        return out
 
 
 @dataclass
@@ -143,7 +199,7 @@ class FitRecord:
 
     def to_json(self) -> dict:
         return {"schema": self.schema, "kind": self.kind,
-                "parameters": {k: p.to_json() for k, p in self.parameters.items()},
+                "parameters": {k: p.to_json(self.schema) for k, p in self.parameters.items()},
                 "statistics": self.statistics, "provenance": self.provenance, "extra": self.extra}
 
     def dumps(self) -> str:
@@ -176,9 +232,15 @@ def _param_from_json(path: str, name: str, d: Any) -> Param:
     se = d.get("stderr")
     if se is not None and (isinstance(se, bool) or not isinstance(se, (int, float))):
         raise InputError(f"{path}: parameters.{name}.stderr must be a number or null")
+    method = d.get("interval")
+    if method is not None and not isinstance(method, str):
+        raise InputError(f"{path}: parameters.{name}.interval must be a string or null")
+    flags = d.get("flags", [])
+    if not isinstance(flags, list) or not all(isinstance(f, str) and f in FLAGS for f in flags):
+        raise InputError(f"{path}: parameters.{name}.flags must be a list of {', '.join(FLAGS)}")
     return Param(name=name, value=val, unit=d["unit"],
                  bounds=(-math.inf if b[0] is None else b[0], math.inf if b[1] is None else b[1]),
-                 ci95=None if ci is None else tuple(ci), stderr=se)
+                 ci95=None if ci is None else tuple(ci), stderr=se, interval=method, flags=tuple(flags))
 
 
 def record_from_json(data: Any, path: str = "<record>") -> FitRecord:
@@ -186,8 +248,9 @@ def record_from_json(data: Any, path: str = "<record>") -> FitRecord:
     if not isinstance(data, dict):
         raise InputError(f"{path}: a fit record must be a JSON object")
     schema = data.get("schema")
-    if schema != SCHEMA:
-        raise InputError(f"{path}: not a prb_swim fit record (schema {schema!r}, expected {SCHEMA!r})")
+    if schema not in SCHEMAS:
+        raise InputError(f"{path}: not a prb_swim fit record (schema {schema!r}, expected one of "
+                         f"{', '.join(repr(x) for x in SCHEMAS)})")
     kind = data.get("kind")
     if not isinstance(kind, str) or not kind:
         raise InputError(f"{path}: 'kind' must be a non-empty string")
@@ -201,12 +264,12 @@ def record_from_json(data: Any, path: str = "<record>") -> FitRecord:
     if not isinstance(extra, dict):
         raise InputError(f"{path}: 'extra' must be an object")
     return FitRecord(kind=kind, parameters={k: _param_from_json(path, k, v) for k, v in params.items()},
-                     statistics=data["statistics"], provenance=data["provenance"], extra=extra)
+                     statistics=data["statistics"], provenance=data["provenance"], extra=extra, schema=schema)
 
 
 def load_record(path) -> FitRecord:
-    """Read a fit record. Raises InputError naming the file if it is missing, not JSON, or not a
-    ``prb_swim.fit/1`` record."""
+    """Read a fit record (any of :data:`SCHEMAS`). Raises InputError naming the file if it is missing,
+    not JSON, or not a prb_swim fit record."""
     path = os.fspath(path)
     text = read_text(path, "fit record")
     try:

@@ -314,6 +314,10 @@ class DeflectionProblem:
         self.tau = defl.t[mask] - defl.t[0]
         self.u = defl.u[mask]
         self.w = defl.w[mask]
+        # the frame of each sample (dropped frames leave gaps): the residuals' time series for the
+        # intervals (fitting.intervals); the frame interval is the trace's median sample spacing
+        step = float(np.median(np.diff(defl.t))) if len(defl.t) > 1 else 1.0
+        self.frames = np.round(self.tau / step).astype(np.int64)
         n = int(mask.sum())
         if n < 8 or self.tau[-1] < 0.5 * defl.period:
             raise InputError(f"{defl.trace.path}: the amplitude falls to {truncate:g} of the initial deflection "
@@ -385,6 +389,11 @@ class DeflectionProblem:
         out[:, 0] += values.get("rest_offset", 0.0)
         return out
 
+    @property
+    def time_index(self) -> np.ndarray:
+        """(m,) the frame of each residual element (u then w of each sample share it)."""
+        return self.frames if self.components == "transverse" else np.concatenate([self.frames, self.frames])
+
     def residual(self, values: dict) -> np.ndarray:
         pr = self.predict(values)
         ru = pr[:, 0] - self.u
@@ -449,7 +458,8 @@ def spec_values(model: StripModel) -> tuple[float, float]:
 def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed: int = 0, overrides=(),
                    x0: dict | None = None, bounds: dict | None = None, components: str = "plane",
                    fit_release_time: bool = True, fit_offset: bool = True, fit_initial_deflection: bool = True,
-                   refine: int | None = 2, safety: float = SAFETY, threads: int | None = None) -> FitResult:
+                   refine: int | None = 2, safety: float = SAFETY, threads: int | None = None,
+                   correlated: bool = True, intervals: str = "auto") -> FitResult:
     """Fit uniform joint stiffness and damping of a clamped strip to a released-tip trace.
 
     Args:
@@ -473,6 +483,10 @@ def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed:
             residual together with its finite-difference Jacobian points in one batched
             ``mujoco.rollout`` call on N threads (:class:`prb_swim.engine.batch.DeflectionEvaluator`,
             speculative): the same fit, 1.35x / 1.67x faster on 2 threads at 10 / 20 links here.
+        correlated: the residuals are a time series (the tracker's error and any model error are
+            correlated from frame to frame): intervals from the sandwich covariance with their
+            autocorrelation (:mod:`prb_swim.fitting.intervals`); False: independent residuals.
+        intervals: the fitter's ``intervals`` ("auto", "profile", "wald").
 
     Returns:
         :class:`~prb_swim.fitting.fitter.FitResult`; ``extra`` holds the simulations used, the window, the
@@ -499,7 +513,8 @@ def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed:
         batched = dict(evaluate_many=DeflectionEvaluator(prob, threads=threads), speculative=True)
     res = fit(prob.residual, params, starts=max(1, starts), seed=seed,
               start_points=extra_starts[: max(0, starts - 1)], skip_errors=(SimulationDiverged,),
-              diff_step=1e-7, ftol=1e-9, xtol=1e-9, gtol=1e-10, refine=refine, **batched)
+              diff_step=1e-7, ftol=1e-9, xtol=1e-9, gtol=1e-10, refine=refine, intervals=intervals,
+              time_index=prob.time_index if correlated else None, **batched)
     v = res.values
     mode = model.modal(v["stiffness"], v["damping"])
     k_est, c_est = prob.estimates()

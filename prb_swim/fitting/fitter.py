@@ -26,6 +26,14 @@ Method
   (exp for log parameters, which makes those intervals asymmetric and always positive). The
   standard error of a log parameter is the delta-method value * sd(z). A rank-deficient J gives
   None for the parameters it cannot determine.
+* Residuals correlated in time (``time_index`` given: the sample of each residual element): the
+  sandwich covariance with the residuals' own autocorrelation and the effective degrees of freedom
+  (:mod:`prb_swim.fitting.intervals`, "wald-hac").
+* Bounds (``intervals="auto"``): a parameter whose linearised interval leaves its bounds, or that
+  ends on a bound, gets a profile-likelihood interval inside the bounds (one-sided on a bound);
+  ``intervals="profile"`` profiles every parameter, ``"wald"`` none (ends clipped to the bounds).
+  Every interval lies inside the bounds; ``flags`` say where one was cut or is one-sided, and
+  ``warnings`` name poorly determined or strongly correlated parameters.
 
 Batched evaluations
 -------------------
@@ -50,7 +58,8 @@ from typing import Callable
 import numpy as np
 
 from prb_swim.core.pool import Pool, check_workers
-from prb_swim.core.records import FitRecord, Param
+from prb_swim.core.records import FitRecord, Param, at_bound
+from prb_swim.fitting import intervals as ivl
 
 
 @dataclass(frozen=True)
@@ -122,6 +131,11 @@ class FitResult:
         corr: correlation matrix of the internal coordinates. starts: every start's StartResult.
         best_start: its index. at_bound: names of parameters ending on a bound. wall_time [s].
         extra: free-form details a caller attaches (e.g. simulations used).
+        method: {name: how its interval was made ("wald-iid", "wald-hac", "profile")}.
+        flags: {name: tuple of :data:`prb_swim.core.records.FLAGS`}. warnings: one-line
+        identifiability warnings. interval_info: the covariance's details (bandwidth, effective
+        samples, variance inflation, residual autocorrelation; see :mod:`prb_swim.fitting.intervals`).
+        cov_iid: s^2 (J^T J)^-1 (the textbook covariance, for comparison). time_index: as given.
     """
 
     params: list
@@ -144,6 +158,12 @@ class FitResult:
     at_bound: list
     wall_time: float
     extra: dict = field(default_factory=dict)
+    method: dict = field(default_factory=dict)
+    flags: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    interval_info: dict = field(default_factory=dict)
+    cov_iid: np.ndarray | None = None
+    time_index: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
@@ -158,14 +178,15 @@ class FitResult:
             "starts": len(self.starts), "best_start": self.best_start,
             "start_costs": [s.cost for s in self.starts], "at_bound": list(self.at_bound),
             "correlation": {"names": names, "matrix": np.round(self.corr, 12).tolist()},
-            "wall_time_s": self.wall_time,
+            "wall_time_s": self.wall_time, "warnings": list(self.warnings), "intervals": dict(self.interval_info),
         }
 
     def to_record(self, kind: str, provenance: dict, extra: dict | None = None) -> FitRecord:
         """A :class:`~prb_swim.core.records.FitRecord` of this fit (``extra`` is merged over ``self.extra``)."""
         params = {p.name: Param(name=p.name, value=self.values[p.name], unit=p.unit,
                                 bounds=(p.lower, p.upper), ci95=self.ci95[p.name],
-                                stderr=self.stderr[p.name]) for p in self.params}
+                                stderr=self.stderr[p.name], interval=self.method.get(p.name),
+                                flags=self.flags.get(p.name, ())) for p in self.params}
         return FitRecord(kind=kind, parameters=params, statistics=self.statistics(),
                          provenance=dict(provenance), extra={**self.extra, **(extra or {})})
 
@@ -200,6 +221,8 @@ def _interval(params, z, cov, dof):
     n = len(params)
     stderr, ci = {}, {}
     tq = float(scipy.stats.t.ppf(0.975, dof)) if dof > 0 else math.inf
+    if not math.isfinite(tq):
+        return {p.name: None for p in params}, {p.name: None for p in params}
     for i, p in enumerate(params):
         var = cov[i, i] if cov is not None else math.nan
         if not (np.isfinite(var) and var >= 0) or not math.isfinite(tq):
@@ -248,7 +271,8 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         diff_step: float | None = None, loss: str = "linear", skip_errors=(),
         start_points: list | None = None, merge_radius: float | None = 0.5,
         refine: int | None = None, evaluate_many: Callable | None = None, workers: int | None = None,
-        speculative: bool = False) -> FitResult:
+        speculative: bool = False, time_index=None, intervals: str = "auto",
+        profile_max_nfev: int = 300) -> FitResult:
     """Minimise 0.5 * sum(residual(values)^2) over bounded parameters from several starts.
 
     Args:
@@ -277,6 +301,15 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         workers: processes evaluating the points of the default ``evaluate_many`` (the residual
             must pickle: a module-level function or a picklable object). None or 1: no pool.
         speculative: also evaluate the Jacobian's points with every residual (needs a hook).
+        time_index: (m,) integers, the sample (e.g. video frame) of each residual element, for
+            residuals that are a time series: the intervals then account for their autocorrelation
+            (sandwich covariance, effective degrees of freedom; see :mod:`prb_swim.fitting.intervals`).
+            None: the residuals are taken as independent.
+        intervals: "auto" (linearised; profile likelihood for parameters on a bound or whose
+            linearised interval leaves the bounds), "profile" (every parameter), "wald" (no
+            profiles; ends clipped to the bounds and flagged).
+        profile_max_nfev: residual evaluations one profile (one side of one parameter) may use;
+            past it the linearised end is clipped to the bounds and flagged ``profile_failed``.
 
     Returns:
         :class:`FitResult` (the best start; ``starts`` lists all of them).
@@ -289,6 +322,8 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         raise ValueError("parameter names must be unique")
     if starts < 1:
         raise ValueError("starts must be at least 1")
+    if intervals not in ("auto", "profile", "wald"):
+        raise ValueError("intervals must be 'auto', 'profile' or 'wald'")
     lo = np.array([p.internal_bounds[0] for p in params])
     hi = np.array([p.internal_bounds[1] for p in params])
     scale = np.array([1.0 if p.log else
@@ -452,21 +487,160 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         z = best_res.x
         r = best_res.fun
         J = np.asarray(best_res.jac, float)
-        cov, corr, dof = covariance(J, r)
-        stderr, ci = _interval(params, z, cov, dof)
-        at_bound = [p.name for p, zi, a, b in zip(params, z, lo, hi)
-                    if abs(zi - a) <= 1e-6 * max(1.0, abs(a)) or abs(zi - b) <= 1e-6 * max(1.0, abs(b))]
+        cov_iid, corr, dof = covariance(J, r)
+        cov, dof_t, info = cov_iid, dof, {"method": "wald-iid"}
+        if time_index is not None and dof > 0:
+            cov, hac = ivl.hac_covariance(J, r, time_index)
+            dof_t = hac.effective_samples - len(params)
+            info = hac.to_json(names)
+            d = np.sqrt(np.abs(np.diag(cov)))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                corr = cov / np.outer(d, d)
+        stderr, ci = _interval(params, z, cov, dof_t)
+        optima.clear()              # profiles evaluate near the optimum: no start merging from here
+        ahead.clear()
+        method, flags = _bounded_intervals(params, z, float(best_res.cost), r, cov, cov_iid, dof, dof_t, ci, stderr,
+                                           lo, hi, scale, fun, diff_step, intervals, profile_max_nfev,
+                                           "wald-hac" if time_index is not None else "wald-iid")
+        info["effective_dof"] = float(dof_t)
+        vals = values_of(z)
+        at_bound = [p.name for p in params if at_bound_flags(vals[p.name], p)]
         m = r.size
-        return FitResult(params=params, values=values_of(z), stderr=stderr, ci95=ci, cost=float(best_res.cost),
+        return FitResult(params=params, values=vals, stderr=stderr, ci95=ci, cost=float(best_res.cost),
                          rmse=float(math.sqrt(float(r @ r) / m)), nfev=nfev[0], status=int(best_res.status),
                          message=str(best_res.message), n_data=int(m), dof=int(dof), residuals=r, jac=J, cov=cov,
                          corr=corr, starts=results, best_start=int(best), at_bound=at_bound,
-                         wall_time=time.perf_counter() - t_start)
+                         wall_time=time.perf_counter() - t_start, method=method, flags=flags,
+                         warnings=ivl.identifiability_warnings(params, vals, ci, corr, flags),
+                         interval_info=info, cov_iid=cov_iid,
+                         time_index=None if time_index is None else np.asarray(time_index))
 
     finally:
         close = getattr(many, "close", None)
         if close is not None and many is not evaluate_many:
             close()
+
+
+def at_bound_flags(value: float, p: Parameter) -> tuple:
+    """``at_lower_bound``/``at_upper_bound`` of ``value`` for parameter ``p`` (tested in the fit's
+    internal coordinates, where the solver works)."""
+    a, b = p.internal_bounds
+    return at_bound(p.to_internal(value), a, b)
+
+
+class _ProfileBudget(Exception):
+    pass
+
+
+def _bounded_intervals(params, z, cost, r, cov, cov_iid, dof, dof_t, ci, stderr, lo, hi, scale, fun, diff_step,
+                       mode, max_nfev, wald_name):
+    """Make every interval respect the bounds (module docstring); update ``ci`` in place and return
+    ({name: method}, {name: flags})."""
+    import scipy.optimize
+    import scipy.stats
+
+    n = len(params)
+    method = {p.name: wald_name for p in params}
+    flags = {p.name: [] for p in params}
+    if dof <= 0 or dof_t <= 0:
+        for p in params:
+            flags[p.name].append("not_estimable")
+        return method, {k: tuple(v) for k, v in flags.items()}
+    s2 = float(r @ r) / dof
+    q2 = float(scipy.stats.t.ppf(0.975, dof_t)) ** 2
+    q1 = float(scipy.stats.t.ppf(0.95, dof_t)) ** 2
+
+    def profile_of(i, budget):
+        others = [j for j in range(n) if j != i]
+        lo_o, hi_o = lo[others], hi[others]
+        slope = np.zeros(n)
+        if np.isfinite(cov[i, i]) and cov[i, i] > 0 and np.all(np.isfinite(cov[:, i])):
+            slope = cov[:, i] / cov[i, i]
+
+        def prof(zi):
+            zf = z.copy()
+            zf[i] = zi
+            if not others:
+                rr = fun(zf)
+                budget[0] += 1
+                return 0.5 * float(rr @ rr) - cost
+            z0 = np.clip(z[others] + slope[others] * (zi - z[i]), lo_o, hi_o)
+
+            def f(zo):
+                if budget[0] >= max_nfev:
+                    raise _ProfileBudget()
+                budget[0] += 1
+                zf[others] = zo
+                return fun(zf.copy())
+
+            res = scipy.optimize.least_squares(f, z0, bounds=(lo_o, hi_o), x_scale=scale[others], method="trf",
+                                               ftol=1e-8, xtol=1e-8, gtol=1e-10, diff_step=diff_step)
+            return float(res.cost) - cost
+        return prof
+
+    for i, p in enumerate(params):
+        name = p.name
+        fl = at_bound_flags(p.from_internal(z[i]), p)
+        sd = math.sqrt(cov[i, i]) if np.isfinite(cov[i, i]) and cov[i, i] >= 0 else math.nan
+        lam = cov[i, i] / cov_iid[i, i] if (np.isfinite(cov_iid[i, i]) and cov_iid[i, i] > 0
+                                            and np.isfinite(cov[i, i])) else 1.0
+        c = ci.get(name)
+        zc = None if c is None else (p.to_internal(c[0]) if c[0] > 0 or not p.log else -math.inf, p.to_internal(c[1]))
+        leaves = zc is not None and (zc[0] < lo[i] or zc[1] > hi[i])
+        want = bool(fl) or (mode == "profile") or (mode == "auto" and (leaves or c is None))
+        if mode == "wald":
+            want = False
+        ends = None
+        if want:
+            ends = []
+            ok = True
+            for direction, bound in ((-1, lo[i]), (+1, hi[i])):
+                on_this = ("at_lower_bound" in fl and direction < 0) or ("at_upper_bound" in fl and direction > 0)
+                if on_this:
+                    ends.append((bound, True))
+                    continue
+                q = q1 if fl else q2
+                delta = 0.5 * s2 * q * lam
+                h0 = math.sqrt(q) * sd if math.isfinite(sd) and sd > 0 else 0.1 * (hi[i] - lo[i] if
+                                                                                    math.isfinite(hi[i] - lo[i]) else 1.0)
+                budget = [0]
+                try:
+                    zend, hit, _ = ivl.profile_side(profile_of(i, budget), z[i], delta, direction, h0, bound)
+                except (_ProfileBudget, FloatingPointError, ValueError, ArithmeticError):
+                    ok = False
+                    break
+                except Exception:   # a simulation that failed far out in the profile (e.g. divergence)
+                    ok = False
+                    break
+                ends.append((zend, hit))
+            if ok:
+                (za, ha), (zb, hb) = ends
+                ci[name] = (p.from_internal(za), p.from_internal(zb))
+                method[name] = "profile"
+                if ha and "at_lower_bound" not in fl:
+                    flags[name].append("clipped_lower")
+                if hb and "at_upper_bound" not in fl:
+                    flags[name].append("clipped_upper")
+            else:
+                flags[name].append("profile_failed")
+                ends = None
+        if ends is None:
+            c = ci.get(name)
+            if c is None:
+                flags[name].append("not_estimable")
+            else:
+                a, b = c
+                if a < p.lower:
+                    a = p.lower
+                    flags[name].append("clipped_lower")
+                if b > p.upper:
+                    b = p.upper
+                    flags[name].append("clipped_upper")
+                ci[name] = (a, b)
+        flags[name] += list(fl)
+        if fl:
+            flags[name].append("one_sided")
+    return method, {k: tuple(dict.fromkeys(v)) for k, v in flags.items()}
 
 
 def _least_squares_has_workers() -> bool:
