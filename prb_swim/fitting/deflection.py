@@ -40,7 +40,6 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -284,18 +283,47 @@ class StripModel:
         return t, rel @ e_u, rel @ e_w
 
 
-@dataclass
 class _Sim:
-    spline: object            # scipy.interpolate.CubicSpline of (u, w) over time
-    t_end: float
-    start: np.ndarray
+    """A simulated release (u, w) over time, interpolated: on the uniform step grid of a rollout by
+    a cubic Hermite with central-difference slopes (Catmull-Rom: C1, error ~(omega dt)^3 of the
+    amplitude, 1e-7 at the first mode here; built in microseconds, where a global cubic spline cost
+    10 % of each simulation), else by a cubic spline."""
+
+    def __init__(self, t, u, w):
+        t = np.asarray(t, float)
+        self.y = np.column_stack([u, w]).astype(float)
+        self.t0, self.t_end = float(t[0]), float(t[-1])
+        self.start = self.y[0].copy()
+        n = len(t)
+        self.dt = (self.t_end - self.t0) / (n - 1) if n > 1 else 1.0
+        self.uniform = n >= 4 and bool(np.allclose(np.diff(t), self.dt, rtol=1e-9, atol=0.0))
+        if not self.uniform:
+            import scipy.interpolate
+
+            self.spline = scipy.interpolate.CubicSpline(t, self.y, axis=0)
+        else:
+            d = np.empty_like(self.y)           # slopes per step (dy/di)
+            d[1:-1] = 0.5 * (self.y[2:] - self.y[:-2])
+            d[0] = self.y[1] - self.y[0]
+            d[-1] = self.y[-1] - self.y[-2]
+            self.d = d
+
+    def __call__(self, s) -> np.ndarray:
+        s = np.asarray(s, float)
+        if not self.uniform:
+            return self.spline(s)
+        x = (s - self.t0) / self.dt
+        n = len(self.y)
+        i = np.clip(np.floor(x).astype(np.int64), 0, n - 2)
+        f = (x - i)[:, None]
+        p0, p1, d0, d1 = self.y[i], self.y[i + 1], self.d[i], self.d[i + 1]
+        f2, f3 = f * f, f * f * f
+        return ((2 * f3 - 3 * f2 + 1) * p0 + (f3 - 2 * f2 + f) * d0 + (-2 * f3 + 3 * f2) * p1
+                + (f3 - f2) * d1)
 
 
-def _spline(t, u, w):
-    import scipy.interpolate
-
-    return _Sim(scipy.interpolate.CubicSpline(t, np.column_stack([u, w]), axis=0), float(t[-1]),
-                np.array([u[0], w[0]]))
+def _spline(t, u, w) -> _Sim:
+    return _Sim(t, u, w)
 
 
 class DeflectionProblem:
@@ -365,7 +393,7 @@ class DeflectionProblem:
     @staticmethod
     def _eval(sim: _Sim, tau, t0) -> np.ndarray:
         s = np.asarray(tau, float) - t0
-        out = sim.spline(np.clip(s, 0.0, sim.t_end))
+        out = sim(np.clip(s, 0.0, sim.t_end))
         out[s <= 0.0] = sim.start          # held at the initial deflection before release
         return out
 

@@ -62,6 +62,14 @@ from prb_swim.core.records import FitRecord, Param, at_bound
 from prb_swim.fitting import intervals as ivl
 
 
+#: a start whose next Gauss-Newton step lands this many standard errors (every coordinate) from an
+#: optimum already found, at a higher cost, is merged into it (see ``merge_radius``)
+LANDING_RADIUS = 3.0
+#: at most this many chord steps (one residual each, the best optimum's Jacobian) test whether a later
+#: start lies in a basin already found, before its own local solve
+CHORD_STEPS = 3
+
+
 @dataclass(frozen=True)
 class Parameter:
     """A parameter to identify.
@@ -272,7 +280,7 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         start_points: list | None = None, merge_radius: float | None = 0.5,
         refine: int | None = None, evaluate_many: Callable | None = None, workers: int | None = None,
         speculative: bool = False, time_index=None, intervals: str = "auto",
-        profile_max_nfev: int = 300) -> FitResult:
+        profile_max_nfev: int = 300, warm_nuisance: bool = True, stat_tol: float | None = 0.01) -> FitResult:
     """Minimise 0.5 * sum(residual(values)^2) over bounded parameters from several starts.
 
     Args:
@@ -310,6 +318,13 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
             profiles; ends clipped to the bounds and flagged).
         profile_max_nfev: residual evaluations one profile (one side of one parameter) may use;
             past it the linearised end is clipped to the bounds and flagged ``profile_failed``.
+        stat_tol: stop a local solve once the Gauss-Newton step left is below this many standard
+            errors in every parameter (the Jacobian's own, s^2 (J^T J)^-1; None: SciPy's tolerances
+            only). The last iterations of a tight ``ftol``/``xtol``/``gtol`` move the answer by
+            less than 1 % of its uncertainty and cost a Jacobian each.
+        warm_nuisance: later local solves start their ``scatter=False`` parameters (left at x0)
+            where the best solve so far ended (they are nuisances whose value the first solve has
+            found; a start that would re-find them costs iterations and rarely merges early).
 
     Returns:
         :class:`FitResult` (the best start; ``starts`` lists all of them).
@@ -387,29 +402,63 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                 ahead[p.tobytes()] = r
         return checked(pts[0], ahead.pop(pts[0].tobytes()))
 
-    solver_kw = {}
-    if many is not None:
-        if _least_squares_has_workers():
-            solver_kw["workers"] = lambda f, xs: evaluate([np.asarray(x, float) for x in xs])
-        else:  # SciPy < 1.16: the same forward differences, evaluated in one batch
-            def jac(z):
-                f0 = last.get(z.tobytes())
-                if f0 is None:
-                    f0 = fun(z)
-                pts = _fd_points(z, diff_step, lo, hi)
-                rs = evaluate(pts)
-                return np.column_stack([(r - f0) / (p[i] - z[i]) for i, (p, r) in enumerate(zip(pts, rs))])
+    # Our own forward-difference Jacobian (SciPy's 2-point rule, :func:`_fd_points`): its points go
+    # through the batch hook in one call when there is one, and the callback below sees the Jacobian.
+    last: dict = {}
+    jac_seen: dict = {}
+    plain_fun = fun
 
-            last: dict = {}
-            plain_fun = fun
+    def fun(z):  # noqa: F811 (keeps the last residual for jac, and reuses it for the same point)
+        key = np.asarray(z, float).tobytes()
+        if key in last:
+            return last[key]
+        r = plain_fun(z)
+        last.clear()
+        last[key] = r
+        return r
 
-            def fun(z):  # noqa: F811 (keeps the last residual for jac)
-                r = plain_fun(z)
-                last.clear()
-                last[np.asarray(z, float).tobytes()] = r
-                return r
+    def jac(z, *args):
+        z = np.asarray(z, float)
+        f0 = last.get(z.tobytes())
+        if f0 is None:
+            f0 = fun(z)
+        pts = _fd_points(z, diff_step, lo, hi)
+        rs = evaluate(pts) if many is not None else [plain_fun(p) for p in pts]
+        J = np.column_stack([(r - f0) / (p[i] - z[i]) for i, (p, r) in enumerate(zip(pts, rs))])
+        jac_seen.clear()
+        jac_seen[z.tobytes()] = J
+        return J
 
-            solver_kw["jac"] = jac
+    def converged(intermediate_result):
+        """Stop once the Gauss-Newton step left is below ``stat_tol`` standard errors in every
+        coordinate (in the bounds): further iterations would not move the answer measurably."""
+        if stat_tol is None:
+            return
+        z = np.asarray(intermediate_result.x, float)
+        J = jac_seen.get(z.tobytes())
+        f = np.asarray(intermediate_result.fun, float)
+        m_, n_ = J.shape if J is not None else (0, 0)
+        if J is None or m_ <= n_:
+            return
+        U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+        if sv[-1] <= 1e-12 * sv[0]:
+            return
+        step = -(Vt.T @ ((U.T @ f) / sv))
+        step = np.clip(z + step, lo, hi) - z
+        se = np.sqrt(float(f @ f) / (m_ - n_) * np.sum((Vt.T / sv) ** 2, axis=1))
+        if merge_radius is not None and optima:
+            # where this start's next Gauss-Newton step lands: within LANDING_RADIUS standard errors
+            # of an optimum found already (with a lower cost), it is in that basin
+            c = 0.5 * float(f @ f)
+            for zo, sdo, co, io in optima:
+                if c >= co and np.all(np.abs(z + step - zo) <= max(merge_radius, LANDING_RADIUS) * sdo):
+                    raise _Merged(io)
+        if np.all(np.abs(step) <= stat_tol * se):
+            stopped[0] = True
+            raise StopIteration
+
+    stopped = [False]
+    solver_kw = {"jac": jac, "callback": converged} if _least_squares_has_callback() else {"jac": jac}
 
     points = [{p.name: p.x0 for p in params}]
     for sp in start_points or ():
@@ -454,9 +503,28 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                                        failed="screened")
                 continue
             z0 = np.clip(np.array([p.to_internal(v0[p.name]) for p in params]), lo, hi)
+            stopped[0] = False
+            if warm_nuisance and best_res is not None:
+                # nuisance parameters (scatter=False) start where the best solve so far put them
+                for j, p in enumerate(params):
+                    if not p.scatter and v0[p.name] == p.x0:
+                        z0[j] = best_res.x[j]
             n0 = nfev[0]
             ahead.clear()
             try:
+                if merge_radius is not None and optima and best_res is not None:
+                    # one residual, then the best optimum's own Jacobian: a Gauss-Newton step from
+                    # here that lands within LANDING_RADIUS standard errors of it means its basin
+                    # (chord iterations, one residual each, while they approach it)
+                    zc, dist = z0, math.inf
+                    for _ in range(CHORD_STEPS):
+                        landed, zn, dn = _landing(zc, fun(zc), best_res, lo, hi, optima,
+                                                  max(merge_radius, LANDING_RADIUS))
+                        if landed is not None:
+                            raise _Merged(landed)
+                        if not dn < 0.5 * dist:
+                            break
+                        zc, dist = zn, dn
                 res = scipy.optimize.least_squares(fun, z0, bounds=(lo, hi), x_scale=scale, method="trf",
                                                    ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev,
                                                    diff_step=diff_step, loss=loss, **solver_kw)
@@ -471,6 +539,11 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                 found[i] = StartResult(x0=dict(v0), values={}, cost=math.inf, nfev=nfev[0] - n0 + (i in screened),
                                        status=-1, message=str(exc), failed=type(exc).__name__)
                 continue
+            if stopped[0] and res.status == -2:
+                res.status = 5
+                res.message = (f"the Gauss-Newton step left is below {stat_tol:g} standard errors in every "
+                               f"parameter")
+            stopped[0] = False
             found[i] = StartResult(x0=dict(v0), values=values_of(res.x), cost=float(res.cost),
                                    nfev=nfev[0] - n0 + (i in screened), status=int(res.status),
                                    message=str(res.message))
@@ -641,6 +714,35 @@ def _bounded_intervals(params, z, cost, r, cov, cov_iid, dof, dof_t, ci, stderr,
         if fl:
             flags[name].append("one_sided")
     return method, {k: tuple(dict.fromkeys(v)) for k, v in flags.items()}
+
+
+def _landing(z, f, best_res, lo, hi, optima, radius):
+    """A Gauss-Newton (chord) step from ``z`` (residual ``f``) with the best optimum's Jacobian:
+    (index of the optimum in ``optima`` (z, sd, cost, index) it lands within ``radius`` standard
+    errors of, at a cost no lower than that optimum's, or None; the landing point; its distance from
+    the best optimum in standard errors, max over the coordinates)."""
+    J = np.asarray(best_res.jac, float)
+    c = 0.5 * float(f @ f)
+    U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    if not sv.size or sv[-1] <= 1e-12 * sv[0]:
+        return None, z, math.inf
+    land = np.clip(z - Vt.T @ ((U.T @ f) / sv), lo, hi)
+    dist = math.inf
+    for zo, sdo, co, io in optima:
+        d = float(np.max(np.abs(land - zo) / sdo))
+        if np.array_equal(zo, best_res.x):
+            dist = d
+        if c >= co and d <= radius:
+            return io, land, d
+    return None, land, dist
+
+
+def _least_squares_has_callback() -> bool:
+    import inspect
+
+    import scipy.optimize
+
+    return "callback" in inspect.signature(scipy.optimize.least_squares).parameters
 
 
 def _least_squares_has_workers() -> bool:
