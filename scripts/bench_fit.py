@@ -1,27 +1,25 @@
 #!/usr/bin/env python
-"""Benchmark batched Jacobians on the deflection fit (not a test).
+"""Benchmark the deflection fit against mujoco.sysid (not a test).
 
 The fit of ``prb-swim fit deflection`` on the shipped synthetic trace (models/data/deflection_trace.csv,
-models/deflection_strip.toml: 10 links, no fluid; truth k = 0.80 N m/rad, c = 3.0e-4 N m s/rad),
-4 starts, the same options as :func:`prb_swim.fitting.deflection.fit_deflection`, run four ways:
+models/deflection_strip.toml: 10 links, no fluid; truth k = 0.80 N m/rad, c = 3.0e-4 N m s/rad):
 
-    serial        fit_deflection itself: SciPy's finite differences, one simulation at a time
-    batched       fitting.fit(..., evaluate_many=batch.DeflectionEvaluator(prob)): the Jacobian's
-                  simulations (k, c and u0 columns; release time and offset need none) in one
-                  mujoco.rollout call, one thread
-    batched-2     the same on 2 MuJoCo threads (the rollout releases the GIL)
-    speculative-2 each residual evaluated together with its Jacobian's points, 2 threads
+    default (4 starts)      fit_deflection as the CLI runs it: k, c and the three nuisances (initial
+                            deflection, release time, rest offset), 4 starts, correlated-residual intervals
+    k, c only (1 start)     fit_deflection restricted to sysid's parameters (u0 = first sample, no
+                            release time or offset): the same parameters as mujoco.sysid
+    batched / speculative   the default fit with the batch hook (engine.batch.DeflectionEvaluator), 2 threads
+    mujoco.sysid            MuJoCo's own identification on the same trace and model (scripts/compare_sysid.py's
+                            setup: it cannot fit the initial deflection, release time or rest offset)
 
-and, when ``mujoco.sysid`` is installed (the ``mujoco[sysid]`` extra), MuJoCo's own identification on
-the same trace and model (scripts/compare_sysid.py's setup: it cannot fit the initial deflection,
-release time or rest offset, so it is given the first sample's deflection).
+Each is run ``--repeats`` times, interleaved (A B C ... A B C ...), so that a machine shared with other
+work loads them alike; the table gives the fastest and the median wall time of each, and the ratio
+of each to mujoco.sysid's (below 1: faster than sysid). Reported too: simulations, residual
+evaluations (nfev), the fitted k and c.
 
-Reported: wall time [s], simulations of the strip, residual evaluations (nfev), the fitted k and c
-and their difference from the serial fit, and the speed-up over the serial fit.
+    python scripts/bench_fit.py [--starts 4] [--repeats 5] [--links N] [--truncate F] [--no-sysid]
 
-    python scripts/bench_fit.py [--starts 4] [--links N] [--truncate F] [--no-sysid]
-
-(mujoco.sysid runs on the default problem only: 10 links, window to 0.8.)
+(mujoco.sysid needs the ``mujoco[sysid]`` extra and runs on the default problem only: 10 links, window to 0.8.)
 """
 from __future__ import annotations
 
@@ -33,6 +31,8 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
@@ -47,7 +47,7 @@ TRUE = {"stiffness": 0.80, "damping": 3.0e-4}
 OVERRIDES = ["mount.pos=[0.0, 0.0, 0.05]"]
 
 
-def serial(defl, starts, overrides, truncate):
+def default(defl, starts, overrides, truncate):
     from prb_swim.fitting.deflection import fit_deflection
 
     t0 = time.perf_counter()
@@ -55,46 +55,45 @@ def serial(defl, starts, overrides, truncate):
     return time.perf_counter() - t0, res, res.extra["simulations"]
 
 
-def batched(defl, starts, threads, overrides, truncate, speculative=False):
-    """fit_deflection's fit, with the batch hook (the same problem, parameters, starts and options)."""
-    from prb_swim.fitting import deflection as dfl
-    from prb_swim.engine.batch import DeflectionEvaluator
-    from prb_swim.core.errors import SimulationDiverged
-    from prb_swim.fitting.fitter import fit
+def kc_only(defl, starts, overrides, truncate):
+    """sysid's parameters: k and c, the initial deflection the first sample's, no release time or offset."""
+    from prb_swim.fitting.deflection import fit_deflection
 
     t0 = time.perf_counter()
-    model = dfl.StripModel(SPEC, overrides)
-    prob = dfl.DeflectionProblem(model, defl, truncate=truncate)
-    params = prob.parameters()
-    k_spec, c_spec = dfl.spec_values(model)
-    extra = []
-    pk, pc = params[0], params[1]
-    if pk.lower <= k_spec <= pk.upper and pc.lower <= c_spec <= pc.upper and c_spec > 0:
-        extra.append({"stiffness": k_spec, "damping": c_spec})
-    ev = DeflectionEvaluator(prob, threads=threads)
-    res = fit(prob.residual, params, starts=max(1, starts), seed=0, start_points=extra[:max(0, starts - 1)],
-              skip_errors=(SimulationDiverged,), diff_step=1e-7, ftol=1e-9, xtol=1e-9, gtol=1e-10, refine=2,
-              evaluate_many=ev, speculative=speculative)
-    return time.perf_counter() - t0, res, model.simulations
+    res = fit_deflection(defl, SPEC, starts=starts, overrides=overrides, truncate=truncate,
+                         fit_initial_deflection=False, fit_release_time=False, fit_offset=False)
+    return time.perf_counter() - t0, res, res.extra["simulations"]
 
 
-def sysid(defl, ref_res):
+def batched(defl, starts, overrides, truncate, threads=2, speculative=False):
+    """fit_deflection's fit, with the batch hook (the same problem, parameters, starts and options)."""
+    from prb_swim.fitting.deflection import fit_deflection
+
+    t0 = time.perf_counter()
+    res = fit_deflection(defl, SPEC, starts=starts, overrides=overrides, truncate=truncate, threads=threads)
+    return time.perf_counter() - t0, res, res.extra["simulations"]
+
+
+def sysid_available():
     try:
-        import mujoco.sysid  # noqa: F401
-    except ImportError:
-        return None, "mujoco.sysid is not installed (pip install \"mujoco[sysid]\")"
+        import mujoco.sysid as s
+
+        return hasattr(s, "optimize"), ""
+    except ImportError as exc:
+        return False, f"mujoco.sysid is not installed (pip install \"mujoco[sysid]\"): {exc}"
+
+
+def sysid(defl, prob):
     import compare_sysid
 
-    try:
-        r = compare_sysid.sysid_fit(defl, ref_res.problem, "mujoco")
-    except Exception as exc:  # report, do not hide
-        return None, f"mujoco.sysid failed: {type(exc).__name__}: {exc}"
-    return r, r["note"]
+    r = compare_sysid.sysid_fit(defl, prob, "mujoco")
+    return r["wall"], r, r["sims"]
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--repeats", type=int, default=5, help="interleaved runs of each fitter (default 5)")
     ap.add_argument("--links", type=int, default=None,
                     help="links of the strip (default: the spec's 10; more links, costlier simulations)")
     ap.add_argument("--truncate", type=float, default=0.8,
@@ -110,31 +109,42 @@ def main(argv=None) -> int:
     print(f"trace: models/data/deflection_trace.csv (synthetic; truth k = {TRUE['stiffness']}, "
           f"c = {TRUE['damping']}); model models/deflection_strip.toml ({args.links or 10} links), window to "
           f"{args.truncate:g} of the amplitude; {args.starts} starts; mujoco {mujoco.__version__}; "
-          f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}")
-    batched(defl, 1, 1, overrides, args.truncate)         # warm-up (imports, caches), not timed
-    rows = []
-    w, ref, sims = serial(defl, args.starts, overrides, args.truncate)
-    rows.append(("serial (fit_deflection)", w, ref, sims))
-    for name, threads, spec in (("batched, 1 thread", 1, False), ("batched, 2 threads", 2, False),
-                                ("speculative, 2 threads", 2, True)):
-        w, res, sims = batched(defl, args.starts, threads, overrides, args.truncate, spec)
-        rows.append((name, w, res, sims))
-    k0, c0 = ref.values["stiffness"], ref.values["damping"]
-    print()
-    print(f"{'fit':<26} {'wall [s]':>8} {'speed-up':>8} {'sims':>5} {'nfev':>5} {'k [N m/rad]':>12} "
-          f"{'c [N m s/rad]':>13} {'|dk|/k, |dc|/c vs serial':>26}")
-    for name, w, res, sims in rows:
-        k, c = res.values["stiffness"], res.values["damping"]
-        d = f"{abs(k - k0) / k0:.1e}, {abs(c - c0) / c0:.1e}"
-        print(f"{name:<26} {w:>8.2f} {rows[0][1] / w:>7.2f}x {sims:>5d} {res.nfev:>5d} {k:>12.6g} {c:>13.6g} {d:>26}")
-    if not args.no_sysid and args.links is None and args.truncate == 0.8:
-        r, note = sysid(defl, ref)
-        if r is None:
-            print(f"mujoco.sysid: {note}")
+          f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}; {args.repeats} interleaved repeats")
+    _, ref, _ = default(defl, 1, overrides, args.truncate)      # warm-up (imports, caches), not timed
+    runners = [("default (4 starts)" if args.starts == 4 else f"default ({args.starts} starts)",
+                lambda: default(defl, args.starts, overrides, args.truncate)),
+               ("k, c only (1 start)", lambda: kc_only(defl, 1, overrides, args.truncate)),
+               ("default, batched 2 thr.", lambda: batched(defl, args.starts, overrides, args.truncate))]
+    use_sysid = not args.no_sysid and args.links is None and args.truncate == 0.8
+    if use_sysid:
+        ok, why = sysid_available()
+        if ok:
+            sysid(defl, ref.problem)        # warm-up
+            runners.append(("mujoco.sysid (mujoco)", lambda: sysid(defl, ref.problem)))
         else:
-            k, c = r["k"], r["c"]
-            print(f"{'mujoco.sysid (mujoco)':<26} {r['wall']:>8.2f} {rows[0][1] / r['wall']:>7.2f}x {r['sims']:>5d} "
-                  f"{r['nfev']:>5d} {k:>12.6g} {c:>13.6g} {'(' + note + ')':>26}")
+            print(why)
+    walls = {name: [] for name, _ in runners}
+    last = {}
+    for _ in range(args.repeats):
+        for name, run in runners:
+            w, res, sims = run()
+            walls[name].append(w)
+            last[name] = (res, sims)
+    sys_best = min(walls["mujoco.sysid (mujoco)"]) if "mujoco.sysid (mujoco)" in walls else None
+    print()
+    print(f"{'fit':<26} {'best [s]':>8} {'median':>7} {'/ sysid':>8} {'sims':>5} {'nfev':>5} {'k [N m/rad]':>12} "
+          f"{'c [N m s/rad]':>13}  k 95% interval")
+    for name, _ in runners:
+        res, sims = last[name]
+        best, med = min(walls[name]), float(np.median(walls[name]))
+        ratio = f"{best / sys_best:>7.2f}x" if sys_best else f"{'-':>8}"
+        if isinstance(res, dict):
+            k, c, nfev, ci = res["k"], res["c"], res["nfev"], res["ci_k"]
+        else:
+            k, c, nfev, ci = res.values["stiffness"], res.values["damping"], res.nfev, res.ci95["stiffness"]
+        cis = "-" if ci is None else f"[{ci[0]:.5g}, {ci[1]:.5g}]"
+        print(f"{name:<26} {best:>8.3f} {med:>7.3f} {ratio} {sims:>5d} {nfev:>5d} {k:>12.6g} {c:>13.6g}  {cis}")
+    print("  best = fastest of the repeats; / sysid = best / mujoco.sysid's best (< 1: faster than sysid)")
     print("  sims: simulations of the strip (cache misses on (k, c, u0); sysid: models built and rolled out)")
     return 0
 

@@ -117,7 +117,9 @@ def _decay_params(x0a=0.5, x0b=5.0):
 def test_recovers_exponential_decay_and_its_linearised_intervals():
     rng = np.random.default_rng(0)
     y = A_TRUE * np.exp(-B_TRUE * T) + rng.normal(0.0, SIGMA, T.size)
-    res = fit(lambda v: v["a"] * np.exp(-v["b"] * T) - y, _decay_params(), starts=3, seed=1)
+    # stat_tol=None: SciPy's own tolerances, so the Jacobian is the one at the reported optimum and the
+    # textbook interval below holds to 1e-4 (the default stops earlier: checked at the end)
+    res = fit(lambda v: v["a"] * np.exp(-v["b"] * T) - y, _decay_params(), starts=3, seed=1, stat_tol=None)
     assert res.success
     # 40 points at 2.5 % noise: the linearised standard errors are ~3 %; 4 sigma of slack
     assert abs(res.values["a"] - A_TRUE) < 4 * res.stderr["a"]
@@ -136,6 +138,14 @@ def test_recovers_exponential_decay_and_its_linearised_intervals():
     assert bhi - res.values["b"] > res.values["b"] - blo > 0
     assert np.isclose(res.rmse, math.sqrt(np.mean(res.residuals ** 2)))
     assert res.n_data == T.size and res.dof == T.size - 2
+    # the default statistical stop (the Gauss-Newton step left below 0.01 standard errors, or a last
+    # step below 0.5 taken without a new Jacobian) moves the answer by under 1 % of a standard error
+    quick = fit(lambda v: v["a"] * np.exp(-v["b"] * T) - y, _decay_params(), starts=3, seed=1)
+    assert quick.success and quick.nfev < res.nfev
+    for name in ("a", "b"):
+        assert abs(quick.values[name] - res.values[name]) < 0.01 * res.stderr[name]
+        assert np.allclose(quick.ci95[name], res.ci95[name], rtol=2e-3)
+    assert res.method == {"a": "wald-iid", "b": "wald-iid"} and not any(res.flags.values())
 
 
 def test_confidence_interval_coverage_over_noise_draws():

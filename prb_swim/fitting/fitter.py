@@ -65,6 +65,11 @@ from prb_swim.fitting import intervals as ivl
 #: a start whose next Gauss-Newton step lands this many standard errors (every coordinate) from an
 #: optimum already found, at a higher cost, is merged into it (see ``merge_radius``)
 LANDING_RADIUS = 3.0
+#: a local solve whose Gauss-Newton step left is below this many standard errors takes that step with
+#: one residual and stops (the Jacobian it keeps for the intervals is the one before the step);
+#: the point it reaches is off the optimum by the step's quadratic error, under 1 % of a standard
+#: error in a problem this close to linear
+TAKE_STEP = 0.5
 #: at most this many chord steps (one residual each, the best optimum's Jacobian) test whether a later
 #: start lies in a basin already found, before its own local solve
 CHORD_STEPS = 3
@@ -320,7 +325,8 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
             past it the linearised end is clipped to the bounds and flagged ``profile_failed``.
         stat_tol: stop a local solve once the Gauss-Newton step left is below this many standard
             errors in every parameter (the Jacobian's own, s^2 (J^T J)^-1; None: SciPy's tolerances
-            only). The last iterations of a tight ``ftol``/``xtol``/``gtol`` move the answer by
+            only); below :data:`TAKE_STEP` standard errors the step is taken with one residual and
+            the solve stops there. The last iterations of a tight ``ftol``/``xtol``/``gtol`` move the answer by
             less than 1 % of its uncertainty and cost a Jacobian each.
         warm_nuisance: later local solves start their ``scatter=False`` parameters (left at x0)
             where the best solve so far ended (they are nuisances whose value the first solve has
@@ -456,8 +462,14 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         if np.all(np.abs(step) <= stat_tol * se):
             stopped[0] = True
             raise StopIteration
+        if np.all(np.abs(step) <= TAKE_STEP * se):
+            # the step left is small: take it with one residual, no new Jacobian (below)
+            stopped[0] = True
+            take[0] = step
+            raise StopIteration
 
     stopped = [False]
+    take = [None]
     solver_kw = {"jac": jac, "callback": converged} if _least_squares_has_callback() else {"jac": jac}
 
     points = [{p.name: p.x0 for p in params}]
@@ -503,6 +515,7 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                                        failed="screened")
                 continue
             z0 = np.clip(np.array([p.to_internal(v0[p.name]) for p in params]), lo, hi)
+            z_raw = z0.copy()
             stopped[0] = False
             if warm_nuisance and best_res is not None:
                 # nuisance parameters (scatter=False) start where the best solve so far put them
@@ -515,8 +528,9 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                 if merge_radius is not None and optima and best_res is not None:
                     # one residual, then the best optimum's own Jacobian: a Gauss-Newton step from
                     # here that lands within LANDING_RADIUS standard errors of it means its basin
-                    # (chord iterations, one residual each, while they approach it)
-                    zc, dist = z0, math.inf
+                    # (chord iterations, one residual each, while they approach it; from the start
+                    # as screened, whose residual a caching problem has already)
+                    zc, dist = z_raw, math.inf
                     for _ in range(CHORD_STEPS):
                         landed, zn, dn = _landing(zc, fun(zc), best_res, lo, hi, optima,
                                                   max(merge_radius, LANDING_RADIUS))
@@ -543,7 +557,18 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                 res.status = 5
                 res.message = (f"the Gauss-Newton step left is below {stat_tol:g} standard errors in every "
                                f"parameter")
+                if take[0] is not None:
+                    z_new = np.clip(res.x + take[0], lo, hi)
+                    f_new = fun(z_new)
+                    c_new = 0.5 * float(f_new @ f_new)
+                    if c_new <= res.cost:
+                        res.x, res.fun, res.cost = z_new, f_new, c_new
+                        res.message = (f"the last Gauss-Newton step (below {TAKE_STEP:g} standard errors) taken "
+                                       f"without a new Jacobian")
+                    else:
+                        res.message = "stopped: the last Gauss-Newton step did not lower the cost"
             stopped[0] = False
+            take[0] = None
             found[i] = StartResult(x0=dict(v0), values=values_of(res.x), cost=float(res.cost),
                                    nfev=nfev[0] - n0 + (i in screened), status=int(res.status),
                                    message=str(res.message))
