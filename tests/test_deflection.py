@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import re
 
 import mujoco
 import numpy as np
@@ -23,6 +24,7 @@ from prb_swim.core.errors import InputError, SpecError
 from prb_swim.core.records import FitRecord, Param, load_record, provenance, save_record
 from prb_swim.engine.stability import stable_timestep
 from prb_swim.fitting.traces import Trace, deflection_signal, read_trace, write_trace
+from prb_swim.media.fit_report import SECTIONS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "deflection_strip.toml")
@@ -289,9 +291,17 @@ def test_old_cli_spellings_still_work_with_a_deprecation_line(tmp_path, capsys):
 def test_cli_fits_the_shipped_example(tmp_path, capsys):
     """The shipped synthetic trace (k = 0.80, c = 3.0e-4): the CLI prints values with 95 % CIs
     containing the truth, writes a record that round-trips and a PNG."""
-    out, png = tmp_path / "strip.json", tmp_path / "strip.png"
-    code, stdout, stderr = _cli(capsys, "fit", "deflection", SPEC, EXAMPLE, "--out", out, "--plot", png)
+    out, png, html = tmp_path / "strip.json", tmp_path / "strip.png", tmp_path / "strip.html"
+    code, stdout, stderr = _cli(capsys, "fit", "deflection", SPEC, EXAMPLE, "--out", out, "--plot", png,
+                                "--report", html)
     assert code == 0, stderr
+    # the report: self-contained, every section, the parameters with units and interval methods
+    text = html.read_text()
+    assert re.findall(r'<section id="(\w+)"', text) == list(SECTIONS)
+    assert "<script" not in text and "https://" not in text
+    assert len(re.findall(r'src="data:image/png;base64,', text)) >= 3      # data + fit, residuals, correlations
+    for needle in ("N m/rad", "N m s/rad", "wald-hac", "spec_sha256", "merged", "screened"):
+        assert needle in text, needle
     assert "95% CI" in stdout and "RMSE" in stdout and "simulations" in stdout
     rec = load_record(out)
     assert rec.kind == "deflection"

@@ -25,7 +25,8 @@ does and flags it (``clipped_lower``/``clipped_upper``), and flags a value on a 
 names how the interval was made (``wald-iid``, ``wald-hac``, ``profile``; see docs/fitting.md).
 
 Schema history: ``prb_swim.fit/1`` had no ``interval`` and ``flags``; such records still load (the
-flags are derived from the values and bounds) and are written back in their own schema.
+flags are derived from the values and bounds, an interval beyond them is cut) and a save writes the
+current schema (``FitRecord.schema`` says which one a record was read in).
 
 Records round-trip exactly: ``load_record(p) == r`` after ``save_record(r, p)``
 (floats are written with ``repr`` precision; statistics, provenance and extra are normalised to
@@ -159,22 +160,19 @@ class Param:
         if self.interval is not None:
             object.__setattr__(self, "interval", str(self.interval))
 
-    def to_json(self, schema: str = SCHEMA) -> dict:
+    def to_json(self) -> dict:
         lo, hi = self.bounds
-        out = {"value": self.value, "unit": self.unit,
-               "bounds": [lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None],
-               "ci95": None if self.ci95 is None else list(self.ci95),
-               "stderr": self.stderr}
-        if schema != SCHEMAS[0]:
-            out["interval"] = self.interval
-            out["flags"] = list(self.flags)
-        return out
+        return {"value": self.value, "unit": self.unit,
+                "bounds": [lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None],
+                "ci95": None if self.ci95 is None else list(self.ci95),
+                "stderr": self.stderr, "interval": self.interval, "flags": list(self.flags)}
 
 
 @dataclass
 class FitRecord:
     """A fit's result: ``kind`` (e.g. "deflection", "gantry"), its parameters, statistics
-    (cost, rmse, nfev, status, message, n_data, ...), provenance and free-form ``extra``."""
+    (cost, rmse, nfev, status, message, n_data, ...), provenance and free-form ``extra``; ``schema``
+    the one it was read in (it is always written in :data:`SCHEMA`)."""
 
     kind: str
     parameters: dict
@@ -198,8 +196,8 @@ class FitRecord:
         return self.parameters[name].value
 
     def to_json(self) -> dict:
-        return {"schema": self.schema, "kind": self.kind,
-                "parameters": {k: p.to_json(self.schema) for k, p in self.parameters.items()},
+        return {"schema": SCHEMA, "kind": self.kind,
+                "parameters": {k: p.to_json() for k, p in self.parameters.items()},
                 "statistics": self.statistics, "provenance": self.provenance, "extra": self.extra}
 
     def dumps(self) -> str:

@@ -346,6 +346,10 @@ class DeflectionProblem:
         # intervals (fitting.intervals); the frame interval is the trace's median sample spacing
         step = float(np.median(np.diff(defl.t))) if len(defl.t) > 1 else 1.0
         self.frames = np.round(self.tau / step).astype(np.int64)
+        # the release falls anywhere in the first frame interval (or just before the first frame): at
+        # 240 fps a frame is 4 ms, more than a tenth of this strip's period, and a bound inside the
+        # truth made the fit put the missing release time into k (3 % low)
+        self.t0_bound = max(0.1 * defl.period, 1.5 * step)
         n = int(mask.sum())
         if n < 8 or self.tau[-1] < 0.5 * defl.period:
             raise InputError(f"{defl.trace.path}: the amplitude falls to {truncate:g} of the initial deflection "
@@ -357,7 +361,6 @@ class DeflectionProblem:
         self.fit_initial_deflection = fit_initial_deflection
         # parameters held fixed (not fitted): the first sample's deflection when u0 is not fitted
         self.fixed = {} if fit_initial_deflection else {"initial_deflection": float(defl.amplitude0)}
-        self.t0_bound = 0.1 * defl.period
         self._cache: dict = {}
 
     @property
@@ -501,7 +504,7 @@ def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed:
             hypercube over (ln k, ln c).
         refine: the local solver runs from x0 and the ``refine - 1`` other starts with the lowest
             initial cost (one simulation each to screen them); None runs it from every start.
-        bounds: {name: (lo, hi)} (default k_est/4..4 k_est, c_est/30..30 c_est, u0 +-20 %, t0 +- 0.1 period,
+        bounds: {name: (lo, hi)} (default k_est/4..4 k_est, c_est/30..30 c_est, u0 +-20 %, t0 +- max(0.1 period, 1.5 frames),
             rest offset +-10 % of u0).
         components: "plane" (u and w) or "transverse" (u only).
         fit_release_time: fit the release instant t0 (else t0 = 0: the first row is the release).

@@ -23,6 +23,11 @@ K = max(5, sqrt(log10 T)) lags. For independent residuals m_hat = 0 and the sand
 textbook covariance (made robust to unequal variances between components). Where the window makes
 the estimate indefinite, its negative eigenvalues are set to zero.
 
+With few samples (a 20 % decay filmed at 240 fps is 15-40 frames) the window cannot see the
+errors' correlation in the residuals, which the fit has partly whitened; so the covariance is also
+computed under an AR(1) error model fitted to the residuals *as a fit leaves them*
+(:func:`ar1_sandwich`), and each parameter's variance is the largest of the two and the textbook one.
+
 The quantile is Student's t with the *effective* degrees of freedom n_eff - n, where
 n_eff = m / (1 + 2 sum_{l >= 1} w(l) rho(l)) is the effective sample size of the residual series.
 
@@ -168,6 +173,73 @@ def _pinv_normal(jac: np.ndarray, rcond: float):
     return inv, weight
 
 
+MAX_EXACT = 1500        # residual elements up to which the AR(1) model is fitted with m x m matrices
+
+
+def ar1_sandwich(jac, r, lay: SeriesLayout, inv):
+    """(phi, cov): the least-squares covariance under AR(1) errors, each component its own variance,
+    Corr(e_i, e_j) = phi^|t_i - t_j| within a component (dropped frames keep their gaps).
+
+    The residuals r = M e (M = I - H, H = J B^-1 J^T) are not the errors: a fit with n parameters over
+    few correlated samples whitens them. phi is therefore the value whose *expected* residual lag-1
+    autocorrelation, tr(L1 M R M) / tr(M R M), equals the observed one (L1: the lag-1 pairs), and the
+    variance scale sigma^2 = r^T r / tr(M R) (E r^T r = sigma^2 tr(M R M) = sigma^2 tr(M R)); then
+    cov = sigma^2 B^-1 J^T R J B^-1. Above :data:`MAX_EXACT` elements (long series, where the
+    residuals' autocorrelation is the errors') phi is the observed one with Kendall's (1 + 3 phi) / T."""
+    m, n = jac.shape
+    f, c = lay.frame, lay.comp
+    var_c = np.array([np.mean(r[c == k] ** 2) if np.any(c == k) else 0.0 for k in range(lay.C)])
+    scale_c = np.sqrt(var_c / max(float(np.mean(r ** 2)), 1e-300))
+    sc = scale_c[c]
+    if m > MAX_EXACT:
+        gam = autocovariance(r, lay, 1)
+        ph = float(pooled_autocorrelation(gam)[1])
+        phi = float(np.clip(ph + (1.0 + 3.0 * ph) / max(lay.T, 1), 0.0, 0.98)) if ph > 0 else 0.0
+        L = int(min(lay.T - 1, math.ceil(math.log(1e-4) / math.log(phi)))) if phi > 0 else 0
+        Jd, _ = _dense(jac * sc[:, None], lay)
+        T = lay.T
+        omega = np.einsum("tan,tak->nk", Jd, Jd)
+        for lag in range(1, L + 1):
+            A = np.einsum("tan,tak->nk", Jd[:T - lag], Jd[lag:]) * phi ** lag
+            omega += A + A.T
+        s2 = float(r @ r) / max(m - n, 1)
+        return phi, s2 * inv @ omega @ inv
+    D = np.abs(f[:, None] - f[None, :])
+    same = c[:, None] == c[None, :]
+    H = jac @ inv @ jac.T
+    M = np.eye(m) - H
+    L1 = (same & (D == 1)).astype(float)
+    S = np.outer(sc, sc) * same
+    den = float(r @ r)
+    target = float(r @ L1 @ r) / den if den > 0 else 0.0
+
+    def R_of(phi):
+        return S * np.where(same, phi ** D.astype(float), 0.0)
+
+    def expected(phi):
+        MRM = M @ R_of(phi) @ M
+        return float(np.sum(L1 * MRM)) / max(float(np.trace(MRM)), 1e-300)
+
+    lo_, hi_ = 0.0, 0.98
+    if target <= expected(lo_):
+        phi = 0.0
+    elif target >= expected(hi_):
+        phi = hi_
+    else:
+        for _ in range(40):
+            mid = 0.5 * (lo_ + hi_)
+            if expected(mid) < target:
+                lo_ = mid
+            else:
+                hi_ = mid
+            if hi_ - lo_ < 1e-4:
+                break
+        phi = 0.5 * (lo_ + hi_)
+    R = R_of(phi)
+    s2 = den / max(float(np.trace(M @ R)), 1e-300)
+    return phi, s2 * inv @ (jac.T @ R @ jac) @ inv
+
+
 def hac_covariance(jac, residuals, time_index, rcond: float = 1e-12, max_lag: int | None = None):
     """(cov (n, n), HacInfo): the sandwich covariance of the module docstring.
 
@@ -187,12 +259,12 @@ def hac_covariance(jac, residuals, time_index, rcond: float = 1e-12, max_lag: in
     inv, weight = _pinv_normal(jac, rcond)
     dof = max(m - n, 1)
 
-    def sandwich(gam_of, lags):
+    def sandwich(gam_of, lags, factor=m / dof):
         omega = np.einsum("tan,ab,tbk->nk", Jd, gam_of(0), Jd)
         for lag in lags:
             A = np.einsum("tan,ab,tbk->nk", Jd[:T - lag], gam_of(lag), Jd[lag:])
             omega += A + A.T
-        cov = inv @ omega @ inv * (m / dof)
+        cov = inv @ omega @ inv * factor
         cov = 0.5 * (cov + cov.T)
         ev, V = np.linalg.eigh(cov)
         if ev.min() < 0:
@@ -201,14 +273,10 @@ def hac_covariance(jac, residuals, time_index, rcond: float = 1e-12, max_lag: in
 
     # nonparametric: flat-top window over the sample autocovariances
     cov_np = sandwich(lambda lag: gamma[lag] * w[lag], [lag for lag in range(1, len(w)) if lag < T and w[lag] > 0])
-    # parametric: AR(1), Gamma(l) = Gamma(0) phi^l, phi the pooled lag-1 autocorrelation with
-    # Kendall's small-sample bias correction (+(1 + 3 phi) / T)
-    phi_hat = float(rho[1]) if len(rho) > 1 else 0.0
-    phi = float(np.clip(phi_hat + (1.0 + 3.0 * phi_hat) / max(T, 1), 0.0, 0.98)) if phi_hat > 0 else 0.0
-    n_ar = 0
-    if phi > 0:
-        n_ar = int(min(T - 1, math.ceil(math.log(1e-4) / math.log(phi))))
-    cov_ar = sandwich(lambda lag: gamma[0] * phi ** lag, range(1, n_ar + 1))
+    # parametric: AR(1) per component, fitted to the residuals *as a fit leaves them*
+    # (:func:`ar1_residual_model`), the small-sample case where the sample autocorrelation of the
+    # residuals understates the errors' (the fit absorbs part of a correlated error)
+    phi, cov_ar = ar1_sandwich(jac, r, lay, inv)
     s2 = float(r @ r) / dof
     var_iid = s2 * np.diag(inv)
     # the larger of the two (and never below the textbook variance), per parameter; correlations
