@@ -53,8 +53,12 @@ def ours(defl, starts, restricted=False):
 
 
 def sysid_fit(defl, prob, optimizer):
+    """mujoco.sysid on ``prob``'s window; ``wall`` counts its own setup (spec copy, compile, initial
+    state, time series, residual) and the optimisation, as prb_swim's wall time counts building its
+    model (the initial shape comes from prb_swim's chain, as data)."""
     from mujoco import sysid
 
+    t0 = time.perf_counter()
     strip = prob.model
     k0, c0 = prob.estimates()
     params_ours = prob.parameters()
@@ -111,7 +115,6 @@ def sysid_fit(defl, prob, optimizer):
         return sysid.model_modifier.apply_param_modifiers(p, s)
 
     residual_fn = sysid.build_residual_fn(models_sequences=[ms], build_model=build_model)
-    t0 = time.perf_counter()
     # sysid.optimize's own `verbose` shadows the backends' `verbose`, which defaults to printing
     # every iteration; silence it here.
     with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):

@@ -119,6 +119,7 @@ class StripModel:
         self.omega_max_unit = highest_frequency(m)
         self._rest_cache: dict = {}
         self._shape_cache: dict = {}
+        self._modal_cache: dict = {}
         self.simulations = 0
 
     # -- model state -------------------------------------------------------------------------
@@ -221,6 +222,9 @@ class StripModel:
         [Hz], damping ratio, decay rate sigma [1/s]; ``lambda1`` = omega_1^2 / k [1/(kg m^2)]."""
         import scipy.linalg
 
+        key = (round(k, 15), round(c, 15))
+        if key in self._modal_cache:
+            return dict(self._modal_cache[key])
         theta_r, *_ = self.rest(k)
         d = self._forward(theta_r)
         M = np.zeros((self.model.nv, self.model.nv))
@@ -231,8 +235,10 @@ class StripModel:
         wn = math.sqrt(k * lam1)
         sigma = 0.5 * c * lam1
         wd = math.sqrt(max(wn * wn - sigma * sigma, 0.0))
-        return {"f_natural": wn / (2 * math.pi), "f_damped": wd / (2 * math.pi), "zeta": sigma / wn,
-                "decay_rate": sigma, "lambda1": lam1}
+        out = {"f_natural": wn / (2 * math.pi), "f_damped": wd / (2 * math.pi), "zeta": sigma / wn,
+               "decay_rate": sigma, "lambda1": lam1}
+        self._modal_cache[key] = dict(out)
+        return out
 
     # -- release -----------------------------------------------------------------------------
     def prepare_release(self, k: float, c: float, u0: float, duration: float):
