@@ -8,7 +8,8 @@ models/deflection_strip.toml: 10 links, no fluid; truth k = 0.80 N m/rad, c = 3.
                             deflection, release time, rest offset), 4 starts, correlated-residual intervals
     k, c only (1 start)     fit_deflection restricted to sysid's parameters (u0 = first sample, no
                             release time or offset): the same parameters as mujoco.sysid
-    batched / speculative   the default fit with the batch hook (engine.batch.DeflectionEvaluator), 2 threads
+    batched 2 threads       the default fit with the batch hook (engine.batch.DeflectionEvaluator, the
+                            Jacobian's simulations in one rollout call), 2 MuJoCo threads
     mujoco.sysid            MuJoCo's own identification on the same trace and model (scripts/compare_sysid.py's
                             setup: it cannot fit the initial deflection, release time or rest offset)
 

@@ -84,8 +84,8 @@ def register(sub, parents) -> None:
     fd.add_argument("--independent", action="store_true",
                     help="treat the residuals as independent (default: a time series; the intervals account "
                          "for their autocorrelation)")
-    common.add_workers(fd, "N > 1: evaluate each residual with its Jacobian points in one batched rollout "
-                           "on N threads (same fit, faster; default 1: one simulation at a time)")
+    common.add_workers(fd, "N > 1: evaluate each Jacobian's simulations in one batched rollout on N threads "
+                           "(the same fit; default 1: one simulation at a time)")
     common.alias(fd, "--threads", "workers", "--workers N", type=int)
     common.add_quiet(fd)
     fd.set_defaults(func=run_deflection)

@@ -516,10 +516,12 @@ def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed:
         fit_release_time: fit the release instant t0 (else t0 = 0: the first row is the release).
         fit_offset: fit the transverse rest offset (else the rest is the trace's own estimate).
         fit_initial_deflection: fit u0 (else u0 is the first sample's deflection).
-        threads: None (default) evaluates one simulation at a time; N >= 1 evaluates each step's
-            residual together with its finite-difference Jacobian points in one batched
-            ``mujoco.rollout`` call on N threads (:class:`prb_swim.engine.batch.DeflectionEvaluator`,
-            speculative): the same fit, 1.35x / 1.67x faster on 2 threads at 10 / 20 links here.
+        threads: None (default) evaluates one simulation at a time; N >= 1 evaluates each
+            finite-difference Jacobian's simulations in one batched ``mujoco.rollout`` call on N
+            threads (:class:`prb_swim.engine.batch.DeflectionEvaluator`): the same fit and the same
+            simulations (18 on the shipped trace); on the loaded 2-core VM no faster than serial
+            (``python scripts/bench_fit.py``). Speculative evaluation (each trial with its Jacobian's
+            points) paid when a fit took 39 simulations; with the statistical stop it wastes 12.
         correlated: the residuals are a time series (the tracker's error and any model error are
             correlated from frame to frame): intervals from the sandwich covariance with their
             autocorrelation (:mod:`prb_swim.fitting.intervals`); False: independent residuals.
@@ -547,7 +549,7 @@ def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed:
         extra_starts.append({"stiffness": k_spec, "damping": c_spec})
     batched = {}
     if threads is not None:
-        batched = dict(evaluate_many=DeflectionEvaluator(prob, threads=threads), speculative=True)
+        batched = dict(evaluate_many=DeflectionEvaluator(prob, threads=threads), speculative=False)
     res = fit(prob.residual, params, starts=max(1, starts), seed=seed,
               start_points=extra_starts[: max(0, starts - 1)], skip_errors=(SimulationDiverged,),
               diff_step=1e-7, ftol=1e-9, xtol=1e-9, gtol=1e-10, refine=refine, intervals=intervals,
