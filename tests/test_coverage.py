@@ -18,6 +18,7 @@ import os
 import numpy as np
 import pytest
 
+from prb_swim.core.pool import Pool
 from prb_swim.fitting.deflection import fit_deflection, synthesize
 from prb_swim.fitting.traces import Trace, deflection_signal
 
@@ -53,25 +54,29 @@ def _case(i: int):
     return Trace(path=f"<coverage case {i}>", t=tr.t[keep], pos=pos[keep], columns=["t", "x", "y"]), k, c
 
 
+def _run_case(i: int) -> tuple:
+    """(k covered, c covered, fraction of frames dropped, residual AR(1) coefficient) of case ``i``."""
+    trace, k, c = _case(i)
+    res = fit_deflection(deflection_signal(trace), SPEC, overrides=OVERRIDES)
+    assert res.success
+    hits = []
+    for name, truth in (("stiffness", k), ("damping", c)):
+        lo, hi = res.ci95[name]
+        p = next(q for q in res.params if q.name == name)
+        assert p.lower <= lo <= hi <= p.upper            # inside the bounds, never None here
+        hits.append(lo <= truth <= hi)
+    return hits[0], hits[1], 1.0 - len(trace) / (1.2 * RATE + 1), res.interval_info["ar1_coefficient"]
+
+
 @pytest.mark.slow
 def test_deflection_intervals_cover_the_truth_under_correlated_tracking_error(record_property):
-    hits = {"stiffness": 0, "damping": 0}
-    dropped, correlated = [], []
-    for i in range(CASES):
-        trace, k, c = _case(i)
-        dropped.append(1.0 - len(trace) / (1.2 * RATE + 1))
-        res = fit_deflection(deflection_signal(trace), SPEC, overrides=OVERRIDES)
-        assert res.success
-        for name, truth in (("stiffness", k), ("damping", c)):
-            lo, hi = res.ci95[name]
-            p = next(q for q in res.params if q.name == name)
-            assert p.lower <= lo <= hi <= p.upper            # inside the bounds, never None here
-            hits[name] += lo <= truth <= hi
-        correlated.append(res.interval_info["ar1_coefficient"])
-    cov_k, cov_c = hits["stiffness"] / CASES, hits["damping"] / CASES
+    with Pool(workers=2) as pool:                   # the cases are independent: two processes
+        rows = pool.map(_run_case, range(CASES))
+    cov_k = sum(r[0] for r in rows) / CASES
+    cov_c = sum(r[1] for r in rows) / CASES
     figure = (f"coverage of the 95 % intervals over {CASES} cases: k {cov_k:.1%}, c {cov_c:.1%} "
-              f"(frames dropped {np.mean(dropped):.1%} on average; residual AR(1) coefficient "
-              f"{np.median(correlated):.2f} median)")
+              f"(frames dropped {np.mean([r[2] for r in rows]):.1%} on average; residual AR(1) coefficient "
+              f"{np.median([r[3] for r in rows]):.2f} median)")
     print("\n" + figure)
     record_property("coverage", figure)
     assert cov_k >= 0.9 and cov_c >= 0.9, figure
