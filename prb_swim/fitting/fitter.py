@@ -285,7 +285,7 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         start_points: list | None = None, merge_radius: float | None = 0.5,
         refine: int | None = None, evaluate_many: Callable | None = None, workers: int | None = None,
         speculative: bool = False, time_index=None, intervals: str = "auto",
-        profile_max_nfev: int = 300, warm_nuisance: bool = True, stat_tol: float | None = 0.01) -> FitResult:
+        profile_max_nfev: int | None = None, warm_nuisance: bool = True, stat_tol: float | None = 0.01) -> FitResult:
     """Minimise 0.5 * sum(residual(values)^2) over bounded parameters from several starts.
 
     Args:
@@ -323,6 +323,8 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
             profiles; ends clipped to the bounds and flagged).
         profile_max_nfev: residual evaluations one profile (one side of one parameter) may use;
             past it the linearised end is clipped to the bounds and flagged ``profile_failed``.
+            Default 300, and all profiles together may take as long as the fit itself took (at least
+            1 s), shared out over the profiles wanted, so profiles at most double a fit's cost.
         stat_tol: stop a local solve once the Gauss-Newton step left is below this many standard
             errors in every parameter (the Jacobian's own, s^2 (J^T J)^-1; None: SciPy's tolerances
             only); below :data:`TAKE_STEP` standard errors the step is taken with one residual and
@@ -598,7 +600,9 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         optima.clear()              # profiles evaluate near the optimum: no start merging from here
         ahead.clear()
         method, flags = _bounded_intervals(params, z, float(best_res.cost), r, cov, cov_iid, dof, dof_t, ci, stderr,
-                                           lo, hi, scale, fun, diff_step, intervals, profile_max_nfev,
+                                           lo, hi, scale, fun, diff_step, intervals,
+                                           profile_max_nfev if profile_max_nfev is not None else 300,
+                                           max(time.perf_counter() - t_start, 1.0),
                                            "wald-hac" if time_index is not None else "wald-iid")
         info["effective_dof"] = float(dof_t)
         vals = values_of(z)
@@ -631,7 +635,7 @@ class _ProfileBudget(Exception):
 
 
 def _bounded_intervals(params, z, cost, r, cov, cov_iid, dof, dof_t, ci, stderr, lo, hi, scale, fun, diff_step,
-                       mode, max_nfev, wald_name):
+                       mode, max_nfev, time_budget, wald_name):
     """Make every interval respect the bounds (module docstring); update ``ci`` in place and return
     ({name: method}, {name: flags})."""
     import scipy.optimize
@@ -659,13 +663,15 @@ def _bounded_intervals(params, z, cost, r, cov, cov_iid, dof, dof_t, ci, stderr,
             zf = z.copy()
             zf[i] = zi
             if not others:
+                if budget[0] >= max_nfev or time.perf_counter() - budget[1] > side_time:
+                    raise _ProfileBudget()
                 rr = fun(zf)
                 budget[0] += 1
                 return 0.5 * float(rr @ rr) - cost
             z0 = np.clip(z[others] + slope[others] * (zi - z[i]), lo_o, hi_o)
 
             def f(zo):
-                if budget[0] >= max_nfev:
+                if budget[0] >= max_nfev or time.perf_counter() - budget[1] > side_time:
                     raise _ProfileBudget()
                 budget[0] += 1
                 zf[others] = zo
@@ -676,18 +682,25 @@ def _bounded_intervals(params, z, cost, r, cov, cov_iid, dof, dof_t, ci, stderr,
             return float(res.cost) - cost
         return prof
 
+    def wanted(i, p):
+        fl = at_bound_flags(p.from_internal(z[i]), p)
+        c = ci.get(p.name)
+        if mode == "wald":
+            return False
+        if fl or mode == "profile" or c is None:
+            return True
+        zc = (p.to_internal(c[0]) if c[0] > 0 or not p.log else -math.inf, p.to_internal(c[1]))
+        return zc[0] < lo[i] or zc[1] > hi[i]
+
+    n_want = sum(wanted(i, p) for i, p in enumerate(params))
+    side_time = time_budget / max(2 * n_want, 1)      # [s] each side of each profile may take
     for i, p in enumerate(params):
         name = p.name
         fl = at_bound_flags(p.from_internal(z[i]), p)
         sd = math.sqrt(cov[i, i]) if np.isfinite(cov[i, i]) and cov[i, i] >= 0 else math.nan
         lam = cov[i, i] / cov_iid[i, i] if (np.isfinite(cov_iid[i, i]) and cov_iid[i, i] > 0
                                             and np.isfinite(cov[i, i])) else 1.0
-        c = ci.get(name)
-        zc = None if c is None else (p.to_internal(c[0]) if c[0] > 0 or not p.log else -math.inf, p.to_internal(c[1]))
-        leaves = zc is not None and (zc[0] < lo[i] or zc[1] > hi[i])
-        want = bool(fl) or (mode == "profile") or (mode == "auto" and (leaves or c is None))
-        if mode == "wald":
-            want = False
+        want = wanted(i, p)
         ends = None
         if want:
             ends = []
@@ -701,7 +714,7 @@ def _bounded_intervals(params, z, cost, r, cov, cov_iid, dof, dof_t, ci, stderr,
                 delta = 0.5 * s2 * q * lam
                 h0 = math.sqrt(q) * sd if math.isfinite(sd) and sd > 0 else 0.1 * (hi[i] - lo[i] if
                                                                                     math.isfinite(hi[i] - lo[i]) else 1.0)
-                budget = [0]
+                budget = [0, time.perf_counter()]
                 try:
                     zend, hit, _ = ivl.profile_side(profile_of(i, budget), z[i], delta, direction, h0, bound)
                 except (_ProfileBudget, FloatingPointError, ValueError, ArithmeticError):

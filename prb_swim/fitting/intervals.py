@@ -204,21 +204,30 @@ def ar1_sandwich(jac, r, lay: SeriesLayout, inv):
             omega += A + A.T
         s2 = float(r @ r) / max(m - n, 1)
         return phi, s2 * inv @ omega @ inv
-    D = np.abs(f[:, None] - f[None, :])
+    D = np.abs(f[:, None] - f[None, :]).astype(float)
     same = c[:, None] == c[None, :]
-    H = jac @ inv @ jac.T
-    M = np.eye(m) - H
+    U, sv, _ = np.linalg.svd(jac, full_matrices=False)
+    Q = U[:, sv > 1e-12 * (sv[0] if sv.size else 0.0)]          # H = Q Q^T
     L1 = (same & (D == 1)).astype(float)
     S = np.outer(sc, sc) * same
+    B = L1 @ Q
     den = float(r @ r)
     target = float(r @ L1 @ r) / den if den > 0 else 0.0
 
     def R_of(phi):
-        return S * np.where(same, phi ** D.astype(float), 0.0)
+        return S * np.power(phi, D) if phi > 0 else S * (D == 0)
+
+    def traces(phi):
+        """(tr(L1 M R M), tr(M R M) = tr(M R)) through Q: O(m^2 n), no m x m products."""
+        R = R_of(phi)
+        A = R @ Q
+        C2 = Q.T @ A
+        num = float(np.sum(L1 * R)) - 2.0 * float(np.sum(A * B)) + float(np.trace((Q.T @ B) @ C2))
+        return num, float(np.trace(R)) - float(np.trace(C2))
 
     def expected(phi):
-        MRM = M @ R_of(phi) @ M
-        return float(np.sum(L1 * MRM)) / max(float(np.trace(MRM)), 1e-300)
+        num, tr = traces(phi)
+        return num / max(tr, 1e-300)
 
     lo_, hi_ = 0.0, 0.98
     if target <= expected(lo_):
@@ -226,7 +235,7 @@ def ar1_sandwich(jac, r, lay: SeriesLayout, inv):
     elif target >= expected(hi_):
         phi = hi_
     else:
-        for _ in range(40):
+        for _ in range(20):
             mid = 0.5 * (lo_ + hi_)
             if expected(mid) < target:
                 lo_ = mid
@@ -236,7 +245,7 @@ def ar1_sandwich(jac, r, lay: SeriesLayout, inv):
                 break
         phi = 0.5 * (lo_ + hi_)
     R = R_of(phi)
-    s2 = den / max(float(np.trace(M @ R)), 1e-300)
+    s2 = den / max(traces(phi)[1], 1e-300)
     return phi, s2 * inv @ (jac.T @ R @ jac) @ inv
 
 
