@@ -40,7 +40,6 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -120,6 +119,7 @@ class StripModel:
         self.omega_max_unit = highest_frequency(m)
         self._rest_cache: dict = {}
         self._shape_cache: dict = {}
+        self._modal_cache: dict = {}
         self.simulations = 0
 
     # -- model state -------------------------------------------------------------------------
@@ -222,6 +222,9 @@ class StripModel:
         [Hz], damping ratio, decay rate sigma [1/s]; ``lambda1`` = omega_1^2 / k [1/(kg m^2)]."""
         import scipy.linalg
 
+        key = (round(k, 15), round(c, 15))
+        if key in self._modal_cache:
+            return dict(self._modal_cache[key])
         theta_r, *_ = self.rest(k)
         d = self._forward(theta_r)
         M = np.zeros((self.model.nv, self.model.nv))
@@ -232,8 +235,10 @@ class StripModel:
         wn = math.sqrt(k * lam1)
         sigma = 0.5 * c * lam1
         wd = math.sqrt(max(wn * wn - sigma * sigma, 0.0))
-        return {"f_natural": wn / (2 * math.pi), "f_damped": wd / (2 * math.pi), "zeta": sigma / wn,
-                "decay_rate": sigma, "lambda1": lam1}
+        out = {"f_natural": wn / (2 * math.pi), "f_damped": wd / (2 * math.pi), "zeta": sigma / wn,
+               "decay_rate": sigma, "lambda1": lam1}
+        self._modal_cache[key] = dict(out)
+        return out
 
     # -- release -----------------------------------------------------------------------------
     def prepare_release(self, k: float, c: float, u0: float, duration: float):
@@ -284,18 +289,47 @@ class StripModel:
         return t, rel @ e_u, rel @ e_w
 
 
-@dataclass
 class _Sim:
-    spline: object            # scipy.interpolate.CubicSpline of (u, w) over time
-    t_end: float
-    start: np.ndarray
+    """A simulated release (u, w) over time, interpolated: on the uniform step grid of a rollout by
+    a cubic Hermite with central-difference slopes (Catmull-Rom: C1, error ~(omega dt)^3 of the
+    amplitude, 1e-7 at the first mode here; built in microseconds, where a global cubic spline cost
+    10 % of each simulation), else by a cubic spline."""
+
+    def __init__(self, t, u, w):
+        t = np.asarray(t, float)
+        self.y = np.column_stack([u, w]).astype(float)
+        self.t0, self.t_end = float(t[0]), float(t[-1])
+        self.start = self.y[0].copy()
+        n = len(t)
+        self.dt = (self.t_end - self.t0) / (n - 1) if n > 1 else 1.0
+        self.uniform = n >= 4 and bool(np.allclose(np.diff(t), self.dt, rtol=1e-9, atol=0.0))
+        if not self.uniform:
+            import scipy.interpolate
+
+            self.spline = scipy.interpolate.CubicSpline(t, self.y, axis=0)
+        else:
+            d = np.empty_like(self.y)           # slopes per step (dy/di)
+            d[1:-1] = 0.5 * (self.y[2:] - self.y[:-2])
+            d[0] = self.y[1] - self.y[0]
+            d[-1] = self.y[-1] - self.y[-2]
+            self.d = d
+
+    def __call__(self, s) -> np.ndarray:
+        s = np.asarray(s, float)
+        if not self.uniform:
+            return self.spline(s)
+        x = (s - self.t0) / self.dt
+        n = len(self.y)
+        i = np.clip(np.floor(x).astype(np.int64), 0, n - 2)
+        f = (x - i)[:, None]
+        p0, p1, d0, d1 = self.y[i], self.y[i + 1], self.d[i], self.d[i + 1]
+        f2, f3 = f * f, f * f * f
+        return ((2 * f3 - 3 * f2 + 1) * p0 + (f3 - 2 * f2 + f) * d0 + (-2 * f3 + 3 * f2) * p1
+                + (f3 - f2) * d1)
 
 
-def _spline(t, u, w):
-    import scipy.interpolate
-
-    return _Sim(scipy.interpolate.CubicSpline(t, np.column_stack([u, w]), axis=0), float(t[-1]),
-                np.array([u[0], w[0]]))
+def _spline(t, u, w) -> _Sim:
+    return _Sim(t, u, w)
 
 
 class DeflectionProblem:
@@ -314,6 +348,14 @@ class DeflectionProblem:
         self.tau = defl.t[mask] - defl.t[0]
         self.u = defl.u[mask]
         self.w = defl.w[mask]
+        # the frame of each sample (dropped frames leave gaps): the residuals' time series for the
+        # intervals (fitting.intervals); the frame interval is the trace's median sample spacing
+        step = float(np.median(np.diff(defl.t))) if len(defl.t) > 1 else 1.0
+        self.frames = np.round(self.tau / step).astype(np.int64)
+        # the release falls anywhere in the first frame interval (or just before the first frame): at
+        # 240 fps a frame is 4 ms, more than a tenth of this strip's period, and a bound inside the
+        # truth made the fit put the missing release time into k (3 % low)
+        self.t0_bound = max(0.1 * defl.period, 1.5 * step)
         n = int(mask.sum())
         if n < 8 or self.tau[-1] < 0.5 * defl.period:
             raise InputError(f"{defl.trace.path}: the amplitude falls to {truncate:g} of the initial deflection "
@@ -325,7 +367,6 @@ class DeflectionProblem:
         self.fit_initial_deflection = fit_initial_deflection
         # parameters held fixed (not fitted): the first sample's deflection when u0 is not fitted
         self.fixed = {} if fit_initial_deflection else {"initial_deflection": float(defl.amplitude0)}
-        self.t0_bound = 0.1 * defl.period
         self._cache: dict = {}
 
     @property
@@ -361,7 +402,7 @@ class DeflectionProblem:
     @staticmethod
     def _eval(sim: _Sim, tau, t0) -> np.ndarray:
         s = np.asarray(tau, float) - t0
-        out = sim.spline(np.clip(s, 0.0, sim.t_end))
+        out = sim(np.clip(s, 0.0, sim.t_end))
         out[s <= 0.0] = sim.start          # held at the initial deflection before release
         return out
 
@@ -384,6 +425,11 @@ class DeflectionProblem:
         out = self._eval(sim, tau, t0)
         out[:, 0] += values.get("rest_offset", 0.0)
         return out
+
+    @property
+    def time_index(self) -> np.ndarray:
+        """(m,) the frame of each residual element (u then w of each sample share it)."""
+        return self.frames if self.components == "transverse" else np.concatenate([self.frames, self.frames])
 
     def residual(self, values: dict) -> np.ndarray:
         pr = self.predict(values)
@@ -449,7 +495,8 @@ def spec_values(model: StripModel) -> tuple[float, float]:
 def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed: int = 0, overrides=(),
                    x0: dict | None = None, bounds: dict | None = None, components: str = "plane",
                    fit_release_time: bool = True, fit_offset: bool = True, fit_initial_deflection: bool = True,
-                   refine: int | None = 2, safety: float = SAFETY, threads: int | None = None) -> FitResult:
+                   refine: int | None = 2, safety: float = SAFETY, threads: int | None = None,
+                   correlated: bool = True, intervals: str = "auto") -> FitResult:
     """Fit uniform joint stiffness and damping of a clamped strip to a released-tip trace.
 
     Args:
@@ -463,16 +510,22 @@ def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed:
             hypercube over (ln k, ln c).
         refine: the local solver runs from x0 and the ``refine - 1`` other starts with the lowest
             initial cost (one simulation each to screen them); None runs it from every start.
-        bounds: {name: (lo, hi)} (default k_est/4..4 k_est, c_est/30..30 c_est, u0 +-20 %, t0 +- 0.1 period,
+        bounds: {name: (lo, hi)} (default k_est/4..4 k_est, c_est/30..30 c_est, u0 +-20 %, t0 +- max(0.1 period, 1.5 frames),
             rest offset +-10 % of u0).
         components: "plane" (u and w) or "transverse" (u only).
         fit_release_time: fit the release instant t0 (else t0 = 0: the first row is the release).
         fit_offset: fit the transverse rest offset (else the rest is the trace's own estimate).
         fit_initial_deflection: fit u0 (else u0 is the first sample's deflection).
-        threads: None (default) evaluates one simulation at a time; N >= 1 evaluates each step's
-            residual together with its finite-difference Jacobian points in one batched
-            ``mujoco.rollout`` call on N threads (:class:`prb_swim.engine.batch.DeflectionEvaluator`,
-            speculative): the same fit, 1.35x / 1.67x faster on 2 threads at 10 / 20 links here.
+        threads: None (default) evaluates one simulation at a time; N >= 1 evaluates each
+            finite-difference Jacobian's simulations in one batched ``mujoco.rollout`` call on N
+            threads (:class:`prb_swim.engine.batch.DeflectionEvaluator`): the same fit and the same
+            simulations (18 on the shipped trace); on the loaded 2-core VM no faster than serial
+            (``python scripts/bench_fit.py``). Speculative evaluation (each trial with its Jacobian's
+            points) paid when a fit took 39 simulations; with the statistical stop it wastes 12.
+        correlated: the residuals are a time series (the tracker's error and any model error are
+            correlated from frame to frame): intervals from the sandwich covariance with their
+            autocorrelation (:mod:`prb_swim.fitting.intervals`); False: independent residuals.
+        intervals: the fitter's ``intervals`` ("auto", "profile", "wald").
 
     Returns:
         :class:`~prb_swim.fitting.fitter.FitResult`; ``extra`` holds the simulations used, the window, the
@@ -496,10 +549,11 @@ def fit_deflection(trace, spec, *, truncate: float = 0.8, starts: int = 4, seed:
         extra_starts.append({"stiffness": k_spec, "damping": c_spec})
     batched = {}
     if threads is not None:
-        batched = dict(evaluate_many=DeflectionEvaluator(prob, threads=threads), speculative=True)
+        batched = dict(evaluate_many=DeflectionEvaluator(prob, threads=threads), speculative=False)
     res = fit(prob.residual, params, starts=max(1, starts), seed=seed,
               start_points=extra_starts[: max(0, starts - 1)], skip_errors=(SimulationDiverged,),
-              diff_step=1e-7, ftol=1e-9, xtol=1e-9, gtol=1e-10, refine=refine, **batched)
+              diff_step=1e-7, ftol=1e-9, xtol=1e-9, gtol=1e-10, refine=refine, intervals=intervals,
+              time_index=prob.time_index if correlated else None, **batched)
     v = res.values
     mode = model.modal(v["stiffness"], v["damping"])
     k_est, c_est = prob.estimates()

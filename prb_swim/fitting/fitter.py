@@ -26,6 +26,14 @@ Method
   (exp for log parameters, which makes those intervals asymmetric and always positive). The
   standard error of a log parameter is the delta-method value * sd(z). A rank-deficient J gives
   None for the parameters it cannot determine.
+* Residuals correlated in time (``time_index`` given: the sample of each residual element): the
+  sandwich covariance with the residuals' own autocorrelation and the effective degrees of freedom
+  (:mod:`prb_swim.fitting.intervals`, "wald-hac").
+* Bounds (``intervals="auto"``): a parameter whose linearised interval leaves its bounds, or that
+  ends on a bound, gets a profile-likelihood interval inside the bounds (one-sided on a bound);
+  ``intervals="profile"`` profiles every parameter, ``"wald"`` none (ends clipped to the bounds).
+  Every interval lies inside the bounds; ``flags`` say where one was cut or is one-sided, and
+  ``warnings`` name poorly determined or strongly correlated parameters.
 
 Batched evaluations
 -------------------
@@ -50,7 +58,21 @@ from typing import Callable
 import numpy as np
 
 from prb_swim.core.pool import Pool, check_workers
-from prb_swim.core.records import FitRecord, Param
+from prb_swim.core.records import FitRecord, Param, at_bound
+from prb_swim.fitting import intervals as ivl
+
+
+#: a start whose next Gauss-Newton step lands this many standard errors (every coordinate) from an
+#: optimum already found, at a higher cost, is merged into it (see ``merge_radius``)
+LANDING_RADIUS = 3.0
+#: a local solve whose Gauss-Newton step left is below this many standard errors takes that step with
+#: one residual and stops (the Jacobian it keeps for the intervals is the one before the step);
+#: the point it reaches is off the optimum by the step's quadratic error, under 1 % of a standard
+#: error in a problem this close to linear
+TAKE_STEP = 0.5
+#: at most this many chord steps (one residual each, the best optimum's Jacobian) test whether a later
+#: start lies in a basin already found, before its own local solve
+CHORD_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -122,6 +144,11 @@ class FitResult:
         corr: correlation matrix of the internal coordinates. starts: every start's StartResult.
         best_start: its index. at_bound: names of parameters ending on a bound. wall_time [s].
         extra: free-form details a caller attaches (e.g. simulations used).
+        method: {name: how its interval was made ("wald-iid", "wald-hac", "profile")}.
+        flags: {name: tuple of :data:`prb_swim.core.records.FLAGS`}. warnings: one-line
+        identifiability warnings. interval_info: the covariance's details (bandwidth, effective
+        samples, variance inflation, residual autocorrelation; see :mod:`prb_swim.fitting.intervals`).
+        cov_iid: s^2 (J^T J)^-1 (the textbook covariance, for comparison). time_index: as given.
     """
 
     params: list
@@ -144,6 +171,12 @@ class FitResult:
     at_bound: list
     wall_time: float
     extra: dict = field(default_factory=dict)
+    method: dict = field(default_factory=dict)
+    flags: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    interval_info: dict = field(default_factory=dict)
+    cov_iid: np.ndarray | None = None
+    time_index: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
@@ -158,14 +191,15 @@ class FitResult:
             "starts": len(self.starts), "best_start": self.best_start,
             "start_costs": [s.cost for s in self.starts], "at_bound": list(self.at_bound),
             "correlation": {"names": names, "matrix": np.round(self.corr, 12).tolist()},
-            "wall_time_s": self.wall_time,
+            "wall_time_s": self.wall_time, "warnings": list(self.warnings), "intervals": dict(self.interval_info),
         }
 
     def to_record(self, kind: str, provenance: dict, extra: dict | None = None) -> FitRecord:
         """A :class:`~prb_swim.core.records.FitRecord` of this fit (``extra`` is merged over ``self.extra``)."""
         params = {p.name: Param(name=p.name, value=self.values[p.name], unit=p.unit,
                                 bounds=(p.lower, p.upper), ci95=self.ci95[p.name],
-                                stderr=self.stderr[p.name]) for p in self.params}
+                                stderr=self.stderr[p.name], interval=self.method.get(p.name),
+                                flags=self.flags.get(p.name, ())) for p in self.params}
         return FitRecord(kind=kind, parameters=params, statistics=self.statistics(),
                          provenance=dict(provenance), extra={**self.extra, **(extra or {})})
 
@@ -200,6 +234,8 @@ def _interval(params, z, cov, dof):
     n = len(params)
     stderr, ci = {}, {}
     tq = float(scipy.stats.t.ppf(0.975, dof)) if dof > 0 else math.inf
+    if not math.isfinite(tq):
+        return {p.name: None for p in params}, {p.name: None for p in params}
     for i, p in enumerate(params):
         var = cov[i, i] if cov is not None else math.nan
         if not (np.isfinite(var) and var >= 0) or not math.isfinite(tq):
@@ -248,7 +284,8 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         diff_step: float | None = None, loss: str = "linear", skip_errors=(),
         start_points: list | None = None, merge_radius: float | None = 0.5,
         refine: int | None = None, evaluate_many: Callable | None = None, workers: int | None = None,
-        speculative: bool = False) -> FitResult:
+        speculative: bool = False, time_index=None, intervals: str = "auto",
+        profile_max_nfev: int | None = None, warm_nuisance: bool = True, stat_tol: float | None = 0.01) -> FitResult:
     """Minimise 0.5 * sum(residual(values)^2) over bounded parameters from several starts.
 
     Args:
@@ -277,6 +314,25 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         workers: processes evaluating the points of the default ``evaluate_many`` (the residual
             must pickle: a module-level function or a picklable object). None or 1: no pool.
         speculative: also evaluate the Jacobian's points with every residual (needs a hook).
+        time_index: (m,) integers, the sample (e.g. video frame) of each residual element, for
+            residuals that are a time series: the intervals then account for their autocorrelation
+            (sandwich covariance, effective degrees of freedom; see :mod:`prb_swim.fitting.intervals`).
+            None: the residuals are taken as independent.
+        intervals: "auto" (linearised; profile likelihood for parameters on a bound or whose
+            linearised interval leaves the bounds), "profile" (every parameter), "wald" (no
+            profiles; ends clipped to the bounds and flagged).
+        profile_max_nfev: residual evaluations one profile (one side of one parameter) may use;
+            past it the linearised end is clipped to the bounds and flagged ``profile_failed``.
+            Default 300, and all profiles together may take as long as the fit itself took (at least
+            1 s), shared out over the profiles wanted, so profiles at most double a fit's cost.
+        stat_tol: stop a local solve once the Gauss-Newton step left is below this many standard
+            errors in every parameter (the Jacobian's own, s^2 (J^T J)^-1; None: SciPy's tolerances
+            only); below :data:`TAKE_STEP` standard errors the step is taken with one residual and
+            the solve stops there. The last iterations of a tight ``ftol``/``xtol``/``gtol`` move the answer by
+            less than 1 % of its uncertainty and cost a Jacobian each.
+        warm_nuisance: later local solves start their ``scatter=False`` parameters (left at x0)
+            where the best solve so far ended (they are nuisances whose value the first solve has
+            found; a start that would re-find them costs iterations and rarely merges early).
 
     Returns:
         :class:`FitResult` (the best start; ``starts`` lists all of them).
@@ -289,6 +345,8 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         raise ValueError("parameter names must be unique")
     if starts < 1:
         raise ValueError("starts must be at least 1")
+    if intervals not in ("auto", "profile", "wald"):
+        raise ValueError("intervals must be 'auto', 'profile' or 'wald'")
     lo = np.array([p.internal_bounds[0] for p in params])
     hi = np.array([p.internal_bounds[1] for p in params])
     scale = np.array([1.0 if p.log else
@@ -352,29 +410,69 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                 ahead[p.tobytes()] = r
         return checked(pts[0], ahead.pop(pts[0].tobytes()))
 
-    solver_kw = {}
-    if many is not None:
-        if _least_squares_has_workers():
-            solver_kw["workers"] = lambda f, xs: evaluate([np.asarray(x, float) for x in xs])
-        else:  # SciPy < 1.16: the same forward differences, evaluated in one batch
-            def jac(z):
-                f0 = last.get(z.tobytes())
-                if f0 is None:
-                    f0 = fun(z)
-                pts = _fd_points(z, diff_step, lo, hi)
-                rs = evaluate(pts)
-                return np.column_stack([(r - f0) / (p[i] - z[i]) for i, (p, r) in enumerate(zip(pts, rs))])
+    # Our own forward-difference Jacobian (SciPy's 2-point rule, :func:`_fd_points`): its points go
+    # through the batch hook in one call when there is one, and the callback below sees the Jacobian.
+    last: dict = {}
+    jac_seen: dict = {}
+    plain_fun = fun
 
-            last: dict = {}
-            plain_fun = fun
+    def fun(z):  # noqa: F811 (keeps the last residual for jac, and reuses it for the same point)
+        key = np.asarray(z, float).tobytes()
+        if key in last:
+            return last[key]
+        r = plain_fun(z)
+        last.clear()
+        last[key] = r
+        return r
 
-            def fun(z):  # noqa: F811 (keeps the last residual for jac)
-                r = plain_fun(z)
-                last.clear()
-                last[np.asarray(z, float).tobytes()] = r
-                return r
+    def jac(z, *args):
+        z = np.asarray(z, float)
+        f0 = last.get(z.tobytes())
+        if f0 is None:
+            f0 = fun(z)
+        pts = _fd_points(z, diff_step, lo, hi)
+        rs = evaluate(pts) if many is not None else [plain_fun(p) for p in pts]
+        J = np.column_stack([(r - f0) / (p[i] - z[i]) for i, (p, r) in enumerate(zip(pts, rs))])
+        jac_seen.clear()
+        jac_seen[z.tobytes()] = J
+        return J
 
-            solver_kw["jac"] = jac
+    def converged(intermediate_result):
+        """Stop once the Gauss-Newton step left is below ``stat_tol`` standard errors in every
+        coordinate (in the bounds): further iterations would not move the answer measurably."""
+        if stat_tol is None:
+            return
+        z = np.asarray(intermediate_result.x, float)
+        J = jac_seen.get(z.tobytes())
+        f = np.asarray(intermediate_result.fun, float)
+        m_, n_ = J.shape if J is not None else (0, 0)
+        if J is None or m_ <= n_:
+            return
+        U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+        if sv[-1] <= 1e-12 * sv[0]:
+            return
+        step = -(Vt.T @ ((U.T @ f) / sv))
+        step = np.clip(z + step, lo, hi) - z
+        se = np.sqrt(float(f @ f) / (m_ - n_) * np.sum((Vt.T / sv) ** 2, axis=1))
+        if merge_radius is not None and optima:
+            # where this start's next Gauss-Newton step lands: within LANDING_RADIUS standard errors
+            # of an optimum found already (with a lower cost), it is in that basin
+            c = 0.5 * float(f @ f)
+            for zo, sdo, co, io in optima:
+                if c >= co and np.all(np.abs(z + step - zo) <= max(merge_radius, LANDING_RADIUS) * sdo):
+                    raise _Merged(io)
+        if np.all(np.abs(step) <= stat_tol * se):
+            stopped[0] = True
+            raise StopIteration
+        if np.all(np.abs(step) <= TAKE_STEP * se):
+            # the step left is small: take it with one residual, no new Jacobian (below)
+            stopped[0] = True
+            take[0] = step
+            raise StopIteration
+
+    stopped = [False]
+    take = [None]
+    solver_kw = {"jac": jac, "callback": converged} if _least_squares_has_callback() else {"jac": jac}
 
     points = [{p.name: p.x0 for p in params}]
     for sp in start_points or ():
@@ -419,9 +517,30 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                                        failed="screened")
                 continue
             z0 = np.clip(np.array([p.to_internal(v0[p.name]) for p in params]), lo, hi)
+            z_raw = z0.copy()
+            stopped[0] = False
+            if warm_nuisance and best_res is not None:
+                # nuisance parameters (scatter=False) start where the best solve so far put them
+                for j, p in enumerate(params):
+                    if not p.scatter and v0[p.name] == p.x0:
+                        z0[j] = best_res.x[j]
             n0 = nfev[0]
             ahead.clear()
             try:
+                if merge_radius is not None and optima and best_res is not None:
+                    # one residual, then the best optimum's own Jacobian: a Gauss-Newton step from
+                    # here that lands within LANDING_RADIUS standard errors of it means its basin
+                    # (chord iterations, one residual each, while they approach it; from the start
+                    # as screened, whose residual a caching problem has already)
+                    zc, dist = z_raw, math.inf
+                    for _ in range(CHORD_STEPS):
+                        landed, zn, dn = _landing(zc, fun(zc), best_res, lo, hi, optima,
+                                                  max(merge_radius, LANDING_RADIUS))
+                        if landed is not None:
+                            raise _Merged(landed)
+                        if not dn < 0.5 * dist:
+                            break
+                        zc, dist = zn, dn
                 res = scipy.optimize.least_squares(fun, z0, bounds=(lo, hi), x_scale=scale, method="trf",
                                                    ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev,
                                                    diff_step=diff_step, loss=loss, **solver_kw)
@@ -436,6 +555,22 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
                 found[i] = StartResult(x0=dict(v0), values={}, cost=math.inf, nfev=nfev[0] - n0 + (i in screened),
                                        status=-1, message=str(exc), failed=type(exc).__name__)
                 continue
+            if stopped[0] and res.status == -2:
+                res.status = 5
+                res.message = (f"the Gauss-Newton step left is below {stat_tol:g} standard errors in every "
+                               f"parameter")
+                if take[0] is not None:
+                    z_new = np.clip(res.x + take[0], lo, hi)
+                    f_new = fun(z_new)
+                    c_new = 0.5 * float(f_new @ f_new)
+                    if c_new <= res.cost:
+                        res.x, res.fun, res.cost = z_new, f_new, c_new
+                        res.message = (f"the last Gauss-Newton step (below {TAKE_STEP:g} standard errors) taken "
+                                       f"without a new Jacobian")
+                    else:
+                        res.message = "stopped: the last Gauss-Newton step did not lower the cost"
+            stopped[0] = False
+            take[0] = None
             found[i] = StartResult(x0=dict(v0), values=values_of(res.x), cost=float(res.cost),
                                    nfev=nfev[0] - n0 + (i in screened), status=int(res.status),
                                    message=str(res.message))
@@ -452,21 +587,200 @@ def fit(residual: Callable[[dict], np.ndarray], params, *, starts: int = 4, seed
         z = best_res.x
         r = best_res.fun
         J = np.asarray(best_res.jac, float)
-        cov, corr, dof = covariance(J, r)
-        stderr, ci = _interval(params, z, cov, dof)
-        at_bound = [p.name for p, zi, a, b in zip(params, z, lo, hi)
-                    if abs(zi - a) <= 1e-6 * max(1.0, abs(a)) or abs(zi - b) <= 1e-6 * max(1.0, abs(b))]
+        cov_iid, corr, dof = covariance(J, r)
+        cov, dof_t, info = cov_iid, dof, {"method": "wald-iid"}
+        if time_index is not None and dof > 0:
+            cov, hac = ivl.hac_covariance(J, r, time_index)
+            dof_t = hac.effective_samples - len(params)
+            info = hac.to_json(names)
+            d = np.sqrt(np.abs(np.diag(cov)))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                corr = cov / np.outer(d, d)
+        stderr, ci = _interval(params, z, cov, dof_t)
+        optima.clear()              # profiles evaluate near the optimum: no start merging from here
+        ahead.clear()
+        method, flags = _bounded_intervals(params, z, float(best_res.cost), r, cov, cov_iid, dof, dof_t, ci, stderr,
+                                           lo, hi, scale, fun, diff_step, intervals,
+                                           profile_max_nfev if profile_max_nfev is not None else 300,
+                                           max(time.perf_counter() - t_start, 1.0),
+                                           "wald-hac" if time_index is not None else "wald-iid")
+        info["effective_dof"] = float(dof_t)
+        vals = values_of(z)
+        at_bound = [p.name for p in params if at_bound_flags(vals[p.name], p)]
         m = r.size
-        return FitResult(params=params, values=values_of(z), stderr=stderr, ci95=ci, cost=float(best_res.cost),
+        return FitResult(params=params, values=vals, stderr=stderr, ci95=ci, cost=float(best_res.cost),
                          rmse=float(math.sqrt(float(r @ r) / m)), nfev=nfev[0], status=int(best_res.status),
                          message=str(best_res.message), n_data=int(m), dof=int(dof), residuals=r, jac=J, cov=cov,
                          corr=corr, starts=results, best_start=int(best), at_bound=at_bound,
-                         wall_time=time.perf_counter() - t_start)
+                         wall_time=time.perf_counter() - t_start, method=method, flags=flags,
+                         warnings=ivl.identifiability_warnings(params, vals, ci, corr, flags),
+                         interval_info=info, cov_iid=cov_iid,
+                         time_index=None if time_index is None else np.asarray(time_index))
 
     finally:
         close = getattr(many, "close", None)
         if close is not None and many is not evaluate_many:
             close()
+
+
+def at_bound_flags(value: float, p: Parameter) -> tuple:
+    """``at_lower_bound``/``at_upper_bound`` of ``value`` for parameter ``p`` (tested in the fit's
+    internal coordinates, where the solver works)."""
+    a, b = p.internal_bounds
+    return at_bound(p.to_internal(value), a, b)
+
+
+class _ProfileBudget(Exception):
+    pass
+
+
+def _bounded_intervals(params, z, cost, r, cov, cov_iid, dof, dof_t, ci, stderr, lo, hi, scale, fun, diff_step,
+                       mode, max_nfev, time_budget, wald_name):
+    """Make every interval respect the bounds (module docstring); update ``ci`` in place and return
+    ({name: method}, {name: flags})."""
+    import scipy.optimize
+    import scipy.stats
+
+    n = len(params)
+    method = {p.name: wald_name for p in params}
+    flags = {p.name: [] for p in params}
+    if dof <= 0 or dof_t <= 0:
+        for p in params:
+            flags[p.name].append("not_estimable")
+        return method, {k: tuple(v) for k, v in flags.items()}
+    s2 = float(r @ r) / dof
+    q2 = float(scipy.stats.t.ppf(0.975, dof_t)) ** 2
+    q1 = float(scipy.stats.t.ppf(0.95, dof_t)) ** 2
+
+    def profile_of(i, budget):
+        others = [j for j in range(n) if j != i]
+        lo_o, hi_o = lo[others], hi[others]
+        slope = np.zeros(n)
+        if np.isfinite(cov[i, i]) and cov[i, i] > 0 and np.all(np.isfinite(cov[:, i])):
+            slope = cov[:, i] / cov[i, i]
+
+        def prof(zi):
+            zf = z.copy()
+            zf[i] = zi
+            if not others:
+                if budget[0] >= max_nfev or time.perf_counter() - budget[1] > side_time:
+                    raise _ProfileBudget()
+                rr = fun(zf)
+                budget[0] += 1
+                return 0.5 * float(rr @ rr) - cost
+            z0 = np.clip(z[others] + slope[others] * (zi - z[i]), lo_o, hi_o)
+
+            def f(zo):
+                if budget[0] >= max_nfev or time.perf_counter() - budget[1] > side_time:
+                    raise _ProfileBudget()
+                budget[0] += 1
+                zf[others] = zo
+                return fun(zf.copy())
+
+            res = scipy.optimize.least_squares(f, z0, bounds=(lo_o, hi_o), x_scale=scale[others], method="trf",
+                                               ftol=1e-8, xtol=1e-8, gtol=1e-10, diff_step=diff_step)
+            return float(res.cost) - cost
+        return prof
+
+    def wanted(i, p):
+        fl = at_bound_flags(p.from_internal(z[i]), p)
+        c = ci.get(p.name)
+        if mode == "wald":
+            return False
+        if fl or mode == "profile" or c is None:
+            return True
+        zc = (p.to_internal(c[0]) if c[0] > 0 or not p.log else -math.inf, p.to_internal(c[1]))
+        return zc[0] < lo[i] or zc[1] > hi[i]
+
+    n_want = sum(wanted(i, p) for i, p in enumerate(params))
+    side_time = time_budget / max(2 * n_want, 1)      # [s] each side of each profile may take
+    for i, p in enumerate(params):
+        name = p.name
+        fl = at_bound_flags(p.from_internal(z[i]), p)
+        sd = math.sqrt(cov[i, i]) if np.isfinite(cov[i, i]) and cov[i, i] >= 0 else math.nan
+        lam = cov[i, i] / cov_iid[i, i] if (np.isfinite(cov_iid[i, i]) and cov_iid[i, i] > 0
+                                            and np.isfinite(cov[i, i])) else 1.0
+        want = wanted(i, p)
+        ends = None
+        if want:
+            ends = []
+            ok = True
+            for direction, bound in ((-1, lo[i]), (+1, hi[i])):
+                on_this = ("at_lower_bound" in fl and direction < 0) or ("at_upper_bound" in fl and direction > 0)
+                if on_this:
+                    ends.append((bound, True))
+                    continue
+                q = q1 if fl else q2
+                delta = 0.5 * s2 * q * lam
+                h0 = math.sqrt(q) * sd if math.isfinite(sd) and sd > 0 else 0.1 * (hi[i] - lo[i] if
+                                                                                    math.isfinite(hi[i] - lo[i]) else 1.0)
+                budget = [0, time.perf_counter()]
+                try:
+                    zend, hit, _ = ivl.profile_side(profile_of(i, budget), z[i], delta, direction, h0, bound)
+                except (_ProfileBudget, FloatingPointError, ValueError, ArithmeticError):
+                    ok = False
+                    break
+                except Exception:   # a simulation that failed far out in the profile (e.g. divergence)
+                    ok = False
+                    break
+                ends.append((zend, hit))
+            if ok:
+                (za, ha), (zb, hb) = ends
+                ci[name] = (p.from_internal(za), p.from_internal(zb))
+                method[name] = "profile"
+                if ha and "at_lower_bound" not in fl:
+                    flags[name].append("clipped_lower")
+                if hb and "at_upper_bound" not in fl:
+                    flags[name].append("clipped_upper")
+            else:
+                flags[name].append("profile_failed")
+                ends = None
+        if ends is None:
+            c = ci.get(name)
+            if c is None:
+                flags[name].append("not_estimable")
+            else:
+                a, b = c
+                if a < p.lower:
+                    a = p.lower
+                    flags[name].append("clipped_lower")
+                if b > p.upper:
+                    b = p.upper
+                    flags[name].append("clipped_upper")
+                ci[name] = (a, b)
+        flags[name] += list(fl)
+        if fl:
+            flags[name].append("one_sided")
+    return method, {k: tuple(dict.fromkeys(v)) for k, v in flags.items()}
+
+
+def _landing(z, f, best_res, lo, hi, optima, radius):
+    """A Gauss-Newton (chord) step from ``z`` (residual ``f``) with the best optimum's Jacobian:
+    (index of the optimum in ``optima`` (z, sd, cost, index) it lands within ``radius`` standard
+    errors of, at a cost no lower than that optimum's, or None; the landing point; its distance from
+    the best optimum in standard errors, max over the coordinates)."""
+    J = np.asarray(best_res.jac, float)
+    c = 0.5 * float(f @ f)
+    U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    if not sv.size or sv[-1] <= 1e-12 * sv[0]:
+        return None, z, math.inf
+    land = np.clip(z - Vt.T @ ((U.T @ f) / sv), lo, hi)
+    dist = math.inf
+    for zo, sdo, co, io in optima:
+        d = float(np.max(np.abs(land - zo) / sdo))
+        if np.array_equal(zo, best_res.x):
+            dist = d
+        if c >= co and d <= radius:
+            return io, land, d
+    return None, land, dist
+
+
+def _least_squares_has_callback() -> bool:
+    import inspect
+
+    import scipy.optimize
+
+    return "callback" in inspect.signature(scipy.optimize.least_squares).parameters
 
 
 def _least_squares_has_workers() -> bool:
