@@ -24,7 +24,8 @@ from tqdm import tqdm
 
 from prb_swim.core import records
 from prb_swim.core.errors import InputError
-from prb_swim.core.io import atomic_write_text, check_output_dirs
+from prb_swim.core import io as core_io
+from prb_swim.core.io import atomic_write_text
 from prb_swim.core.pool import check_workers
 from prb_swim.core.tables import write_table
 
@@ -143,16 +144,11 @@ def say(args, *lines) -> None:
         print(line)
 
 
-def check_outputs(*paths) -> None:
-    """Every output directory exists (before any work), no two outputs are the same path."""
-    given = [os.fspath(p) for p in paths if p]
-    seen = {}
-    for p in given:
-        key = os.path.realpath(p)
-        if key in seen:
-            raise InputError(f"{p}: given as two outputs of one command")
-        seen[key] = p
-    check_output_dirs(*given)
+def check_outputs(*paths, inputs=()) -> None:
+    """The output policy, before any work (:func:`prb_swim.core.io.check_outputs`): every output a
+    regular file or absent, in an existing writable directory; no two outputs the same file, no
+    output one of ``inputs``. The CLI's main applies it to every command's --out/--plot/--summary."""
+    core_io.check_outputs(*paths, inputs=inputs)
 
 
 jsonable = records.jsonable   # the one converter to JSON types (dataclasses, NumPy, NaN, inf)

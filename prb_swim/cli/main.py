@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import stat
 import sys
+import warnings
 
-from prb_swim.cli import fit, flagellum, media, microswimmer, model, spine, sweep
-from prb_swim.core.errors import PrbSwimError, SimulationDiverged
+from prb_swim.cli import common, fit, flagellum, media, microswimmer, model, spine, sweep
+from prb_swim.core.errors import InputError, PrbSwimError, SimulationDiverged
+from prb_swim.core.io import Terminated, cleanup_on_signals, file_kind, transaction
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
@@ -48,21 +51,82 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+#: The argparse destinations that name a command's output files (every command spells them so).
+OUTPUT_DESTS = ("out", "plot", "summary")
+
+
+def _paths(v) -> list:
+    if isinstance(v, str):
+        return [v]
+    if isinstance(v, (list, tuple)):
+        return [x for x in v if isinstance(x, str)]
+    return []
+
+
+def io_paths(args) -> tuple[list, list]:
+    """(outputs, inputs) of a parsed command line: the ``--out``/``--plot``/``--summary`` values, and
+    every other argument value that names an existing file (the spec, traces, runs, videos...)."""
+    outs, ins = [], []
+    for dest, v in vars(args).items():
+        if dest in ("set", "func") or dest.startswith("_group") or dest.endswith("_command"):
+            continue
+        if dest in OUTPUT_DESTS:
+            outs += [p for p in _paths(v) if p]
+        else:
+            ins += [p for p in _paths(v) if p and os.path.lexists(p)]
+    return outs, ins
+
+
+def check_inputs(paths) -> None:
+    """A named input that exists must be a regular file or a directory: never a FIFO (reading it would
+    block), a device (/dev/zero reads forever) or a socket."""
+    for p in paths:
+        try:
+            mode = os.stat(p).st_mode
+        except OSError:
+            continue
+        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+            raise InputError(f"{p}: is {file_kind(mode)}, not a regular file")
+
+
+def _run_command(func, args) -> int:
+    """Run a command under the output policy: outputs checked before any work, all or none written,
+    temporary files removed on SIGTERM/SIGHUP as on SIGINT; warnings shown after a success only."""
+    outs, ins = io_paths(args)
+    check_inputs(ins)
+    common.check_outputs(*outs, inputs=ins)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        with cleanup_on_signals(), transaction():
+            rc = int(func(args) or 0)
+    seen = set()
+    for w in caught:
+        text = " ".join(str(w.message).split())
+        if text not in seen:
+            seen.add(text)
+            print(f"prb-swim: warning: {text}", file=sys.stderr)
+    return rc
+
+
+def _error(msg: str) -> None:
+    print(f"prb-swim: error: {' '.join(msg.split())}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     p = parser()
     try:
         args = p.parse_args(argv)
     except _UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        _error(str(exc))
         return EXIT_BAD_INPUT
     func = getattr(args, "func", None)
     if func is None:
         (getattr(args, "_group_parser", None) or p).print_help()
         return 0
     try:
-        return int(func(args) or 0)
+        return _run_command(func, args)
     except SimulationDiverged as exc:
-        print(f"prb-swim: error: {exc}", file=sys.stderr)
+        _error(str(exc))
         return EXIT_DIVERGED
     except BrokenPipeError:  # e.g. `prb-swim info SPEC | head`
         try:
@@ -74,8 +138,14 @@ def main(argv=None) -> int:
         msg = str(exc)
         if isinstance(exc, OSError) and exc.filename:
             msg = f"{exc.filename}: {exc.strerror}"
-        print(f"prb-swim: error: {msg}", file=sys.stderr)
+        _error(msg)
         return EXIT_BAD_INPUT
+    except MemoryError:
+        _error("out of memory: the model or the run is too large for this machine")
+        return EXIT_BAD_INPUT
+    except Terminated as exc:
+        print(f"prb-swim: terminated ({exc})", file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
         print("prb-swim: interrupted", file=sys.stderr)
         return 130

@@ -26,7 +26,7 @@ import mujoco
 from prb_swim.cli import common
 from prb_swim.core.errors import InputError, require_positive
 from prb_swim.core.io import DATA_DIR
-from prb_swim.engine import metrics
+from prb_swim.engine import limits, metrics
 from prb_swim.engine.build import RodModel, build
 from prb_swim.engine.fluid import fluid
 from prb_swim.engine.simulate import simulate
@@ -85,9 +85,22 @@ def _run(spec_path, overrides, out_csv, plot, summary_path, *, duration=None, ti
     require_positive("sample-rate", sample_rate)
     common.check_outputs(out_csv, plot, summary_path)
     rm = build(spec_path, overrides)
+    sim = rm.spec.simulation
+    limits.check_run(duration or sim.duration, timestep or sim.timestep, sample_rate or sim.sample_rate,
+                     columns=9 * rm.spec.n_links + 40,
+                     keys=tuple(f"--{flag}" if v else f"simulation.{key}" for flag, key, v in (
+                         ("duration", "duration", duration), ("timestep", "timestep", timestep),
+                         ("sample-rate", "sample_rate", sample_rate))))
     traj = simulate(rm, duration, timestep=timestep, sample_rate=sample_rate)
     freq = motor_frequency(rm.spec)
-    summ = metrics.summary(traj, freq, start=float(traj.t[-1]) / 2 if freq else None)
+    # the summary only when it is written (its window needs a few samples a plain run may not have)
+    summ = {}
+    if summary_path:
+        try:
+            summ = metrics.summary(traj, freq, start=float(traj.t[-1]) / 2 if freq else None)
+        except InputError as exc:
+            raise InputError(f"{summary_path}: cannot summarise the run of {len(traj.t)} samples ({exc}); "
+                             "raise simulation.duration or simulation.sample_rate") from None
     traj.to_csv(out_csv)
     if plot:
         plot_run(traj, plot, title=rm.spec.name)

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from prb_swim.core.errors import InputError
-from prb_swim.core.io import atomic_write_text, read_text
+from prb_swim.core.io import MAX_NESTING, atomic_write_text, check_depth, read_text
 from prb_swim.core.version import __version__
 
 __all__ = ["SCHEMA", "Param", "FitRecord", "save_record", "load_record", "record_from_json", "file_sha256",
@@ -213,6 +213,9 @@ def load_record(path) -> FitRecord:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: broken JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise InputError(f"{path}: nested deeper than {MAX_NESTING} levels") from None
+    check_depth(data, path)
     return record_from_json(data, path)
 
 

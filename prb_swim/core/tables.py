@@ -17,7 +17,7 @@ import os
 import numpy as np
 
 from prb_swim.core.errors import InputError
-from prb_swim.core.io import atomic_path
+from prb_swim.core.io import atomic_path, read_text
 
 __all__ = ["Table", "read_table", "write_table", "MAX_TABLE_BYTES"]
 
@@ -88,30 +88,9 @@ class Table:
 
 
 def _read_text(path, max_bytes: int, what: str = "table") -> str:
-    path = os.fspath(path)
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such {what if what.endswith(' file') else 'file'}") from None
-    except OSError as e:
-        raise InputError(f"{path}: cannot read ({e.strerror})") from None
-    import stat as _stat
-
-    if _stat.S_ISDIR(st.st_mode):
-        raise InputError(f"{path}: is a directory, not a table file")
-    if not _stat.S_ISREG(st.st_mode):
-        raise InputError(f"{path}: not a regular file")
-    if st.st_size > max_bytes:
-        raise InputError(f"{path}: {st.st_size} bytes, larger than the {max_bytes} a table may have")
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read(max_bytes + 1)
-    except OSError as e:
-        raise InputError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text (is it a CSV file?)") from None
+    """The file's text: a regular file (no FIFO, device or directory) of at most ``max_bytes``, UTF-8
+    with an optional byte-order mark (:func:`prb_swim.core.io.read_text`)."""
+    return read_text(path, what if what.endswith(" file") or what == "table" else f"{what} file", max_bytes)
 
 
 def read_table(path, *, required=(), min_rows: int = 1, max_bytes: int = MAX_TABLE_BYTES,

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 
 import mujoco
@@ -474,9 +475,46 @@ def compile_spec(ms: mujoco.MjSpec) -> mujoco.MjModel:
     previous = mujoco.get_mjcb_passive()
     mujoco.set_mjcb_passive(None)
     try:
-        return ms.compile()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model = ms.compile()
+    except ValueError as exc:
+        raise compile_error(exc) from None
     finally:
         mujoco.set_mjcb_passive(previous)
+    # MuJoCo's compiler warns (a Python UserWarning) where its forward pass at qpos0 fails, e.g. a
+    # singular inertia matrix from sizes many orders apart: the model would not step sensibly.
+    bad = [w for w in caught if "Check model" in str(w.message)]
+    if bad:
+        text = str(bad[0].message).split(" Check model", 1)[0]
+        dof = text.rsplit("DOF ", 1)[-1].rstrip(".") if "DOF " in text else ""
+        if dof.isascii() and dof.isdigit() and int(dof) < model.nv:
+            text += f" Element name '{model.body(model.dof_bodyid[int(dof)]).name}'"
+        raise compile_error(ValueError(text))
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return model
+
+
+#: MJCF element-name prefixes -> the spec table that made them (for MuJoCo's compile errors).
+_ELEMENT_KEYS = (("link_", "rod"), ("rod_", "rod"), ("hinge_", "rod"), ("twist_", "rod"), ("site_tip", "rod"),
+                 ("head", "head"), ("motor", "motor"), ("tip", "tip"), ("carriage", "mount"), ("mount", "mount"),
+                 ("length_constraint", "length_constraint"))
+
+
+def compile_error(exc: ValueError) -> SpecError:
+    """MuJoCo's compile error as a SpecError naming the spec table whose element it names
+    (``link_03`` -> ``rod``, ``head``, ``motor``...): one line, the values being out of the range
+    MuJoCo's compiler handles (a mass or inertia below mjMINVAL, a too-small axis...)."""
+    text = " ".join(str(exc).replace("Error:", "").split())
+    element = ""
+    if "Element name '" in text:
+        element = text.split("Element name '", 1)[1].split("'", 1)[0]
+    key = next((k for prefix, k in _ELEMENT_KEYS if element.startswith(prefix)), "model")
+    what = text.split(" Element name", 1)[0].strip()
+    where = f" at {element}" if element else ""
+    return SpecError(key, f"MuJoCo cannot compile the model ({what}{where}): a size, mass or direction in "
+                          f"[{key}] is outside the range MuJoCo handles")
 
 
 def start_angles(spec: Spec, geo: RodGeometry, joint_names) -> np.ndarray | None:

@@ -233,14 +233,16 @@ def prolate_added_mass(a: float, b: float) -> tuple[float, float, float]:
     """
     if a <= b * (1 + 1e-9):
         return 0.5, 0.5, 0.0
-    e = math.sqrt(1.0 - (b / a) ** 2)
+    q = (b / a) ** 2                                                 # 1 - e^2, exact for slender bodies
+    e = math.sqrt(1.0 - q)
     if e < 0.1:
         # atanh(e) - e by its series avoids the cancellation at small eccentricity.
         tail = sum(e ** (2 * n + 1) / (2 * n + 1) for n in range(1, 12))
     else:
-        tail = math.atanh(e) - e
-    lam = 2.0 * (1.0 - e * e) / e ** 3 * tail                       # alpha_0 (axial)
-    beta = 1.0 - (1.0 - e * e) * tail / e ** 3                       # 1/e^2 - (1-e^2) atanh(e) / e^3
+        # atanh(e) = ln((1 + e) / sqrt(1 - e^2)): finite even where e rounds to 1 (a >> b)
+        tail = math.log((1.0 + e) * a / b) - e
+    lam = 2.0 * q / e ** 3 * tail                                    # alpha_0 (axial)
+    beta = 1.0 - q * tail / e ** 3                                   # 1/e^2 - (1-e^2) atanh(e) / e^3
     r2, l2 = b * b, (2 * a) ** 2 / 4.0
     gamma = (lam - beta) / 5.0 * (r2 - l2) ** 2 / (2 * (r2 - l2) + (beta - lam) * (r2 + l2))
     return lam / (2 - lam), beta / (2 - beta), gamma

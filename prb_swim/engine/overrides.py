@@ -10,20 +10,45 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
+import re
 import tomllib
 from typing import Any
 
-from prb_swim.core.errors import SpecError
+from prb_swim.core.errors import InputError, SpecError
+from prb_swim.core.io import MAX_NESTING, check_depth, read_text
 
 __all__ = ["parse_value", "apply_overrides", "read_toml", "toml_literal", "overrides_for"]
 
 
-def parse_value(text: str) -> Any:
-    """Parse a ``--set`` value as a TOML literal (number, bool, string, list, inline table)."""
+#: One part of a dotted key: a bare TOML key (ASCII letters, digits, ``_`` and ``-``); a list index
+#: is ASCII digits (``str.isdigit`` would accept "²").
+_KEY_PART = re.compile(r"[A-Za-z0-9_-]+")
+_INDEX = re.compile(r"[0-9]+")
+
+
+def _without(msg: str, prefix: str) -> str:
+    """``msg`` without a leading ``"PREFIX: "`` (SpecError puts the key back)."""
+    return msg[len(prefix) + 2:] if msg.startswith(f"{prefix}: ") else msg
+
+
+def parse_value(text: str, key: str = "") -> Any:
+    """Parse a ``--set`` value as a TOML literal (number, bool, string, list, inline table); text that is
+    not one is the string itself. SpecError naming ``key`` for a line break or nesting deeper than
+    :data:`prb_swim.core.io.MAX_NESTING`."""
+    if "\n" in text or "\r" in text:
+        raise SpecError(key, "a --set value must be on one line")
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        v = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise SpecError(key, f"value nested deeper than {MAX_NESTING} levels") from None
+    try:
+        check_depth(v, key)
+    except InputError as exc:
+        raise SpecError(key, _without(str(exc), key)) from None
+    return v
 
 
 def apply_overrides(data: dict, overrides) -> dict:
@@ -40,11 +65,15 @@ def apply_overrides(data: dict, overrides) -> dict:
         parts = key.strip().split(".")
         if not all(parts):
             raise SpecError(key, "bad dotted key")
+        bad = [p for p in parts if not _KEY_PART.fullmatch(p)]
+        if bad:
+            raise SpecError(key.strip(), f"bad dotted key: {bad[0]!r} is not a key (ASCII letters, digits, _ and -) "
+                                         "or a list index (ASCII digits)")
         node: Any = data
         for j, p in enumerate(parts[:-1]):
             where = ".".join(parts[: j + 1])
             if isinstance(node, list):
-                if not p.isdigit() or int(p) >= len(node):
+                if not _INDEX.fullmatch(p) or int(p) >= len(node):
                     raise SpecError(where, "no such list element")
                 node = node[int(p)]
             elif isinstance(node, dict):
@@ -55,29 +84,36 @@ def apply_overrides(data: dict, overrides) -> dict:
                 raise SpecError(where, "is not a table")
         last = parts[-1]
         if isinstance(node, list):
-            if not last.isdigit() or int(last) >= len(node):
+            if not _INDEX.fullmatch(last) or int(last) >= len(node):
                 raise SpecError(key, "no such list element")
-            node[int(last)] = parse_value(text.strip())
+            node[int(last)] = parse_value(text.strip(), key.strip())
         elif isinstance(node, dict):
-            node[last] = parse_value(text.strip())
+            node[last] = parse_value(text.strip(), key.strip())
         else:
             raise SpecError(key, "is not a table")
     return data
 
 
-def read_toml(path: str) -> dict:
-    """Read a TOML file; errors name the file."""
+def read_toml(path: str, what: str = "spec") -> dict:
+    """Read a TOML file (a regular file of at most :data:`prb_swim.core.io.MAX_TEXT_BYTES`, UTF-8 with an
+    optional byte-order mark, nested at most :data:`prb_swim.core.io.MAX_NESTING` deep); errors name the
+    file."""
+    path = os.fspath(path)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise SpecError(path, "no such file") from None
-    except IsADirectoryError:
-        raise SpecError(path, "is a directory") from None
+        text = read_text(path, what)
+    except InputError as exc:
+        raise SpecError(path, _without(str(exc), path)) from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(path, f"broken TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise SpecError(path, "is not a UTF-8 text file") from None
+    except RecursionError:
+        raise SpecError(path, f"nested deeper than {MAX_NESTING} levels") from None
+    try:
+        check_depth(data, path)
+    except InputError as exc:
+        raise SpecError(path, _without(str(exc), path)) from None
+    return data
 
 
 def toml_literal(v) -> str:

@@ -14,7 +14,7 @@ import numpy as np
 
 from prb_swim.core.errors import SimulationDiverged
 from prb_swim.core.tables import read_table, write_table
-from prb_swim.engine import hydro
+from prb_swim.engine import hydro, limits
 from prb_swim.engine.build import RodModel, bend_angles, build, retimed
 from prb_swim.engine.stepping import guarded
 
@@ -194,6 +194,13 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     rm = model if isinstance(model, RodModel) else build(model, overrides)
     spec = rm.spec
     m = rm.model
+    # the run's size, before anything is allocated (keys name the argument given, else the spec's)
+    limits.check_run(spec.simulation.duration if duration is None else duration,
+                     m.opt.timestep if timestep is None else timestep,
+                     spec.simulation.sample_rate if sample_rate is None else sample_rate,
+                     columns=7 * m.nbody + m.nq + m.nv + 20,
+                     keys=tuple(f"simulation.{k}" if v is None else k for k, v in (("duration", duration), ("timestep", timestep),
+                                             ("sample_rate", sample_rate))))
     if timestep is not None and timestep != m.opt.timestep:
         m = retimed(m, spec, timestep)
         rm = RodModel(**{**rm.__dict__, "model": m})

@@ -16,6 +16,7 @@ import numpy as np
 
 from prb_swim.core.errors import InputError, SpecError
 from prb_swim.core.records import load_record
+from prb_swim.engine import limits
 from prb_swim.engine import materials as _materials
 from prb_swim.engine.materials import Material
 # the override and TOML helpers live in overrides.py; spec re-exports them (callers import them from here)
@@ -70,7 +71,7 @@ class Table:
             raise SpecError(self.key(name), f"must be an integer, got {v!r}")
         if minimum is not None and v < minimum:
             raise SpecError(self.key(name), f"must be at least {minimum}, got {v}")
-        return v
+        return limits.check_integer(self.key(name), v)
 
     def boolean(self, name: str, default: bool) -> bool:
         self.used.add(name)
@@ -117,7 +118,7 @@ def number(v: Any, key: str, *, positive: bool = False, nonnegative: bool = Fals
         raise SpecError(key, f"must be positive, got {v:g}")
     if nonnegative and v < 0.0:
         raise SpecError(key, f"must be non-negative, got {v:g}")
-    return v
+    return limits.check_magnitude(key, v)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -518,6 +519,7 @@ def _parse_segment(t: Table, name: str, base_dir: str = "") -> Segment:
     links = t.integer("links", required=True)
     if links < 1:
         raise SpecError(t.key("links"), f"must be positive, got {links}")
+    limits.check_links(t.key("links"), links)
     # Values read from fit records (the spec's raw data keeps the references).
     from_record = {}
     if t.has("fit_record"):
@@ -762,6 +764,7 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
             segments.append(_parse_segment(st, str(sname), base_dir))
     else:
         segments = [_parse_segment(rod, "", base_dir)]
+    limits.check_links("rod.segments", sum(s.links for s in segments))
     names = [s.name for s in segments]
     if len(set(names)) != len(names):
         raise SpecError("rod.segments", "segment names must be unique")
@@ -789,6 +792,8 @@ def parse_spec(data: dict, *, source: str = "") -> Spec:
         sample_rate=sim_t.number("sample_rate", 1000.0, positive=True),
         initial_joint_angles=None,
     )
+    n_links = sum(s.links for s in segments)
+    limits.check_run(sim.duration, sim.timestep, sim.sample_rate, columns=9 * n_links + 40)
     if sim_t.has("initial_joint_angles"):
         v = sim_t.raw("initial_joint_angles")
         if not isinstance(v, list):
