@@ -43,8 +43,8 @@ def cluster():
 
 def test_dask_gives_the_serial_results_and_records_failures(tmp_path, cluster):
     path = ts.fake_sweep(tmp_path, '"geom.x" = [1.0, "bad", 4.0, "nan", 9.0]\n"geom.y" = [0.1, 0.3]')
-    serial = sw.run_sweep(path, tmp_path / "serial.csv", progress=False)
-    rows = sw.run_sweep(path, tmp_path / "dask.csv", executor="dask", scheduler=cluster.scheduler_address,
+    serial = ts.run_sweep(path, tmp_path / "serial.csv", progress=False)
+    rows = ts.run_sweep(path, tmp_path / "dask.csv", executor="dask", scheduler=cluster.scheduler_address,
                         progress=False)
     assert ts.without_wall(ts.read(tmp_path / "dask.csv")) == ts.without_wall(ts.read(tmp_path / "serial.csv"))
     assert [r["error"] for r in rows] == [r["error"] for r in serial]
@@ -56,14 +56,14 @@ def test_dask_gives_the_serial_results_and_records_failures(tmp_path, cluster):
 def test_dask_resumes_after_a_crash(tmp_path, cluster):
     path = ts.fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0, "crash", 9.0, 16.0, 25.0]')
     ref = tmp_path / "ref.csv"
-    sw.run_sweep(path, ref, executor="dask", scheduler=cluster.scheduler_address, progress=False)
+    ts.run_sweep(path, ref, executor="dask", scheduler=cluster.scheduler_address, progress=False)
     (tmp_path / "CRASH").write_text("")
     out = tmp_path / "out.csv"
     with pytest.raises(ts.Crash):
-        sw.run_sweep(path, out, executor="dask", scheduler=cluster.scheduler_address, progress=False)
+        ts.run_sweep(path, out, executor="dask", scheduler=cluster.scheduler_address, progress=False)
     assert len(ts.read(out).splitlines()) - 1 < 6
     os.remove(tmp_path / "CRASH")
-    sw.run_sweep(path, out, executor="dask", scheduler=cluster.scheduler_address, progress=False)
+    ts.run_sweep(path, out, executor="dask", scheduler=cluster.scheduler_address, progress=False)
     assert ts.without_wall(ts.read(out)) == ts.without_wall(ts.read(ref))
     # the cluster survived the failed task and still runs work
     assert cluster.scheduler_info["workers"] and len(cluster.scheduler_info["workers"]) == 2
@@ -71,8 +71,8 @@ def test_dask_resumes_after_a_crash(tmp_path, cluster):
 
 def test_dask_runs_the_rod_sweep_like_the_others(tmp_path, cluster):
     path = ts.rod_sweep(tmp_path)
-    serial = sw.run_sweep(path, tmp_path / "serial.csv", progress=False)
-    sw.run_sweep(path, tmp_path / "dask.csv", executor="dask", scheduler=cluster.scheduler_address,
+    serial = ts.run_sweep(path, tmp_path / "serial.csv", progress=False)
+    ts.run_sweep(path, tmp_path / "dask.csv", executor="dask", scheduler=cluster.scheduler_address,
                  progress=False)
     assert ts.without_wall(ts.read(tmp_path / "dask.csv")) == ts.without_wall(ts.read(tmp_path / "serial.csv"))
     assert serial[0]["power"] > 0
@@ -81,11 +81,11 @@ def test_dask_runs_the_rod_sweep_like_the_others(tmp_path, cluster):
 def test_dask_local_cluster_by_default_and_the_cli(tmp_path, capsys):
     path = ts.fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0, 9.0]')
     out = tmp_path / "r.csv"
-    assert main(["sweep", path, "--out", str(out), "--executor", "dask", "--workers", "2"]) == 0
+    assert main(["sweep", "--allow-code", path, "--out", str(out), "--executor", "dask", "--workers", "2"]) == 0
     cap = capsys.readouterr()
     assert "; dask: local cluster of 2 worker process(es)" in cap.err
     assert cap.out.startswith("sweep study: 3 points, 0 failed")
-    sw.run_sweep(path, tmp_path / "serial.csv", progress=False)
+    ts.run_sweep(path, tmp_path / "serial.csv", progress=False)
     assert ts.without_wall(ts.read(out)) == ts.without_wall(ts.read(tmp_path / "serial.csv"))
 
 
@@ -93,5 +93,5 @@ def test_an_unreachable_scheduler_is_bad_input(tmp_path, monkeypatch):
     monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT", "1s")
     path = ts.fake_sweep(tmp_path, '"geom.x" = [1.0]')
     with pytest.raises(InputError, match="--scheduler: cannot connect to tcp://127.0.0.1:9"):
-        sw.run_sweep(path, tmp_path / "r.csv", executor="dask", scheduler="tcp://127.0.0.1:9", progress=False)
+        ts.run_sweep(path, tmp_path / "r.csv", executor="dask", scheduler="tcp://127.0.0.1:9", progress=False)
     assert not (tmp_path / "r.csv").exists()                  # nothing written

@@ -100,8 +100,14 @@ def steady_clock(monkeypatch, step=0.25):
 
 
 def read(path) -> str:
+    """The results file without its ``# fingerprint: ...`` comment line."""
     with open(path, encoding="utf-8", newline="") as fh:
-        return fh.read()
+        return "".join(line for line in fh if not line.startswith("# fingerprint:"))
+
+
+def run_sweep(*args, **kw):
+    """``sw.run_sweep`` trusting this file's "module:function" evaluators (``allow_code``)."""
+    return sw.run_sweep(*args, allow_code=True, **kw)
 
 
 class Notes:
@@ -220,7 +226,7 @@ def test_bad_files_and_systems_name_the_file_or_key(tmp_path):
                                  '[sweep.axes]\n"a.b" = [1]\n', name="nomod.toml")
     out = tmp_path / "out.csv"
     with pytest.raises(SpecError, match="sweep.system: cannot load the evaluator no_such_module_xyz:f"):
-        sw.run_sweep(path, out, progress=False)
+        run_sweep(path, out, progress=False)
     assert not out.exists()
 
 
@@ -228,7 +234,7 @@ def test_registry_names_and_import_strings(tmp_path, monkeypatch):
     fake = registry.System("fake", "a test system", lambda data: False, build=None, evaluate=fake_eval)
     monkeypatch.setitem(registry.SYSTEMS, "fake", fake)
     path = write_sweep(tmp_path, '[sweep]\nsystem = "fake"\nbase = "base.toml"\n[sweep.axes]\n"geom.x" = [4.0]\n')
-    rows = sw.run_sweep(path, tmp_path / "r.csv", progress=False)
+    rows = run_sweep(path, tmp_path / "r.csv", progress=False)
     assert rows[0]["b"] == pytest.approx(2.0 / 3.0) and rows[0]["error"] == ""
     assert sw.resolve_system("rod") is evaluate_rod is registry.get("rod").evaluate
     assert sw.resolve_system(FAKE) is fake_eval                   # an import string, through import_evaluator
@@ -253,7 +259,7 @@ def test_override_literals_read_back_as_toml(value):
 def test_results_columns_values_and_fixed(tmp_path):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0]\n"geom.y" = [0.5, 2.0]', fixed='"fixed.k" = 2.0')
     out = tmp_path / "r.csv"
-    rows = sw.run_sweep(path, out, progress=False)
+    rows = run_sweep(path, out, progress=False)
     lines = read(out).splitlines()
     assert lines[0] == "point,geom.x,geom.y,b,a,error,wall_time"      # metrics as the evaluator returned them
     assert [r["point"] for r in rows] == [0, 1, 2, 3]
@@ -266,7 +272,7 @@ def test_results_columns_values_and_fixed(tmp_path):
     assert float(cells[3]) == rows[1]["b"] and float(cells[4]) == rows[1]["a"]   # repr: exact round trip
     # keep only the metrics asked for, in the order asked
     path2 = fake_sweep(tmp_path, '"geom.x" = [1.0]', 'metrics = ["a"]', name="only_a.toml")
-    rows = sw.run_sweep(path2, tmp_path / "a.csv", progress=False)
+    rows = run_sweep(path2, tmp_path / "a.csv", progress=False)
     assert read(tmp_path / "a.csv").splitlines()[0] == "point,geom.x,a,error,wall_time"
     assert "b" not in rows[0] and rows[0]["a"] == 1.0 / 7.0
 
@@ -274,7 +280,7 @@ def test_results_columns_values_and_fixed(tmp_path):
 def test_failing_points_are_recorded_and_the_sweep_goes_on(tmp_path):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, "bad", "nan", 9.0]', 'metrics = ["a", "b", "c"]')
     out = tmp_path / "r.csv"
-    rows = sw.run_sweep(path, out, progress=False)
+    rows = run_sweep(path, out, progress=False)
     assert len(CALLS) == 4
     assert rows[0]["error"] == "the evaluator returned no metric 'c'" and rows[0]["a"] is None
     assert rows[1]["error"] == "InputError: geom.x: not a size (second line)"
@@ -283,13 +289,13 @@ def test_failing_points_are_recorded_and_the_sweep_goes_on(tmp_path):
     assert len(lines) == 5 and lines[2].startswith("1,bad,,,,InputError: geom.x: not a size (second line),")
     # with the metrics the evaluator gives, the good points succeed
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, "bad", 9.0]', name="ok.toml")
-    rows = sw.run_sweep(path, tmp_path / "ok.csv", progress=False)
+    rows = run_sweep(path, tmp_path / "ok.csv", progress=False)
     assert [bool(r["error"]) for r in rows] == [False, True, False]
     assert rows[2]["b"] == 1.0 and rows[1]["b"] is None
     # any other exception is a bug: it propagates, and the points done before are in the file
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, "bug", 9.0]', name="bug.toml")
     with pytest.raises(ZeroDivisionError):
-        sw.run_sweep(path, tmp_path / "bug.csv", progress=False)
+        run_sweep(path, tmp_path / "bug.csv", progress=False)
     lines = read(tmp_path / "bug.csv").splitlines()
     assert len(lines) == 2 and lines[1].startswith("0,1.0,")
 
@@ -298,35 +304,35 @@ def test_resume_after_a_crash_equals_an_uninterrupted_run(tmp_path, monkeypatch)
     steady_clock(monkeypatch)
     path = fake_sweep(tmp_path, '"geom.x" = [2.0, "bad", 3.0]\n"geom.y" = [0.1, 0.3]')
     ref = tmp_path / "ref.csv"
-    ref_rows = sw.run_sweep(path, ref, progress=False)
+    ref_rows = run_sweep(path, ref, progress=False)
     assert len(CALLS) == 6 and sum(bool(r["error"]) for r in ref_rows) == 2
     CALLS.clear()
     out = tmp_path / "out.csv"
     globals()["CRASH_AFTER"] = 4
     with pytest.raises(Crash):
-        sw.run_sweep(path, out, progress=False)
+        run_sweep(path, out, progress=False)
     assert len(read(out).splitlines()) == 1 + 4              # every completed point is in the file
     globals()["CRASH_AFTER"] = None
     done = [dict(c) for c in CALLS]
     CALLS.clear()
-    rows = sw.run_sweep(path, out, progress=False)
+    rows = run_sweep(path, out, progress=False)
     assert read(out) == read(ref) and rows == ref_rows
     assert len(CALLS) == 2 and not any(c in done for c in CALLS)   # the done points were not rerun
     # a finished sweep reruns nothing; failed points only with retry_failed
     CALLS.clear()
-    assert sw.run_sweep(path, out, progress=False) == ref_rows and CALLS == []
-    rows = sw.run_sweep(path, out, progress=False, retry_failed=True)
+    assert run_sweep(path, out, progress=False) == ref_rows and CALLS == []
+    rows = run_sweep(path, out, progress=False, retry_failed=True)
     assert [c["geom.x"] for c in CALLS] == ["bad", "bad"] and read(out) == read(ref)
 
 
 def test_rows_that_no_longer_match_the_design_are_rerun(tmp_path, capsys):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, 2.0, 3.0]')
     out = tmp_path / "r.csv"
-    sw.run_sweep(path, out, progress=False)
+    run_sweep(path, out, progress=False)
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, 2.5, 3.0]')        # same columns, one value changed
     CALLS.clear()
     notes = Notes()
-    rows = sw.run_sweep(path, out, progress=notes)
+    rows = run_sweep(path, out, progress=notes)
     assert [c["geom.x"] for c in CALLS] == [2.5] and rows[1]["geom.x"] == 2.5
     assert "dropping 1 row" in notes.notes and "2 already in" in notes.notes
     assert capsys.readouterr().err == ""                          # the library prints nothing
@@ -342,15 +348,15 @@ def test_a_results_file_of_another_sweep_is_left_untouched(tmp_path, header, row
     out.write_text(header + "\n" + row + "\n")
     before = read(out)
     with pytest.raises(InputError, match="r.csv: not this sweep's results"):
-        sw.run_sweep(path, out, progress=False)
+        run_sweep(path, out, progress=False)
     assert read(out) == before and CALLS == []
 
 
 def test_two_workers_write_the_same_results_as_one(tmp_path):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, "bad", 4.0, 9.0]')
     one, two = tmp_path / "one.csv", tmp_path / "two.csv"
-    rows1 = sw.run_sweep(path, one, workers=1, progress=False)
-    rows2 = sw.run_sweep(path, two, workers=2, progress=False)
+    rows1 = run_sweep(path, one, workers=1, progress=False)
+    rows2 = run_sweep(path, two, workers=2, progress=False)
 
     def strip(text):      # wall_time (last column) is the only thing that may differ
         return [ln.rsplit(",", 1)[0] for ln in text.splitlines()]
@@ -363,7 +369,7 @@ def test_two_workers_write_the_same_results_as_one(tmp_path):
 def test_progress_goes_to_the_callback_and_the_library_prints_nothing(tmp_path, capsys):
     path = fake_sweep(tmp_path, '"geom.x" = [' + ", ".join(f"{i}.0" for i in range(1, 51)) + "]")
     notes = Notes()
-    sw.run_sweep(path, tmp_path / "r.csv", progress=notes)
+    run_sweep(path, tmp_path / "r.csv", progress=notes)
     cap = capsys.readouterr()
     assert cap.err == "" and cap.out == ""
     first, points = notes.calls[0], notes.calls[1:]
@@ -371,21 +377,21 @@ def test_progress_goes_to_the_callback_and_the_library_prints_nothing(tmp_path, 
     assert points == [(i, 50, "") for i in range(1, 51)]
     # resumed: the note says how many points the file holds; nothing reruns
     notes = Notes()
-    sw.run_sweep(path, tmp_path / "r.csv", progress=notes)
+    run_sweep(path, tmp_path / "r.csv", progress=notes)
     assert notes.calls == [(50, 50, "sweep study: 50 points (grid, " + FAKE + "), 50 already in "
                                     + str(tmp_path / "r.csv"))]
     with pytest.raises(InputError, match="progress: must be a callback"):
-        sw.run_sweep(path, tmp_path / "q.csv", progress="yes")
+        run_sweep(path, tmp_path / "q.csv", progress="yes")
 
 
 def test_bad_run_arguments(tmp_path):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0]')
     with pytest.raises(InputError, match="workers"):
-        sw.run_sweep(path, tmp_path / "r.csv", workers=0, progress=False)
+        run_sweep(path, tmp_path / "r.csv", workers=0, progress=False)
     with pytest.raises(InputError, match="executor"):
-        sw.run_sweep(path, tmp_path / "r.csv", executor="slurm", progress=False)
+        run_sweep(path, tmp_path / "r.csv", executor="slurm", progress=False)
     with pytest.raises(InputError, match="output directory"):
-        sw.run_sweep(path, tmp_path / "no" / "r.csv", progress=False)
+        run_sweep(path, tmp_path / "no" / "r.csv", progress=False)
     assert CALLS == []
 
 
@@ -393,13 +399,13 @@ def test_bad_run_arguments(tmp_path):
 def test_cli_runs_and_summarises(tmp_path, capsys):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, "bad"]')
     out = tmp_path / "r.csv"
-    assert main(["sweep", path, "--out", str(out)]) == 0
+    assert main(["sweep", "--allow-code", path, "--out", str(out)]) == 0
     cap = capsys.readouterr()
     assert cap.out.count("\n") == 1
     assert cap.out.startswith("sweep study: 2 points, 1 failed") and "wall time" in cap.out
     assert cap.err.startswith("sweep study: 2 points (grid, ")          # the library's note, shown by the CLI
     CALLS.clear()
-    assert main(["sweep", path, "--out", str(out), "--quiet", "--retry-failed", "--workers", "1"]) == 0
+    assert main(["sweep", "--allow-code", path, "--out", str(out), "--quiet", "--retry-failed", "--workers", "1"]) == 0
     assert [c["geom.x"] for c in CALLS] == ["bad"]
     cap = capsys.readouterr()
     assert cap.out == "" and cap.err == ""                              # --quiet: nothing
@@ -407,12 +413,12 @@ def test_cli_runs_and_summarises(tmp_path, capsys):
 
 def test_cli_missing_sweep_file_is_bad_input(tmp_path, capsys):
     missing = str(tmp_path / "nothere.toml")
-    assert main(["sweep", missing, "--out", str(tmp_path / "r.csv")]) == 2
+    assert main(["sweep", "--allow-code", missing, "--out", str(tmp_path / "r.csv")]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "nothere.toml: no such file" in err
-    assert main(["sweep", missing, "--out", str(tmp_path / "r.csv"), "--workers", "0"]) == 2
+    assert main(["sweep", "--allow-code", missing, "--out", str(tmp_path / "r.csv"), "--workers", "0"]) == 2
     assert "--workers" in capsys.readouterr().err
-    assert main(["sweep", missing, "--out", str(tmp_path / "no" / "r.csv")]) == 2
+    assert main(["sweep", "--allow-code", missing, "--out", str(tmp_path / "no" / "r.csv")]) == 2
     assert "output directory" in capsys.readouterr().err
     assert not (tmp_path / "r.csv").exists()
 
@@ -422,7 +428,7 @@ def test_rod_example_sweep_is_physical(tmp_path):
     s = sw.load_sweep(EXAMPLE)
     assert s.system == "rod" and s.size == 4 and os.path.isfile(s.base)
     out = tmp_path / "example.csv"
-    rows = sw.run_sweep(s, out, progress=False)
+    rows = run_sweep(s, out, progress=False)
     assert read(out).splitlines()[0] == "point,motor.frequency,rod.links,thrust,power,tip_amplitude,error,wall_time"
     assert [r["error"] for r in rows] == [""] * 4
     by = {(r["motor.frequency"], r["rod.links"]): r for r in rows}
@@ -476,10 +482,10 @@ def test_executors_give_the_same_results_on_a_rod_sweep(tmp_path):
     """Serial, a process pool and the batched path (dask: tests/test_dask.py) on one small sweep:
     the same rows, the same failure (0.5 Hz: no whole cycle in the second half of 0.25 s)."""
     path = rod_sweep(tmp_path)
-    serial = sw.run_sweep(path, tmp_path / "serial.csv", progress=False)
-    pooled = sw.run_sweep(path, tmp_path / "pool.csv", workers=2, progress=False)
+    serial = run_sweep(path, tmp_path / "serial.csv", progress=False)
+    pooled = run_sweep(path, tmp_path / "pool.csv", workers=2, progress=False)
     notes = Notes()
-    batched = sw.run_sweep(path, tmp_path / "batch.csv", executor="batch", progress=notes)
+    batched = run_sweep(path, tmp_path / "batch.csv", executor="batch", progress=notes)
     assert "batch: 6 points in 1 batch(es) of one model structure" in notes.notes
     assert without_wall(read(tmp_path / "serial.csv")) == without_wall(read(tmp_path / "pool.csv"))
     assert [r["error"] for r in serial] == [""] * 2 + ["InputError: t: less than one whole cycle of 0.5 Hz "
@@ -499,7 +505,7 @@ def test_batch_executor_resumes_after_a_crash(tmp_path, monkeypatch):
     steady_clock(monkeypatch)
     path = rod_sweep(tmp_path)
     ref = tmp_path / "ref.csv"
-    ref_rows = sw.run_sweep(path, ref, executor="batch", batch_size=2, progress=False)
+    ref_rows = run_sweep(path, ref, executor="batch", batch_size=2, progress=False)
     real = batch_executor.evaluate
     calls = []
 
@@ -512,20 +518,20 @@ def test_batch_executor_resumes_after_a_crash(tmp_path, monkeypatch):
     monkeypatch.setattr(batch_executor, "evaluate", crash_on_second)
     out = tmp_path / "out.csv"
     with pytest.raises(Crash):
-        sw.run_sweep(path, out, executor="batch", batch_size=2, progress=False)
+        run_sweep(path, out, executor="batch", batch_size=2, progress=False)
     assert len(read(out).splitlines()) == 1 + 2                  # the first batch of two is in the file
     calls.clear()
     monkeypatch.setattr(batch_executor, "evaluate", real)
-    rows = sw.run_sweep(path, out, executor="batch", batch_size=2, progress=False)
+    rows = run_sweep(path, out, executor="batch", batch_size=2, progress=False)
     assert read(out) == read(ref) and rows == ref_rows
 
 
 def test_batch_executor_on_two_workers_gives_the_one_process_results(tmp_path):
     """Batches on the process pool (spawned workers rebuild the models) against one process."""
     path = rod_sweep(tmp_path)
-    one = sw.run_sweep(path, tmp_path / "one.csv", executor="batch", batch_size=2)
+    one = run_sweep(path, tmp_path / "one.csv", executor="batch", batch_size=2)
     notes = Notes()
-    two = sw.run_sweep(path, tmp_path / "two.csv", executor="batch", batch_size=2, workers=2, progress=notes)
+    two = run_sweep(path, tmp_path / "two.csv", executor="batch", batch_size=2, workers=2, progress=notes)
     assert "6 points in 3 batch(es) of one model structure (chunk 1), 2 workers" in notes.notes
     assert without_wall(read(tmp_path / "one.csv")) == without_wall(read(tmp_path / "two.csv"))
     assert [r["error"] for r in one] == [r["error"] for r in two]
@@ -534,24 +540,24 @@ def test_batch_executor_on_two_workers_gives_the_one_process_results(tmp_path):
 def test_process_pool_resumes_after_a_crash(tmp_path):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0, "crash", 9.0, 16.0, "bad"]')
     ref = tmp_path / "ref.csv"
-    sw.run_sweep(path, ref, workers=2, progress=False)          # no marker: "crash" is a plain bad value
+    run_sweep(path, ref, workers=2, progress=False)          # no marker: "crash" is a plain bad value
     (tmp_path / "CRASH").write_text("")
     out = tmp_path / "out.csv"
     with pytest.raises(Crash):
-        sw.run_sweep(path, out, workers=2, progress=False)
+        run_sweep(path, out, workers=2, progress=False)
     done = len(read(out).splitlines()) - 1
     assert done < 6
     os.remove(tmp_path / "CRASH")
-    sw.run_sweep(path, out, workers=2, progress=False)
+    run_sweep(path, out, workers=2, progress=False)
     assert without_wall(read(out)) == without_wall(read(ref))
 
 
 def test_batch_executor_falls_back_to_the_process_pool(tmp_path):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, "bad", 4.0]')
     notes = Notes()
-    rows = sw.run_sweep(path, tmp_path / "b.csv", executor="batch", progress=notes)
+    rows = run_sweep(path, tmp_path / "b.csv", executor="batch", progress=notes)
     assert "has no batched evaluator; running its points on the process pool" in notes.notes
-    ref = sw.run_sweep(path, tmp_path / "p.csv", progress=False)
+    ref = run_sweep(path, tmp_path / "p.csv", progress=False)
     assert without_wall(read(tmp_path / "b.csv")) == without_wall(read(tmp_path / "p.csv"))
     assert [r["error"] == "" for r in rows] == [True, False, True] and rows[2]["b"] == ref[2]["b"]
 
@@ -570,10 +576,10 @@ def test_batch_executor_runs_lone_structures_on_the_process_pool(tmp_path):
         "simulation.duration" = 0.25
         """, base=False)
     notes = Notes()
-    rows = sw.run_sweep(path, tmp_path / "r.csv", executor="batch", progress=notes)
+    rows = run_sweep(path, tmp_path / "r.csv", executor="batch", progress=notes)
     assert "4 points in 2 batch(es)" in notes.notes
     assert "4 point(s) share their model structure with no other" in notes.notes
-    ref = sw.run_sweep(path, tmp_path / "s.csv", progress=False)
+    ref = run_sweep(path, tmp_path / "s.csv", progress=False)
     for a, b in zip(ref, rows):
         assert b["power"] == pytest.approx(a["power"], rel=1e-9) and a["error"] == b["error"] == ""
 
@@ -628,21 +634,21 @@ def test_sweep_function_bad_designs_name_the_key(tmp_path, kwargs, key):
 def test_cli_executor_options(tmp_path, capsys):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0]')
     out = tmp_path / "r.csv"
-    assert main(["sweep", path, "--out", str(out), "--executor", "batch"]) == 0
+    assert main(["sweep", "--allow-code", path, "--out", str(out), "--executor", "batch"]) == 0
     assert capsys.readouterr().out.startswith("sweep study: 2 points, 0 failed")
-    assert main(["sweep", path, "--out", str(out), "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert main(["sweep", "--allow-code", path, "--out", str(out), "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert "--scheduler: only with --executor dask" in capsys.readouterr().err
-    assert main(["sweep", path, "--out", str(out), "--executor", "batch", "--chunk", "0"]) == 2
+    assert main(["sweep", "--allow-code", path, "--out", str(out), "--executor", "batch", "--chunk", "0"]) == 2
     assert "--chunk" in capsys.readouterr().err
-    assert main(["sweep", path, "--out", str(out), "--executor", "slurm"]) == 2
+    assert main(["sweep", "--allow-code", path, "--out", str(out), "--executor", "slurm"]) == 2
     assert "--executor" in capsys.readouterr().err
 
 
 def test_cli_plot(tmp_path, capsys):
     path = fake_sweep(tmp_path, '"geom.x" = [1.0, 4.0, 9.0]')
     png = tmp_path / "r.png"
-    assert main(["sweep", path, "--out", str(tmp_path / "r.csv"), "--plot", str(png), "--quiet"]) == 0
+    assert main(["sweep", "--allow-code", path, "--out", str(tmp_path / "r.csv"), "--plot", str(png), "--quiet"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     bad = fake_sweep(tmp_path, '"geom.x" = ["bad"]', name="bad.toml")
-    assert main(["sweep", bad, "--out", str(tmp_path / "b.csv"), "--plot", str(tmp_path / "b.png")]) == 0
+    assert main(["sweep", "--allow-code", bad, "--out", str(tmp_path / "b.csv"), "--plot", str(tmp_path / "b.png")]) == 0
     assert "no plot: no successful point" in capsys.readouterr().err and not (tmp_path / "b.png").exists()

@@ -38,6 +38,12 @@ def register(sub, parents) -> None:
                         "single-simulation result up to round-off)")
     s.add_argument("--retry-failed", action="store_true",
                    help="rerun the points the results file records as failed")
+    s.add_argument("--restart", action="store_true",
+                   help="start over: overwrite the results file instead of resuming it (needed when the "
+                        "base spec, sweep.fixed, the system, the metrics or prb_swim changed since it was written)")
+    s.add_argument("--allow-code", action="store_true",
+                   help="allow a sweep.system that is a \"module:function\" import string (it runs that code: "
+                        "use only with a sweep file you trust like a Python script)")
     common.add_quiet(s)
     s.set_defaults(func=run)
 
@@ -53,6 +59,7 @@ def run(args) -> int:
     common.check_outputs(args.out, args.plot)
     t0 = time.monotonic()
     sweep = load_sweep(args.sweep)
+    common.check_outputs(args.out, args.plot, inputs=[args.sweep, sweep.base])
     with common.Progress(args, f"sweep {sweep.name}", unit="point") as bar:
         def progress(done: int, total: int, note: str = "") -> None:
             if note:
@@ -61,7 +68,7 @@ def run(args) -> int:
 
         rows = run_sweep(sweep, args.out, workers=args.workers, progress=progress,
                          retry_failed=args.retry_failed, executor=args.executor, scheduler=args.scheduler,
-                         chunk=args.chunk)
+                         chunk=args.chunk, restart=args.restart, allow_code=args.allow_code)
     failed = sum(1 for r in rows if r["error"])
     hint = " (rerun with --retry-failed to retry them)" if failed else ""
     common.say(args, f"sweep {sweep.name}: {len(rows)} points, {failed} failed{hint}, wall time "

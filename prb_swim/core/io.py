@@ -66,7 +66,7 @@ def read_bytes(path, what: str = "file", max_bytes: int = MAX_TEXT_BYTES) -> byt
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
-        raise InputError(f"{path}: no such {what}") from None
+        raise InputError(f"{path}: no such {what if what.endswith(' file') else 'file'}") from None
     except IsADirectoryError:
         raise InputError(f"{path}: is a directory, not a {what}") from None
     except OSError as e:

@@ -150,16 +150,17 @@ def _cell(v, digits: int) -> str:
     return f"{float(v):.{digits}g}"
 
 
-def write_table(path, columns: dict, *, comments=(), digits: int = 9) -> None:
+def write_table(path, columns: dict, *, comments=(), digits: int = 9, immediate: bool = False) -> None:
     """Write ``{name: (rows,) values}`` as CSV (``#`` comments first, then the header), atomically.
 
-    Numbers are written with ``digits`` significant digits; strings as they are."""
+    Numbers are written with ``digits`` significant digits; strings as they are. ``immediate``: on
+    disk at once even inside an output transaction (:func:`prb_swim.core.io.atomic_path`)."""
     cols = {k: (list(v) if not isinstance(v, str) else [v]) for k, v in columns.items()}
     lengths = {len(v) for v in cols.values()}
     if len(lengths) > 1:
         raise ValueError(f"columns of unequal length: { {k: len(v) for k, v in cols.items()} }")
     n = lengths.pop() if lengths else 0
-    with atomic_path(path) as tmp:
+    with atomic_path(path, immediate=immediate) as tmp:
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             for c in comments:
                 fh.write(f"# {c}\n")

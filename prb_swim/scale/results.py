@@ -8,17 +8,81 @@ byte. The file is written by :func:`prb_swim.core.tables.write_table` (atomic) a
 
 - :class:`Results`: the rows done so far and the file.
 - :func:`read_results`: an existing file's rows that match the design (the resume).
+- :func:`fingerprint`: everything besides a point's axis values that determines its row (the base
+  spec's contents, ``sweep.fixed``, the system, the metrics, the package version); stored in the file
+  as a ``# fingerprint: {...}`` comment line, and a resume from a file with another fingerprint is
+  refused (saying what changed) unless the sweep restarts.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from collections.abc import Mapping
 
 from prb_swim.core.errors import InputError
+from prb_swim.core.io import read_bytes
 from prb_swim.core.tables import read_table, write_table
+from prb_swim.core.version import __version__
 from prb_swim.scale.designs import POINT_COLUMN, TAIL_COLUMNS, Sweep, cell
 
-__all__ = ["Results", "read_results"]
+__all__ = ["Results", "read_results", "fingerprint", "FINGERPRINT_COMMENT"]
+
+#: the comment line of a results file that holds its fingerprint: ``# fingerprint: {json}``
+FINGERPRINT_COMMENT = "fingerprint:"
+#: what each fingerprint field is, for the message when it changed
+_FIELDS = {"base_sha256": "base spec contents", "fixed": "sweep.fixed", "system": "sweep.system",
+           "metrics": "sweep.metrics", "version": "prb_swim version"}
+
+
+def fingerprint(sweep: Sweep) -> dict:
+    """What determines a row besides its point's axis values: the sha256 of the base spec's bytes,
+    ``sweep.fixed`` (as the CSV writes values), the system, the metrics and the package version."""
+    return {"base_sha256": hashlib.sha256(read_bytes(sweep.base, "base spec")).hexdigest(),
+            "fixed": {k: cell(v) for k, v in sorted(sweep.fixed.items())},
+            "system": sweep.system,
+            "metrics": None if sweep.metrics is None else list(sweep.metrics),
+            "version": __version__}
+
+
+def _fingerprint_line(fp: dict) -> str:
+    return f"{FINGERPRINT_COMMENT} {json.dumps(fp, sort_keys=True, separators=(',', ':'))}"
+
+
+def _changes(old: dict, new: dict) -> list:
+    out = []
+    for k, what in _FIELDS.items():
+        if old.get(k) != new.get(k):
+            if k == "fixed" and isinstance(old.get(k), dict):
+                a, b = old[k], new[k]
+                keys = sorted(set(a) | set(b))
+                diff = [f"{x}: {a.get(x, '(none)')} -> {b.get(x, '(none)')}" for x in keys if a.get(x) != b.get(x)]
+                out.append(f"{what} ({'; '.join(diff)})")
+            elif k in ("system", "version", "metrics"):
+                out.append(f"{what} ({old.get(k)} -> {new.get(k)})")
+            else:
+                out.append(what)
+    return out
+
+
+def check_fingerprint(path: str, comments, fp: dict, rows: int) -> None:
+    """InputError naming ``path`` when its stored fingerprint is not ``fp`` (or it has rows and none)."""
+    stored = [c[len(FINGERPRINT_COMMENT):].strip() for c in comments if c.startswith(FINGERPRINT_COMMENT)]
+    if not stored:
+        if rows:
+            raise InputError(f"{path}: holds {rows} row(s) but no sweep fingerprint (written by an older "
+                             "prb_swim?); rerun with --restart to start over, or give another --out")
+        return
+    try:
+        old = json.loads(stored[-1])
+    except json.JSONDecodeError:
+        old = None
+    if not isinstance(old, dict):
+        raise InputError(f"{path}: its fingerprint line is malformed; rerun with --restart to start over")
+    changed = _changes(old, fp)
+    if changed:
+        raise InputError(f"{path}: its rows were computed with another {', '.join(changed)}; rerun with "
+                         "--restart to start over, or give another --out")
 
 
 class Results:
@@ -27,8 +91,10 @@ class Results:
     ``metrics`` is the metric columns (None until the first successful point names them, when the
     sweep file lists none)."""
 
-    def __init__(self, sweep: Sweep, path: str, points: list, metrics=None, rows: dict | None = None):
+    def __init__(self, sweep: Sweep, path: str, points: list, metrics=None, rows: dict | None = None,
+                 fingerprint: dict | None = None):
         self.sweep, self.path, self.points = sweep, path, points
+        self.fingerprint = fingerprint
         self.metrics = metrics
         self.rows = {} if rows is None else rows
         self.cells = [[cell(p[k]) for k in sweep.keys] for p in points]
@@ -79,7 +145,9 @@ class Results:
             cols[m] = [cell(self.rows[i][0][m]) if self.rows[i][0] else "" for i in order]
         cols[TAIL_COLUMNS[0]] = [self.rows[i][1] for i in order]
         cols[TAIL_COLUMNS[1]] = [cell(self.rows[i][2]) for i in order]
-        write_table(self.path, cols)          # every cell a string: written as it is
+        comments = [_fingerprint_line(self.fingerprint)] if self.fingerprint is not None else []
+        # every cell a string: written as it is; on disk at once (a killed sweep resumes from it)
+        write_table(self.path, cols, comments=comments, immediate=True)
 
     def dicts(self) -> list[dict]:
         """The rows in point order: ``point``, the axis values, the metrics (None when failed),
@@ -95,12 +163,13 @@ class Results:
         return out
 
 
-def read_results(path: str, sweep: Sweep, points: list, cells: list):
+def read_results(path: str, sweep: Sweep, points: list, cells: list, fp: dict | None = None):
     """Read an existing results CSV: (metric columns or None, {point: row}, rows dropped).
 
     Rows whose point index or axis values no longer match the design are dropped (they rerun).
 
-    Raises InputError naming the file when its columns are not this sweep's, or it is malformed.
+    Raises InputError naming the file when its columns are not this sweep's, it is malformed, or
+    its fingerprint is not ``fp`` (when given: :func:`fingerprint`), saying what changed.
     """
     table = read_table(path, min_rows=0, what="results file")
     keys = list(sweep.keys)
@@ -113,6 +182,8 @@ def read_results(path: str, sweep: Sweep, points: list, cells: list):
             or any(m in head or m in TAIL_COLUMNS for m in metrics)):
         raise InputError(f"{path}: not this sweep's results (columns {','.join(header)}; this sweep writes "
                          f"{','.join(want)}); give another --out or remove the file")
+    if fp is not None:
+        check_fingerprint(path, table.comments, fp, len(table))
     done, dropped = {}, 0
     for r, row in enumerate(table.rows, 1):
         try:

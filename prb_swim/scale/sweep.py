@@ -48,9 +48,9 @@ from prb_swim.core.pool import check_workers
 from prb_swim.scale.batch_executor import run_batch
 from prb_swim.scale.designs import (POINT_COLUMN, TAIL_COLUMNS, Sweep, cell, design_points,  # noqa: F401
                                     load_sweep, parse_sweep)
-from prb_swim.scale.evaluators import resolve_system
+from prb_swim.scale.evaluators import is_import_string, resolve_system, system_names
 from prb_swim.scale.executors import EXECUTORS, dask_client, run_dask, run_process
-from prb_swim.scale.results import Results, read_results
+from prb_swim.scale.results import Results, fingerprint, read_results
 
 __all__ = ["run_sweep", "sweep", "SweepTable"]
 
@@ -73,7 +73,7 @@ def _reporter(progress):
 def run_sweep(sweep, out_csv, *, workers: int | None = None, progress=None,
               retry_failed: bool = False, executor: str = "process", scheduler: str | None = None,
               chunk: int = 1, backend: str = "auto", batch_size: int | None = None,
-              threads: int = 1) -> list[dict]:
+              threads: int = 1, restart: bool = False, allow_code: bool = False) -> list[dict]:
     """Run (or resume) ``sweep`` (a :class:`~prb_swim.scale.designs.Sweep` or a sweep-file path) into
     ``out_csv``.
 
@@ -104,13 +104,20 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress=None,
         batch_size: "batch": at most this many points a batch (default: a structure's points,
             shared out over the workers).
         threads: "batch": MuJoCo threads stepping each batch (within one process).
+        restart: start over: ignore (and overwrite) an existing ``out_csv`` instead of resuming it.
+        allow_code: allow a ``system`` that is a ``"module:function"`` import string rather than a
+            registered system (built-in or an installed entry point): importing it runs code, so a
+            sweep file that names one is as trusted as a Python script. Off by default.
 
     ``out_csv`` gets the columns ``point`` (0-based, design order), the axis keys, the metrics,
     ``error`` ("" on success) and ``wall_time`` [s] (a batch's wall time shared equally among its
     points), and is rewritten atomically after every completed point (a batch's points complete
-    together), rows sorted by point. If it exists, its rows that match the design (point index and
-    axis values) are kept and not rerun (failed ones too, unless ``retry_failed``); rows that no
-    longer match are dropped (with a note). Every executor has these semantics.
+    together), rows sorted by point, with a ``# fingerprint: {...}`` comment line
+    (:func:`prb_swim.scale.results.fingerprint`: the base spec's contents, ``sweep.fixed``, the system,
+    the metrics, the package version). If it exists (and not ``restart``), its fingerprint must be
+    this sweep's (else InputError saying what changed), and its rows that match the design (point
+    index and axis values) are kept and not rerun (failed ones too, unless ``retry_failed``); rows
+    that no longer match are dropped (with a note). Every executor has these semantics.
 
     Returns:
         The rows in point order: dicts of ``point``, the axis values, the metrics (float, None when
@@ -142,13 +149,17 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress=None,
     check_output_dirs(out_csv)
     if os.path.isdir(out_csv):
         raise InputError(f"{out_csv}: is a directory, not a results file")
+    if not allow_code and is_import_string(sweep.system):
+        raise SpecError("sweep.system", f"{sweep.system!r} is not a registered system ({', '.join(system_names())}) "
+                                        "but Python code to import, which runs with your rights: pass --allow-code "
+                                        "(allow_code=True) only for a sweep file you trust like a script")
     resolve_system(sweep.system)                     # a bad evaluator fails before anything runs
     points = design_points(sweep)
     total = len(points)
-    res = Results(sweep, out_csv, points, sweep.metrics)
+    res = Results(sweep, out_csv, points, sweep.metrics, fingerprint=fingerprint(sweep))
     notes = []
-    if os.path.exists(out_csv):
-        res.metrics, res.rows, dropped = read_results(out_csv, sweep, points, res.cells)
+    if os.path.exists(out_csv) and not restart:
+        res.metrics, res.rows, dropped = read_results(out_csv, sweep, points, res.cells, res.fingerprint)
         if dropped:
             notes.append(f"sweep {sweep.name}: note: dropping {dropped} row(s) of {out_csv} that do not match "
                          "the design")
@@ -329,13 +340,14 @@ def sweep(spec, grid=None, metrics=None, *, samples=None, design: str | None = N
         with tempfile.TemporaryDirectory(prefix="prb-swim-sweep-") as tmp:
             rows = run_sweep(sw, os.path.join(tmp, "results.csv"), workers=workers, progress=progress,
                              retry_failed=retry_failed, executor=executor, scheduler=scheduler, chunk=chunk,
-                             backend=backend, batch_size=batch_size, threads=threads)
+                             backend=backend, batch_size=batch_size, threads=threads,
+                             allow_code=is_import_string(system))
         path = None
     else:
         path = os.fspath(out)
         rows = run_sweep(sw, path, workers=workers, progress=progress, retry_failed=retry_failed,
                          executor=executor, scheduler=scheduler, chunk=chunk, backend=backend,
-                         batch_size=batch_size, threads=threads)
+                         batch_size=batch_size, threads=threads, allow_code=is_import_string(system))
     ms = [c for c in (rows[0] if rows else {}) if c not in (POINT_COLUMN, *sw.keys, *TAIL_COLUMNS)]
     return SweepTable([POINT_COLUMN, *sw.keys, *ms, *TAIL_COLUMNS], rows, sw.keys, ms, path)
 

@@ -13,11 +13,17 @@ Each :class:`System` gives
 * ``metrics``: the names ``evaluate`` returns;
 * ``batchable``: whether the batched executor may step its designs together (rod specs only);
 * ``units``: a note on model units when they are not SI (the microswimmer runs in mm, mg, s).
+
+Besides the built-in systems, an installed package may register systems under the entry-point group
+:data:`ENTRY_POINT_GROUP` (``prb_swim.systems``): each entry point's name is the system's name and
+its object a :class:`System` (or a function returning one). Installed packages are trusted like any
+installed code; a sweep file naming arbitrary ``"module:function"`` code is not (``--allow-code``).
 """
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from importlib import metadata
 from typing import Callable
 
 from prb_swim.core.errors import SpecError
@@ -28,7 +34,10 @@ from prb_swim.systems.flagellum import vehicle
 from prb_swim.systems.microswimmer import swimmer
 from prb_swim.systems.spine.model import build_with_home as build_spine
 
-__all__ = ["System", "SYSTEMS", "get", "names", "system_of", "detect_data"]
+__all__ = ["System", "SYSTEMS", "ENTRY_POINT_GROUP", "get", "names", "system_of", "detect_data", "plugins"]
+
+#: The entry-point group installed packages register systems under.
+ENTRY_POINT_GROUP = "prb_swim.systems"
 
 
 @dataclass(frozen=True)
@@ -65,16 +74,30 @@ SYSTEMS: dict[str, System] = {s.name: s for s in (
 )}
 
 
+def plugins() -> dict:
+    """The systems installed packages register (entry points of :data:`ENTRY_POINT_GROUP`), by name
+    (a built-in name is never shadowed); not loaded until :func:`get` asks for one."""
+    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP) if ep.name not in SYSTEMS}
+
+
 def names() -> list[str]:
-    return list(SYSTEMS)
+    """The built-in systems, then the installed ones."""
+    return list(SYSTEMS) + sorted(plugins())
 
 
 def get(name: str) -> System:
-    """The system called ``name``; :class:`SpecError` on ``sweep.system`` otherwise."""
-    try:
+    """The system called ``name`` (built-in, else an installed entry point); :class:`SpecError` on
+    ``sweep.system`` otherwise."""
+    if isinstance(name, str) and name in SYSTEMS:
         return SYSTEMS[name]
-    except (KeyError, TypeError):
-        raise SpecError("sweep.system", f"unknown system {name!r} (one of {', '.join(SYSTEMS)})") from None
+    ep = plugins().get(name) if isinstance(name, str) else None
+    if ep is None:
+        raise SpecError("sweep.system", f"unknown system {name!r} (one of {', '.join(names())})")
+    obj = ep.load()
+    system = obj if isinstance(obj, System) else obj() if callable(obj) else None
+    if not isinstance(system, System):
+        raise SpecError("sweep.system", f"the entry point {ep.value} of system {name!r} gives no System")
+    return system
 
 
 def detect_data(data: dict) -> System:
