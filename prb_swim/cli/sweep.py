@@ -42,8 +42,9 @@ def register(sub, parents) -> None:
                    help="start over: overwrite the results file instead of resuming it (needed when the "
                         "base spec, sweep.fixed, the system, the metrics or prb_swim changed since it was written)")
     s.add_argument("--allow-code", action="store_true",
-                   help="allow a sweep.system that is a \"module:function\" import string (it runs that code: "
-                        "use only with a sweep file you trust like a Python script)")
+                   help="allow a sweep.system that is a \"module:function\" import string, and --scheduler "
+                        "(importing the one and unpickling the other's results run code: only for a sweep "
+                        "file and a cluster you trust like a Python script)")
     common.add_quiet(s)
     s.set_defaults(func=run)
 

@@ -41,6 +41,7 @@ import numpy as np
 
 from prb_swim.core.errors import InputError
 from prb_swim.core.tables import read_table, write_table
+from prb_swim.engine import limits
 
 MIN_ROWS = 20          # fewer rows cannot hold two periods at any useful sampling
 MIN_PERIODS = 2.0      # the whole trace must hold this many oscillation periods
@@ -171,6 +172,11 @@ def read_trace(path, *, min_rows: int = MIN_ROWS) -> Trace:
     if bad.any():
         r, c = np.argwhere(bad)[0]
         _fail(path, f"NaN or infinite value in column {cols[c]!r} (data row {r + 1})")
+    big = np.abs(arr) > limits.MAX_MAGNITUDE          # the spec layer's bound (SI): squares stay finite
+    if big.any():
+        r, c = np.argwhere(big)[0]
+        _fail(path, f"value {arr[r, c]:g} in column {cols[c]!r} (data row {r + 1}) is out of range (at most "
+                    f"{limits.MAX_MAGNITUDE:g} in size, SI units)")
     dt = np.diff(arr[:, 0])
     if np.any(dt <= 0):
         r = int(np.flatnonzero(dt <= 0)[0])

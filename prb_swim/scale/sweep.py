@@ -106,8 +106,9 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress=None,
         threads: "batch": MuJoCo threads stepping each batch (within one process).
         restart: start over: ignore (and overwrite) an existing ``out_csv`` instead of resuming it.
         allow_code: allow a ``system`` that is a ``"module:function"`` import string rather than a
-            registered system (built-in or an installed entry point): importing it runs code, so a
-            sweep file that names one is as trusted as a Python script. Off by default.
+            registered system (built-in or an installed entry point), and a ``scheduler``: importing
+            the one and unpickling the other's results run code, so such a sweep file or cluster is
+            as trusted as a Python script. Off by default.
 
     ``out_csv`` gets the columns ``point`` (0-based, design order), the axis keys, the metrics,
     ``error`` ("" on success) and ``wall_time`` [s] (a batch's wall time shared equally among its
@@ -140,6 +141,10 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress=None,
         raise InputError("--scheduler: only with --executor dask")
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
         raise InputError(f"--scheduler: must be an address like tcp://HOST:PORT, got {scheduler!r}")
+    if scheduler is not None and not allow_code:
+        raise InputError(f"--scheduler: the results of a dask cluster are unpickled here, so its scheduler and "
+                         f"workers can run code in this process: pass --allow-code (allow_code=True) only for a "
+                         f"cluster you trust like your own Python ({scheduler})")
     chunk = _positive("chunk", chunk)
     threads = _positive("threads", threads)
     if batch_size is not None:
