@@ -133,6 +133,10 @@ def _check_one_output(p: str) -> None:
         lst = None
     except OSError as e:
         raise InputError(f"{p}: cannot use as an output ({e.strerror})") from None
+    if lst is not None and stat.S_ISLNK(lst.st_mode):
+        special = _special_link(p)
+        if special:
+            raise InputError(f"{p}: is a symlink to {special}; an output must be a regular file or not exist")
     if lst is not None:
         try:
             st = os.stat(p)
@@ -147,6 +151,23 @@ def _check_one_output(p: str) -> None:
         raise InputError(f"{p}: output directory {os.path.dirname(os.path.abspath(p))} does not exist")
     if not os.access(d, os.W_OK | os.X_OK):
         raise InputError(f"{p}: output directory {d} is not writable")
+
+
+_SPECIAL_ROOTS = ("/proc/", "/dev/", "/sys/")
+
+
+def _special_link(p: str) -> str:
+    """The target of the symlink chain at ``p`` that lies in /proc, /dev or /sys ("" if none): such a
+    link (``/proc/self/fd/1``, ``/dev/stdout``) names a stream or device, never a file to replace."""
+    for _ in range(40):
+        if not os.path.islink(p):
+            return ""
+        target = os.path.join(os.path.dirname(os.path.abspath(p)), os.readlink(p))
+        target = os.path.normpath(target)
+        if target.startswith(_SPECIAL_ROOTS):
+            return target
+        p = target
+    return ""
 
 
 def check_output_dirs(*paths) -> None:
