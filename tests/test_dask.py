@@ -14,7 +14,6 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 import test_sweep as ts  # noqa: E402  (the fake evaluator and helpers; workers import it by name)
-from prb_swim import scale as sw  # noqa: E402
 from prb_swim.cli.main import main  # noqa: E402
 from prb_swim.core.errors import InputError  # noqa: E402
 from prb_swim.scale import executors  # noqa: E402

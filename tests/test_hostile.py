@@ -24,6 +24,7 @@ from prb_swim.cli.main import main
 from prb_swim.core import io as core_io
 from prb_swim.core.errors import SpecError
 from prb_swim.core.io import DATA_DIR, REPO_DIR
+from prb_swim.core.records import load_record
 from prb_swim.core.tables import read_table
 from prb_swim.engine.spec import load_spec
 
@@ -267,7 +268,6 @@ def test_a_byte_order_mark_is_accepted_on_every_text_input(scratch, capsys):
     record = next((os.path.join(rec, f) for f in sorted(os.listdir(rec)) if f.endswith(".json")), None)
     if record is not None:
         (scratch / "brec.json").write_bytes(bom + open(record, "rb").read())
-        from prb_swim.core.records import load_record
         assert load_record(scratch / "brec.json").parameters
 
 
