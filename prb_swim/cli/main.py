@@ -8,6 +8,7 @@ with :func:`register`; :func:`main` parses and dispatches to the command's ``fun
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import stat
 import sys
@@ -112,8 +113,15 @@ def _error(msg: str) -> None:
     print(f"prb-swim: error: {' '.join(msg.split())}", file=sys.stderr)
 
 
+@functools.cache
+def shared_parser() -> argparse.ArgumentParser:
+    """The parser, built once a process (building it costs ~50 ms; parsing reuses it: every parse
+    starts from a fresh namespace, and no action mutates its defaults)."""
+    return parser()
+
+
 def main(argv=None) -> int:
-    p = parser()
+    p = shared_parser()
     try:
         args = p.parse_args(argv)
     except _UsageError as exc:

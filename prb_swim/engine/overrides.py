@@ -42,6 +42,8 @@ def parse_value(text: str, key: str = "") -> Any:
         v = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except ValueError as exc:                   # e.g. an integer of more digits than Python converts
+        raise SpecError(key, f"cannot read the value: {' '.join(str(exc).split())[:120]}") from None
     except RecursionError:
         raise SpecError(key, f"value nested deeper than {MAX_NESTING} levels") from None
     try:
@@ -107,6 +109,8 @@ def read_toml(path: str, what: str = "spec") -> dict:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(path, f"broken TOML: {exc}") from None
+    except ValueError as exc:                   # e.g. an integer of more digits than Python converts
+        raise SpecError(path, f"broken TOML: {' '.join(str(exc).split())[:120]}") from None
     except RecursionError:
         raise SpecError(path, f"nested deeper than {MAX_NESTING} levels") from None
     try:

@@ -111,7 +111,10 @@ class Table:
 def number(v: Any, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise SpecError(key, f"must be a number, got {v!r}")
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:                       # an integer beyond any float
+        raise SpecError(key, f"an integer of {v.bit_length()} bits is out of range (SI units)") from None
     if not math.isfinite(v):
         raise SpecError(key, f"must be finite, got {v!r}")
     if positive and v <= 0.0:
