@@ -226,7 +226,7 @@ base = "base.toml"
 "geom.x" = [1.5, 4.0, 9.0]
 "geom.kind" = ["a", "bad", "c"]
 """)
-    rows = sw.run_sweep(str(tmp_path / "s.toml"), tmp_path / "res.csv", progress=False)
+    rows = sw.run_sweep(str(tmp_path / "s.toml"), tmp_path / "res.csv", progress=False, allow_code=True)
     back = plot.read_sweep_csv(tmp_path / "res.csv")
     assert len(back) == len(rows) == 9
     for r, b in zip(rows, back):

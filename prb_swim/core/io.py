@@ -57,16 +57,17 @@ def file_kind(mode: int) -> str:
     return "not a regular file"
 
 
-def read_bytes(path, what: str = "file", max_bytes: int = MAX_TEXT_BYTES) -> bytes:
+def read_bytes(path, what: str = "file", max_bytes: int = MAX_TEXT_BYTES, missing: str | None = None) -> bytes:
     """The bytes of the regular file ``path``, at most ``max_bytes``.
 
     InputError naming the file if it is missing, unreadable, not a regular file (a directory, FIFO,
-    device: refused without reading or blocking) or larger than ``max_bytes``."""
+    device: refused without reading or blocking) or larger than ``max_bytes``. ``missing`` names the
+    file in the message for a missing one (default ``what``)."""
     path = os.fspath(path)
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
-        raise InputError(f"{path}: no such {what if what.endswith(' file') else 'file'}") from None
+        raise InputError(f"{path}: no such {missing or what}") from None
     except IsADirectoryError:
         raise InputError(f"{path}: is a directory, not a {what}") from None
     except OSError as e:
@@ -93,10 +94,10 @@ def read_bytes(path, what: str = "file", max_bytes: int = MAX_TEXT_BYTES) -> byt
     return data
 
 
-def read_text(path, what: str = "file", max_bytes: int = MAX_TEXT_BYTES) -> str:
+def read_text(path, what: str = "file", max_bytes: int = MAX_TEXT_BYTES, missing: str | None = None) -> str:
     """The UTF-8 text of ``path`` (a leading byte-order mark dropped), read by :func:`read_bytes`."""
     try:
-        return read_bytes(path, what, max_bytes).decode("utf-8-sig")
+        return read_bytes(path, what, max_bytes, missing).decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise InputError(f"{os.fspath(path)}: not UTF-8 text (byte {e.start}); is it a {what}?") from None
 

@@ -90,7 +90,8 @@ class Table:
 def _read_text(path, max_bytes: int, what: str = "table") -> str:
     """The file's text: a regular file (no FIFO, device or directory) of at most ``max_bytes``, UTF-8
     with an optional byte-order mark (:func:`prb_swim.core.io.read_text`)."""
-    return read_text(path, what if what.endswith(" file") or what == "table" else f"{what} file", max_bytes)
+    return read_text(path, what if what.endswith(" file") or what == "table" else f"{what} file", max_bytes,
+                     missing=what if what.endswith(" file") else "file")
 
 
 def read_table(path, *, required=(), min_rows: int = 1, max_bytes: int = MAX_TABLE_BYTES,

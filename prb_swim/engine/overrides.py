@@ -102,7 +102,7 @@ def read_toml(path: str, what: str = "spec") -> dict:
     file."""
     path = os.fspath(path)
     try:
-        text = read_text(path, what)
+        text = read_text(path, what, missing="file")
     except InputError as exc:
         raise SpecError(path, _without(str(exc), path)) from None
     try:
