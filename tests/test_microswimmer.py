@@ -320,7 +320,7 @@ metrics = ["vx", "fx", "efficiency", "cot_m"]
 ''')
     out = tmp_path / "res.csv"
     assert main(["sweep", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]) == 0
-    lines = out.read_text().splitlines()
+    lines = [ln for ln in out.read_text().splitlines() if not ln.startswith("#")]      # (the fingerprint line)
     assert len(lines) == 5 and lines[0].startswith("point,swimmer.geometry,swimmer.distribution,vx,fx")
     vals = [ln.split(",") for ln in lines[1:]]
     assert all(v[-2] == "" for v in vals)                        # no errors
@@ -401,6 +401,6 @@ metrics = ["vx", "fx", "efficiency", "cot_m"]
     assert main(["reproduce", "microswimmer-guidelines", "--quiet"]) == 0
     assert capsys.readouterr().out == ""
     res = tmp_path / cli_ms.DEFAULT_RESULTS
-    assert len(res.read_text().splitlines()) == 3
+    assert len([ln for ln in res.read_text().splitlines() if not ln.startswith("#")]) == 3
     assert main(["reproduce", "microswimmer-guidelines", str(res)]) == 0
     assert "2 points: 2 succeeded, 0 failed" in capsys.readouterr().out
