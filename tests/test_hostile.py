@@ -206,6 +206,7 @@ CASES = [
     # 2. a crash and hangs: no upper bound on links; a FIFO as spec or fit record
     ("links=100000", ["build", "S.toml", "--set", "rod.links=100000", "--out", "o.xml"], None, {2}, "rod.links"),
     ("links=5000", ["build", "S.toml", "--set", "rod.links=5000", "--out", "o.xml"], None, {2}, "rod.links"),
+    ("links=2000", ["build", "S.toml", "--set", "rod.links=2000", "--out", "o.xml"], None, {2}, "rod.links"),
     ("links=1e6", ["build", "S.toml", "--set", "rod.links=1000000", "--out", "o.xml"], None, {2}, "rod.links"),
     ("FIFO spec", ["build", "F.toml", "--out", "o.xml"], fifo, {2}, "F.toml"),
     ("FIFO fit record", ["build", "Srec.toml", "--out", "o.xml"], fifo_record, {2}, "rec.json"),
@@ -349,11 +350,11 @@ def test_sweep_resume_refuses_another_fingerprint_unless_restart(scratch, capsys
 
 
 def test_limits_name_the_key_in_the_library_too():
-    with pytest.raises(SpecError, match="rod.links: 2001 links"):
-        load_spec(os.path.join(DATA_DIR, "demo.toml"), ["rod.links=2001"])
+    with pytest.raises(SpecError, match="rod.links: 1001 links"):
+        load_spec(os.path.join(DATA_DIR, "demo.toml"), ["rod.links=1001"])
     with pytest.raises(SpecError, match=r"simulation.duration: .*PiB"):
         load_spec(os.path.join(DATA_DIR, "demo.toml"), ["simulation.duration=1e12"])
-    assert load_spec(os.path.join(DATA_DIR, "demo.toml"), ["rod.links=2000"]).n_links == 2000
+    assert load_spec(os.path.join(DATA_DIR, "demo.toml"), ["rod.links=1000"]).n_links == 1000
 
 
 @pytest.mark.slow

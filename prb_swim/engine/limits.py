@@ -8,7 +8,7 @@ is touched, and every violation is a :class:`~prb_swim.core.errors.SpecError` na
   inertias, volumes) stay finite and non-zero in double precision and in MuJoCo's compiler
   (``1e300`` overflows ``d**4``; ``1e-300`` underflows to a zero mass);
 * an integer at most :data:`MAX_INTEGER`; a rod at most :data:`MAX_LINKS` links in all (MuJoCo's
-  compiler takes minutes beyond a few thousand bodies and crashes near 1e5);
+  compiler refuses deeper chains after minutes of work, and crashed near 1e5);
 * a run at most :data:`MAX_STEPS` steps (``duration / timestep``: the motor's targets are one array
   over every step) and :data:`MAX_SAMPLES` samples (``duration x sample_rate``), at least 2 of each;
   the message gives the memory the run would take.
@@ -30,8 +30,10 @@ MAX_MAGNITUDE = 1e24
 MIN_MAGNITUDE = 1e-24
 #: Largest integer in a spec (links, joints, cycles, quadrature points...).
 MAX_INTEGER = 1_000_000
-#: Most links a rod may have, over all its segments (build time grows as links^2 beyond ~500).
-MAX_LINKS = 2000
+#: Most links a rod may have, over all its segments. MuJoCo 3/4's compiler refuses a chain deeper than
+#: about 1,020 bodies ("depth limit exceeded in signature computation", measured: 2,000 links fail
+#: after 80 s, 1,000 build in 40 s on a loaded 2-core machine); beyond that it used to crash (1e5).
+MAX_LINKS = 1000
 #: Most integration steps of one run (duration / timestep).
 MAX_STEPS = 50_000_000
 #: Most trajectory samples of one run (duration x sample_rate).
