@@ -17,7 +17,7 @@ import os
 import numpy as np
 
 from prb_swim.core.errors import InputError
-from prb_swim.core.io import atomic_path
+from prb_swim.core.io import atomic_path, read_text
 
 __all__ = ["Table", "read_table", "write_table", "MAX_TABLE_BYTES"]
 
@@ -88,30 +88,10 @@ class Table:
 
 
 def _read_text(path, max_bytes: int, what: str = "table") -> str:
-    path = os.fspath(path)
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such {what if what.endswith(' file') else 'file'}") from None
-    except OSError as e:
-        raise InputError(f"{path}: cannot read ({e.strerror})") from None
-    import stat as _stat
-
-    if _stat.S_ISDIR(st.st_mode):
-        raise InputError(f"{path}: is a directory, not a table file")
-    if not _stat.S_ISREG(st.st_mode):
-        raise InputError(f"{path}: not a regular file")
-    if st.st_size > max_bytes:
-        raise InputError(f"{path}: {st.st_size} bytes, larger than the {max_bytes} a table may have")
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read(max_bytes + 1)
-    except OSError as e:
-        raise InputError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text (is it a CSV file?)") from None
+    """The file's text: a regular file (no FIFO, device or directory) of at most ``max_bytes``, UTF-8
+    with an optional byte-order mark (:func:`prb_swim.core.io.read_text`)."""
+    return read_text(path, what if what.endswith(" file") or what == "table" else f"{what} file", max_bytes,
+                     missing=what if what.endswith(" file") else "file")
 
 
 def read_table(path, *, required=(), min_rows: int = 1, max_bytes: int = MAX_TABLE_BYTES,
@@ -171,16 +151,17 @@ def _cell(v, digits: int) -> str:
     return f"{float(v):.{digits}g}"
 
 
-def write_table(path, columns: dict, *, comments=(), digits: int = 9) -> None:
+def write_table(path, columns: dict, *, comments=(), digits: int = 9, immediate: bool = False) -> None:
     """Write ``{name: (rows,) values}`` as CSV (``#`` comments first, then the header), atomically.
 
-    Numbers are written with ``digits`` significant digits; strings as they are."""
+    Numbers are written with ``digits`` significant digits; strings as they are. ``immediate``: on
+    disk at once even inside an output transaction (:func:`prb_swim.core.io.atomic_path`)."""
     cols = {k: (list(v) if not isinstance(v, str) else [v]) for k, v in columns.items()}
     lengths = {len(v) for v in cols.values()}
     if len(lengths) > 1:
         raise ValueError(f"columns of unequal length: { {k: len(v) for k, v in cols.items()} }")
     n = lengths.pop() if lengths else 0
-    with atomic_path(path) as tmp:
+    with atomic_path(path, immediate=immediate) as tmp:
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             for c in comments:
                 fh.write(f"# {c}\n")
