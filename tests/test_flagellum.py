@@ -182,3 +182,151 @@ def _axis(q):
     m = np.zeros(9)
     mujoco.mju_quat2Mat(m, np.asarray(q, float))
     return m.reshape(3, 3)[:, 0]
+
+
+# --------------------------------------------------------------------------------------------------
+# The canister block (the authors' SoRoSim code) against a slow reference
+
+def _free_canister(rot="linear"):
+    """The Dragon Skin 30 module spec with the canister free (a free joint) and the motor still."""
+    return build(DS, ["mount.type=free", f"head.rotational_drag={rot}", "rod.segments.1.links=2"])
+
+
+@pytest.mark.parametrize("rot", ["linear", "angular"])
+def test_canister_block_matches_a_slow_reference_over_a_velocity_grid(rot):
+    import mujoco
+    from prb_swim.engine import hydro
+
+    rm = _free_canister(rot)
+    m, d = rm.model, mujoco.MjData(rm.model)
+    ff = hydro.FluidForces(rm)
+    hid = rm.body_id("head")
+    head = rm.spec.head
+    rho, R, L, C = 1000.0, 0.035, 0.07, 2.5
+    # the authors' block written out from DragLiftMatrix.m: 0.5 rho diag(C A_su R^3, C A_la R^3,
+    # C A_la R^3, C A_fr, C A_la, C A_la), applied as -D |v| eta (CustomExtForce.m)
+    a_fr, a_la, a_su = math.pi * R * R, 2 * R * L, 2 * math.pi * R * R + 2 * math.pi * R * L
+    D = 0.5 * rho * np.diag([C * a_su * R ** 3, C * a_la * R ** 3, C * a_la * R ** 3, C * a_fr, C * a_la, C * a_la])
+    assert head.cd == (C, C, C) and head.cr == C
+    # the head's own element only: the rod, shaft and disk elements switched off
+    fe = ff.fe
+    keep = np.zeros(fe.n, bool)
+    keep[np.flatnonzero((fe.body == hid) & np.all(fe.pos == 0, axis=1))] = True
+    assert keep.sum() == 1
+    only = hydro.FluidElements(body=fe.body[keep], pos=fe.pos[keep], quad=fe.quad[keep], lin=fe.lin[keep],
+                               rquad=fe.rquad[keep], rlin=fe.rlin[keep], couple_body=fe.couple_body[:0],
+                               couple_arm=fe.couple_arm[:0], couple_mass=fe.couple_mass[:0])
+    ffo = hydro.FluidForces(rm, fe=only)
+    ffo.axial = None                            # the axial added-mass correction is tested below
+    rng = np.random.default_rng(3)
+    grid = [(v, w) for v in (0.0, 0.02, 0.1, 0.4) for w in (0.0, 0.3, 2.0)]
+    for vs, ws in grid:
+        d.qpos[:] = rm.model.qpos0
+        d.qpos[3:7] = rng.normal(size=4) / np.linalg.norm(rng.normal(size=4) + 1e-9)
+        d.qpos[3:7] /= np.linalg.norm(d.qpos[3:7])
+        d.qvel[:] = 0.0
+        v_dir, w_dir = rng.normal(size=3), rng.normal(size=3)
+        d.qvel[0:3] = vs * v_dir / np.linalg.norm(v_dir)          # free joint: world linear velocity
+        d.qvel[3:6] = ws * w_dir / np.linalg.norm(w_dir)          # body-frame angular velocity
+        mujoco.mj_forward(m, d)
+        got = ffo.generalized(d)
+        # slow reference: the head's twist in its frame by mj_jac, the block, and J^T back
+        p = d.xpos[hid]
+        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, jp, jr, p, hid)
+        Rm = d.xmat[hid].reshape(3, 3)
+        v, w = Rm.T @ (jp @ d.qvel), Rm.T @ (jr @ d.qvel)
+        speed = np.linalg.norm(v) if rot == "linear" else None
+        eta = np.concatenate([w, v])
+        if rot == "linear":
+            F = -D @ eta * speed
+        else:                                   # ours: |w| on the rotational rows
+            F = np.concatenate([-np.linalg.norm(w) * (D[:3, :3] @ w), -np.linalg.norm(v) * (D[3:, 3:] @ v)])
+        want = jr.T @ (Rm @ F[:3]) + jp.T @ (Rm @ F[3:])
+        assert np.allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max() + 1e-15), (vs, ws)
+
+
+def test_shaft_and_disk_blocks_at_the_canister_face():
+    from prb_swim.engine import hydro
+
+    rm = build(DS)
+    head = rm.spec.head
+    blocks = hydro.appendage_blocks(1000.0, head)
+    assert len(blocks) == 2
+    (st, sr), (dt, dr) = blocks
+    ls, ds_, cd, ct = head.shaft
+    assert np.allclose(st, 0.5 * 1000 * np.array([ct * 2 * math.pi * ds_ / 2 * ls, cd * ds_ / 2 * ls, cd * ds_ / 2 * ls]))
+    assert np.all(sr == 0)
+    dd, t, cdd = head.disk
+    assert math.isclose(dt[0], 0.5 * 1000 * cdd * math.pi * (dd / 2) ** 2)       # the disk faces the axial flow
+    assert math.isclose(dt[1], 0.5 * 1000 * cdd * dd * t)
+    fe = hydro.elements(rm)
+    hid = rm.body_id("head")
+    face = np.flatnonzero((fe.body == hid) & (fe.pos[:, 0] > 0))
+    assert len(face) == 2 and np.allclose(fe.pos[face, 0], head.length / 2)
+    # rotational rows on the |v| columns (the authors' form)
+    assert np.all(fe.rquad[face, :3] == 0)
+
+
+# --------------------------------------------------------------------------------------------------
+# Axial added mass
+
+def test_axial_added_mass_correction_is_the_rate_of_the_axial_fluid_momentum():
+    """The kernel's force m_a d/dt[(x . v) x] at each link com against a finite difference of that
+    momentum along a short free run (the exact accelerations, from mj_forward)."""
+    import mujoco
+    from prb_swim.engine import hydro
+
+    rm = build(DS, ["mount.type=free", "rod.segments.1.links=3"])
+    ax = hydro.axial_added_mass(rm)
+    assert ax is not None and len(ax.body) == sum(bi.added_mass > 0 for bi in rm.inertias)
+    m, d = rm.model, mujoco.MjData(rm.model)
+    rng = np.random.default_rng(0)
+    d.qvel[:] = rng.normal(size=m.nv) * 0.5
+    d.qpos[7:] = rng.normal(size=m.nq - 7) * 0.2
+    mujoco.mj_forward(m, d)
+    qacc = d.qacc.copy()
+    got = np.zeros(m.nv)
+    ax.apply(d, got, qacc=qacc)
+
+    def axial_momentum(q, qv):
+        dd = mujoco.MjData(m)
+        dd.qpos[:], dd.qvel[:] = q, qv
+        mujoco.mj_forward(m, dd)
+        out = []
+        for b, p, ma in zip(ax.body, ax.pos, ax.mass):
+            R = dd.xmat[b].reshape(3, 3)
+            pt = dd.xpos[b] + R @ p
+            jp = np.zeros((3, m.nv))
+            mujoco.mj_jac(m, dd, jp, None, pt, b)
+            x = R[:, 0]
+            out.append((ma * (x @ (jp @ qv)) * x, jp))
+        return out
+
+    h = 1e-6
+    qp, qm = np.zeros(m.nq), np.zeros(m.nq)
+    mujoco.mj_integratePos(m, qp := d.qpos.copy(), d.qvel, h)
+    mujoco.mj_integratePos(m, qm := d.qpos.copy(), d.qvel, -h)
+    plus = axial_momentum(qp, d.qvel + h * qacc)
+    minus = axial_momentum(qm, d.qvel - h * qacc)
+    now = axial_momentum(d.qpos.copy(), d.qvel.copy())
+    want = np.zeros(m.nv)
+    for (pp, _), (mm, _), (_, jp) in zip(plus, minus, now):
+        want += jp.T @ ((pp - mm) / (2 * h))
+    assert np.allclose(got, want, rtol=1e-5, atol=1e-7 * np.abs(want).max())
+
+
+def test_rigid_cone_turning_steadily_gets_no_axial_correction():
+    """x . v = 0 on a rigid cone spinning about its motor axis: the exact correction vanishes (the
+    bare m_a (x . a) x would push along the axis)."""
+    import mujoco
+    from prb_swim.engine import hydro
+
+    rm = build(os.path.join(MODELS, "flagellum_abs.toml"), ["rod.segments.1.links=3"])
+    ax = hydro.axial_added_mass(rm)
+    m, d = rm.model, mujoco.MjData(rm.model)
+    d.qvel[int(m.joint("motor").dofadr[0])] = 5.34
+    mujoco.mj_forward(m, d)
+    q = np.zeros(m.nv)
+    ax.apply(d, q, qacc=np.zeros(m.nv))        # steady: no joint acceleration
+    assert np.abs(q).max() < 1e-12

@@ -189,7 +189,7 @@ def _reference_qfrc(vm, model, d, coeffs):
         mujoco.mj_jac(model, d, jp, jr, p, body)
         v, w = R.T @ (jp @ d.qvel), R.T @ (jr @ d.qvel)
         f = -np.linalg.norm(v) * quad @ v - lin * v
-        t = -np.linalg.norm(w) * rquad * w - rlin * w
+        t = -(np.linalg.norm(w) * rquad[:3] + np.linalg.norm(v) * rquad[3:]) * w - rlin * w
         out += jp.T @ (R @ f) + jr.T @ (R @ t)
 
     for mod, (cd, cl) in zip(vm.modules, coeffs):
@@ -202,11 +202,13 @@ def _reference_qfrc(vm, model, d, coeffs):
             add(body, fe.pos[e], fe.quad[e], fe.lin[e], fe.rquad[e], fe.rlin[e])
     sh = vm.spec.shell
     a, b, c = sh.semi_axes
-    A = np.array([math.pi * b * c, math.pi * a * c, math.pi * a * b])        # 001 eq. 24's areas
+    A = (np.array(sh.drag_areas) if sh.drag_areas is not None       # the authors' areas, or eq. 24's
+         else np.array([math.pi * b * c, math.pi * a * c, math.pi * a * b]))
     rho, R_b = 1000.0, 0.5 * (b + c)
     sid = vm.shell_id
-    add(sid, np.zeros(3), 0.5 * rho * np.diag(np.array(sh.cd) * A), np.zeros(3),
-        0.5 * rho * np.array(sh.cr) * A * R_b ** 3, np.zeros(3))
+    rot = 0.5 * rho * np.array(sh.cr) * A * R_b ** 3
+    rot6 = np.concatenate([np.zeros(3), rot] if sh.rotational_drag == "linear" else [rot, np.zeros(3)])
+    add(sid, np.zeros(3), 0.5 * rho * np.diag(np.array(sh.cd) * A), np.zeros(3), rot6, np.zeros(3))
     # the shell's buoyancy at its centre instead of its com (where gravcomp applies it)
     rv = rho * sh.volume * np.array([0, 0, 9.81])
     for point, sign in ((d.xpos[sid], 1.0), (d.xipos[sid], -1.0)):

@@ -144,6 +144,9 @@ class BatchForces:
     def __init__(self, forces: list):
         f0 = forces[0]
         m = f0.model
+        if any(getattr(f, "axial", None) is not None for f in forces):
+            raise InputError("simulate_batch: the axial added-mass correction (environment.fluid.added_mass_axial = "
+                             "false) needs the previous step's accelerations; run these designs with simulate()")
         for f in forces[1:]:
             if not (np.array_equal(f.fe.body, f0.fe.body) and np.array_equal(f.fe.couple_body, f0.fe.couple_body)):
                 raise InputError("simulate_batch: the designs' fluid elements differ in structure")

@@ -5,7 +5,7 @@ link piece) with the quadrature weight (a length, m) folded into the coefficient
 at the centre of a rigid head. At an element with velocity ``v`` and angular velocity ``w`` (both in
 the link frame, x along the rod) the force and torque on the body are
 
-    f = -|v| D v - C v          t = -|w| Dr w - Cr w                         (link frame)
+    f = -|v| D v - C v          t = -|w| Dr w - |v| Dv w - Cr w              (link frame)
 
 - quadratic drag and lift (fluid model "drag"; 001 eqs. 22-23, 000 eq. 5), per unit length:
   ``D = rho [[ct P/4, 0, 0], [0, cd h_z', -cl h], [0, cl h, cd h_y']]`` where the normal entries are
@@ -24,12 +24,19 @@ the link frame, x along the rod) the force and torque on the body are
 - a tip sphere (``[tip]``) of radius r: ``6 pi mu r`` and ``8 pi mu r^3`` under "stokes", quadratic
   ``0.5 rho cd pi r^2 |v| v`` under "drag".
 - heads: quadratic ``D = 0.5 rho diag(cd_x A_x, cd_y A_y, cd_z A_z)`` on the frontal areas and
-  rotational ``Dr = 0.5 rho cr diag(A_su R^3, A_la R^3, A_la R^3)`` (001 eq. 24, the canister block);
-  under "stokes" a sphere of the volume-equivalent radius r: ``6 pi mu r`` and ``8 pi mu r^3``.
+  rotational ``0.5 rho cr diag(A_su R^3, A_la R^3, A_la R^3)`` (001 eq. 24, the canister block,
+  :func:`canister_block`), as ``Dr`` (scaled by |w|, ``rotational_drag = "angular"``) or as ``Dv``
+  (scaled by |v|, ``"linear"``: 001 eq. 22 and the authors' SoRoSim code, ``F = -D |v| eta`` on the
+  whole twist); a head's ``shaft`` and ``disk`` (001 Fig. 3c) are further elements at the canister
+  face, in the same block form; under "stokes" a sphere of the volume-equivalent radius r:
+  ``6 pi mu r`` and ``8 pi mu r^3``.
 
 Added mass and buoyancy are not forces here: they are folded into the inertia and gravity
-compensation at build time (see :mod:`prb_swim.engine.build`). The one exception is the righting couple of
-a head whose centre of mass is off its centre of buoyancy, applied here.
+compensation at build time (see :mod:`prb_swim.engine.build`). The exceptions: the righting couple of
+a head whose centre of mass is off its centre of buoyancy, and, with ``added_mass_axial = false``,
+the axial added-mass correction (:class:`AxialAddedMass`: MuJoCo's translational mass is a scalar,
+so a rod link's folded-in added mass also acts along its axis, where 001 eq. 20 has none; the
+correction force ``+m_a (x . a) x`` with the link's previous-step acceleration takes it out there).
 
 The kernel is compiled with numba; :func:`kernel_py` is its pure-Python source and twin, used as
 the fallback without numba and as the cross-check (the compiled kernel reproduces it bit for bit).
@@ -69,7 +76,8 @@ class FluidElements:
 
     body (ne,) body ids; pos (ne, 3) element position in the body frame [m];
     quad (ne, 3, 3) quadratic drag matrix [kg/m] (force = -|v| quad @ v [N], v in the body frame);
-    lin (ne, 3) linear coefficients [N s/m]; rquad (ne, 3) rotational quadratic [N m s^2];
+    lin (ne, 3) linear coefficients [N s/m]; rquad (ne, 6) rotational quadratic: columns 0-2 scaled
+    by |w| [N m s^2], columns 3-5 by |v| [N s^2] (torque = -(|w| rquad[:3] + |v| rquad[3:]) * w);
     rlin (ne, 3) rotational linear [N m s]; couple_body (nc,), couple_arm (nc, 3), couple_mass (nc,):
     point loads of weight-like forces ``-couple_mass * gravity`` [kg * m/s^2] applied at
     ``couple_arm``, a point in the body frame [m]. With MuJoCo's gravcomp holding the buoyancy at the
@@ -116,6 +124,40 @@ def section_drag_matrix(shape: str, width: float, thickness: float, radius: floa
                            [0.0, cl * h, cd * hz]])
 
 
+def canister_block(rho: float, cd, cr: float, radius: float, length: float, areas=None):
+    """The rigid body's drag block of 001 eq. 24 as the authors' code writes it for the canister:
+    ``0.5 rho diag(cr A_su R^3, cr A_la R^3, cr A_la R^3, cd_x A_fr, cd_y A_la, cd_z A_la)`` with
+    ``A_fr = pi R^2``, ``A_la = 2 R L``, ``A_su = 2 pi R^2 + 2 pi R L`` (a cylinder of radius R and
+    length L along x; ``areas`` (A_x, A_y, A_z) [m^2] replaces the translational areas).
+
+    Returns (translational (3,) [kg/m], rotational (3,) [kg m^2]): force = -|v| trans * v; torque
+    = -s rot * w with s = |v| (001 eq. 22, ``F = -D |v| eta``) or |w| (see the module doc).
+    """
+    a_fr, a_la = math.pi * radius ** 2, 2 * radius * length
+    a_su = 2 * math.pi * radius ** 2 + 2 * math.pi * radius * length
+    ax, ay, az = (a_fr, a_la, a_la) if areas is None else areas
+    trans = 0.5 * rho * np.array([cd[0] * ax, cd[1] * ay, cd[2] * az], float)
+    rot = 0.5 * rho * cr * np.array([a_su, a_la, a_la]) * radius ** 3
+    return trans, rot
+
+
+def appendage_blocks(rho: float, head) -> list:
+    """Drag blocks [(translational (3,), rotational (3,))] of a head's motor shaft and disk (001
+    Fig. 3c). The shaft (length L_s, diameter 2 R_s, cd, ct) as the authors' shaft links:
+    ``0.5 rho diag(0, 0, 0, ct 2 pi R_s L_s, cd R_s L_s, cd R_s L_s)``; the disk (diameter 2 R_d,
+    thickness t, cd) as a short cylinder in :func:`canister_block`'s form with cd on every entry.
+    Empty when the head has neither."""
+    out = []
+    if head.shaft is not None:
+        ls, ds, cd, ct = head.shaft
+        rs = ds / 2
+        out.append((0.5 * rho * np.array([ct * 2 * math.pi * rs * ls, cd * rs * ls, cd * rs * ls]), np.zeros(3)))
+    if head.disk is not None:
+        dd, t, cd = head.disk
+        out.append(canister_block(rho, (cd, cd, cd), cd, dd / 2, t))
+    return out
+
+
 def elements(rm: RodModel, take_gravcomp: bool = False) -> FluidElements:
     """Build the fluid elements of ``rm`` for its spec's fluid model ("drag" or "stokes").
 
@@ -141,7 +183,7 @@ def elements(rm: RodModel, take_gravcomp: bool = False) -> FluidElements:
                 r = float(sec.diameter(u)) / 2 if sec.shape == "circle" else sec.width / 2
                 c = 6 * math.pi * mu * r * (p.b - p.a) / nominal[p.segment]
                 body.append(bid), pos.append([mid - x0, 0, 0]), quad.append(np.zeros((3, 3)))
-                lin.append([c, c, c]), rquad.append(np.zeros(3)), rlin.append(np.zeros(3))
+                lin.append([c, c, c]), rquad.append(np.zeros(6)), rlin.append(np.zeros(3))
                 continue
             xs, ws = gauss(p.a, p.b, fl.quadrature_points)
             for x, w in zip(xs, ws):
@@ -149,7 +191,7 @@ def elements(rm: RodModel, take_gravcomp: bool = False) -> FluidElements:
                 r = float(sec.diameter(u)) / 2 if sec.shape == "circle" else 0.0
                 body.append(bid)
                 pos.append([x - x0, 0.0, 0.0])
-                rquad.append(np.zeros(3))
+                rquad.append(np.zeros(6))
                 rlin.append(np.zeros(3))
                 if fl.model == "drag":
                     quad.append(w * section_drag_matrix(sec.shape, sec.width, sec.thickness, r, rho,
@@ -178,12 +220,12 @@ def elements(rm: RodModel, take_gravcomp: bool = False) -> FluidElements:
         if fl.model == "stokes":
             quad.append(np.zeros((3, 3)))
             lin.append([6 * math.pi * mu * r] * 3)
-            rquad.append(np.zeros(3))
+            rquad.append(np.zeros(6))
             rlin.append([8 * math.pi * mu * r ** 3] * 3)
         else:
             quad.append(0.5 * rho * fl.cd * math.pi * r * r * np.eye(3))
             lin.append(np.zeros(3))
-            rquad.append(np.zeros(3))
+            rquad.append(np.zeros(6))
             rlin.append(np.zeros(3))
     head = spec.head
     if head is not None:
@@ -192,18 +234,23 @@ def elements(rm: RodModel, take_gravcomp: bool = False) -> FluidElements:
         body.append(bid)
         pos.append([0.0, 0.0, 0.0])
         if fl.model == "drag":
-            ax, ay, az = head.frontal_areas
-            quad.append(0.5 * rho * np.diag([head.cd[0] * ax, head.cd[1] * ay, head.cd[2] * az]))
+            linear = head.rotational_drag == "linear"
+            q, rq = canister_block(rho, head.cd, head.cr, 0.5 * (b + c), 2 * a, head.frontal_areas)
+            quad.append(np.diag(q))
             lin.append(np.zeros(3))
-            r, L = 0.5 * (b + c), 2 * a
-            a_su, a_la = 2 * math.pi * r * r + 2 * math.pi * r * L, 2 * r * L
-            rquad.append(0.5 * rho * head.cr * np.array([a_su, a_la, a_la]) * r ** 3)
+            rquad.append(np.concatenate([np.zeros(3), rq]) if linear else np.concatenate([rq, np.zeros(3)]))
             rlin.append(np.zeros(3))
+            for q, rq in appendage_blocks(rho, head):
+                # at the canister face (the motor side, +x): shaft and disk spin with the motor about
+                # this axis, so their point velocity is the canister's there
+                body.append(bid), pos.append([a, 0.0, 0.0]), quad.append(np.diag(q)), lin.append(np.zeros(3))
+                rquad.append(np.concatenate([np.zeros(3), rq]) if linear else np.concatenate([rq, np.zeros(3)]))
+                rlin.append(np.zeros(3))
         else:
             req = (3 * head.volume / (4 * math.pi)) ** (1 / 3)  # volume-equivalent sphere (any shape)
             quad.append(np.zeros((3, 3)))
             lin.append([6 * math.pi * mu * req] * 3)
-            rquad.append(np.zeros(3))
+            rquad.append(np.zeros(6))
             rlin.append([8 * math.pi * mu * req ** 3] * 3)
     cb, ca, cm = [], [], []
     m = rm.model
@@ -222,7 +269,7 @@ def elements(rm: RodModel, take_gravcomp: bool = False) -> FluidElements:
             cm.append(float(m.body_gravcomp[bid] * m.body_mass[bid]))
     return FluidElements(body=np.array(body, np.int64), pos=np.array(pos, float).reshape(-1, 3),
                          quad=np.array(quad, float).reshape(-1, 3, 3), lin=np.array(lin, float).reshape(-1, 3),
-                         rquad=np.array(rquad, float).reshape(-1, 3), rlin=np.array(rlin, float).reshape(-1, 3),
+                         rquad=np.array(rquad, float).reshape(-1, 6), rlin=np.array(rlin, float).reshape(-1, 3),
                          couple_body=np.array(cb, np.int64), couple_arm=np.array(ca, float).reshape(-1, 3),
                          couple_mass=np.array(cm, float))
 
@@ -283,9 +330,9 @@ def kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dof
         f0 = -sp * (Q[0, 0] * lv0 + Q[0, 1] * lv1 + Q[0, 2] * lv2) - e_lin[e, 0] * lv0
         f1 = -sp * (Q[1, 0] * lv0 + Q[1, 1] * lv1 + Q[1, 2] * lv2) - e_lin[e, 1] * lv1
         f2 = -sp * (Q[2, 0] * lv0 + Q[2, 1] * lv1 + Q[2, 2] * lv2) - e_lin[e, 2] * lv2
-        t0 = -sw * e_rquad[e, 0] * lw0 - e_rlin[e, 0] * lw0
-        t1 = -sw * e_rquad[e, 1] * lw1 - e_rlin[e, 1] * lw1
-        t2 = -sw * e_rquad[e, 2] * lw2 - e_rlin[e, 2] * lw2
+        t0 = -(sw * e_rquad[e, 0] + sp * e_rquad[e, 3]) * lw0 - e_rlin[e, 0] * lw0
+        t1 = -(sw * e_rquad[e, 1] + sp * e_rquad[e, 4]) * lw1 - e_rlin[e, 1] * lw1
+        t2 = -(sw * e_rquad[e, 2] + sp * e_rquad[e, 5]) * lw2 - e_rlin[e, 2] * lw2
         fx = R[0] * f0 + R[1] * f1 + R[2] * f2
         fy = R[3] * f0 + R[4] * f1 + R[5] * f2
         fz = R[6] * f0 + R[7] * f1 + R[8] * f2
@@ -379,7 +426,7 @@ if numba is not None:
                 numba.carray(_address_as_pointer(p[16]), (ne, 3), f8),      # e_pos
                 numba.carray(_address_as_pointer(p[17]), (ne, 3, 3), f8),   # e_quad
                 numba.carray(_address_as_pointer(p[18]), (ne, 3), f8),      # e_lin
-                numba.carray(_address_as_pointer(p[19]), (ne, 3), f8),      # e_rquad
+                numba.carray(_address_as_pointer(p[19]), (ne, 6), f8),      # e_rquad
                 numba.carray(_address_as_pointer(p[20]), (ne, 3), f8),      # e_rlin
                 numba.carray(_address_as_pointer(p[21]), (nc,), i8),        # c_body
                 numba.carray(_address_as_pointer(p[22]), (nc, 3), f8),      # c_arm
@@ -392,6 +439,128 @@ else:  # pragma: no cover
     kernel_packed = None
 
 _default_kernel = kernel   # apply()'s ``kernel`` argument shadows the module-level name
+
+
+# --------------------------------------------------------------------------------------------------
+# Axial added-mass correction
+
+def axial_kernel_py(xpos, xmat, cvel, subtree_com, cdof, cdof_dot, qvel, qacc, rootid, parentid, dofadr,
+                    dofnum, a_body, a_pos, a_mass, qfrc, acc, wrench, work):
+    """Add ``J^T f`` to ``qfrc`` (nv,) for the forces ``f = m_a d/dt[(x . v_p) x] = m_a ((x . a_p +
+    xd . v_p) x + (x . v_p) xd)`` [N] at the points ``a_pos`` (na, 3) [m, body frame] of the bodies
+    ``a_body`` (na,): the rate of the axial fluid momentum that an isotropic added mass ``m_a``
+    wrongly carries, with ``x`` the body's x axis (world), ``xd = w x x`` its rate, ``v_p`` the
+    point's velocity and ``a_p`` its acceleration for the joint accelerations ``qacc`` (nv,) [the
+    previous step's]. (The bare ``m_a (x . a_p) x`` would not do: on a rigid cone turning steadily,
+    x . a_p is a constant centripetal share and its mean along the motor axis a spurious thrust,
+    where the exact term is zero since x . v_p = 0.) The spatial body accelerations ``acc``
+    (nbody, 6) [com-based, as ``cvel``] come from
+    MuJoCo's recursion (``cacc = cacc_parent + cdof qacc + cdof_dot qvel``, gravity left out), then
+    at the point ``a_lin + alpha x d + w x v_p`` (mj_objectAcceleration's transport). ``a_mass``
+    (na,) [kg] is the added mass to take out along x. ``wrench``/``work`` (nbody, 6) are scratch."""
+    nb = xpos.shape[0]
+    for k in range(6):
+        acc[0, k] = 0.0
+    for b in range(1, nb):
+        pb = parentid[b]
+        for k in range(6):
+            acc[b, k] = acc[pb, k]
+        for j in range(dofadr[b], dofadr[b] + dofnum[b]):
+            for k in range(6):
+                acc[b, k] += cdof[j, k] * qacc[j] + cdof_dot[j, k] * qvel[j]
+    for b in range(nb):
+        for k in range(6):
+            wrench[b, k] = 0.0
+    for e in range(a_body.shape[0]):
+        b = a_body[e]
+        R = xmat[b]
+        dx, dy, dz = _lever(xpos, R, subtree_com[rootid[b]], b, a_pos[e, 0], a_pos[e, 1], a_pos[e, 2])
+        wx, wy, wz = cvel[b, 0], cvel[b, 1], cvel[b, 2]
+        vx = cvel[b, 3] + wy * dz - wz * dy
+        vy = cvel[b, 4] + wz * dx - wx * dz
+        vz = cvel[b, 5] + wx * dy - wy * dx
+        ax_, ay_, az_ = acc[b, 0], acc[b, 1], acc[b, 2]
+        px = acc[b, 3] + ay_ * dz - az_ * dy + wy * vz - wz * vy
+        py = acc[b, 4] + az_ * dx - ax_ * dz + wz * vx - wx * vz
+        pz = acc[b, 5] + ax_ * dy - ay_ * dx + wx * vy - wy * vx
+        # x = the body's axis (world), xd = w x x its rate; f = m_a d/dt[(x . v) x]
+        x0, x1, x2 = R[0], R[3], R[6]
+        xd0, xd1, xd2 = wy * x2 - wz * x1, wz * x0 - wx * x2, wx * x1 - wy * x0
+        s1 = a_mass[e] * (x0 * px + x1 * py + x2 * pz + xd0 * vx + xd1 * vy + xd2 * vz)
+        s2 = a_mass[e] * (x0 * vx + x1 * vy + x2 * vz)
+        _add_wrench(wrench, b, dx, dy, dz, s1 * x0 + s2 * xd0, s1 * x1 + s2 * xd1, s1 * x2 + s2 * xd2,
+                    0.0, 0.0, 0.0)
+    for b in range(nb):
+        for k in range(6):
+            work[b, k] = wrench[b, k]
+    for b in range(nb - 1, 0, -1):
+        for j in range(dofadr[b], dofadr[b] + dofnum[b]):
+            s = 0.0
+            for k in range(6):
+                s += work[b, k] * cdof[j, k]
+            qfrc[j] += s
+        pb = parentid[b]
+        if pb > 0:
+            for k in range(6):
+                work[pb, k] += work[b, k]
+
+
+axial_kernel = numba.njit(cache=True, fastmath=False)(axial_kernel_py) if numba is not None else axial_kernel_py
+
+
+class AxialAddedMass:
+    """The axial added-mass correction of a rod whose added mass is folded into its links' (scalar,
+    isotropic) MuJoCo mass: each link gets ``+m_a d/dt[(x . v) x]`` at its com (the isotropic
+    added-mass force is ``-m_a a``, exact for isotropic added mass; this takes out its axial part),
+    ``m_a`` its folded-in added mass, ``x`` its axis, ``v`` and ``a`` its com's velocity and
+    acceleration, the acceleration from the previous step (``qacc_warmstart``, which MuJoCo sets to
+    the step's ``qacc``; 0 before the first step). The fluid momentum is then ``m_a`` times the
+    lateral velocity only, as in 001 eq. 20 (``diag[0, 0, 0, 0, B_y, B_z]``).
+
+    Why explicit and lagged: MuJoCo's mass cannot be anisotropic. The lag is stable: with C the
+    correction's joint-space matrix (C <= the added mass's share of M <= M) the error of the
+    acceleration decays by the eigenvalues of M^-1 C, which lie in [0, m_a / (m_s + m_a)] < 1
+    (0.36 for silicone, 0.5 for water-dense links), and the step's acceleration changes little
+    from one 1e-4 s step to the next. Tested against the same force from the exact acceleration
+    (``tests/test_flagellum.py``).
+    """
+
+    def __init__(self, model: mujoco.MjModel, body: np.ndarray, pos: np.ndarray, mass: np.ndarray):
+        self.model = model
+        self.body = np.ascontiguousarray(body, np.int64)
+        self.pos = np.ascontiguousarray(pos, float).reshape(-1, 3)
+        self.mass = np.ascontiguousarray(mass, float)
+        self._rootid = np.ascontiguousarray(model.body_rootid, np.int64)
+        self._parentid = np.ascontiguousarray(model.body_parentid, np.int64)
+        self._dofadr = np.ascontiguousarray(np.maximum(model.body_dofadr, 0), np.int64)
+        self._dofnum = np.ascontiguousarray(model.body_dofnum, np.int64)
+        self._acc = np.zeros((model.nbody, 6))
+        self._wrench = np.zeros((model.nbody, 6))
+        self._work = np.zeros((model.nbody, 6))
+
+    def apply(self, d: mujoco.MjData, qfrc: np.ndarray | None = None, qacc: np.ndarray | None = None,
+              kernel=None) -> None:
+        """Add the correction to ``qfrc`` (default ``d.qfrc_passive``) for ``qacc`` (default the
+        previous step's, ``d.qacc_warmstart``)."""
+        (kernel or axial_kernel)(d.xpos, d.xmat, d.cvel, d.subtree_com, d.cdof, d.cdof_dot, d.qvel,
+                                 d.qacc_warmstart if qacc is None else qacc, self._rootid, self._parentid,
+                                 self._dofadr, self._dofnum, self.body, self.pos, self.mass,
+                                 d.qfrc_passive if qfrc is None else qfrc, self._acc, self._wrench, self._work)
+
+
+def axial_added_mass(rm: RodModel, model: mujoco.MjModel | None = None) -> AxialAddedMass | None:
+    """The :class:`AxialAddedMass` correction of ``rm`` (None unless its fluid folds added mass in
+    and sets ``added_mass_axial = false``). ``model``: the MjModel stepped (default ``rm.model``)."""
+    fl = rm.spec.fluid
+    if fl.added_mass_axial or not fl.added_mass or not fl.has_callback:
+        return None
+    body, pos, mass = [], [], []
+    for name, bi in zip(rm.body_names, rm.inertias):
+        if bi.added_mass > 0:
+            body.append(rm.body_id(name)), pos.append(np.asarray(bi.com, float)), mass.append(bi.added_mass)
+    if not body:
+        return None
+    return AxialAddedMass(rm.model if model is None else model, np.array(body), np.array(pos), np.array(mass))
 
 
 class FluidForces:
@@ -420,6 +589,7 @@ class FluidForces:
         self._packed = None
         self._pack_tried = False
         self._static = None
+        self.axial = axial_added_mass(rm, m) if hasattr(rm, "spec") else None
 
     def _bind(self, d: mujoco.MjData, qfrc):
         """Kernel arguments for ``d``. MjData arrays are fixed buffers, so the views are cached per
@@ -449,7 +619,7 @@ class FluidForces:
         static = tuple(args[i] for i in _PACK_STATIC)
         cached = self._static
         if cached is None or not all(map(operator.is_, static, cached[0])):
-            shapes = ((nb,), (nb,), (nb,), (nb,), (ne,), (ne, 3), (ne, 3, 3), (ne, 3), (ne, 3), (ne, 3),
+            shapes = ((nb,), (nb,), (nb,), (nb,), (ne,), (ne, 3), (ne, 3, 3), (ne, 3), (ne, 6), (ne, 3),
                       (nc,), (nc, 3), (nc,), (nb, 6), (nb, 6))
             addr = None
             if all(_packable(a, _PACK_DTYPES[i], sh) for a, i, sh in zip(static, _PACK_STATIC, shapes)):
@@ -461,6 +631,11 @@ class FluidForces:
                                  args[9], args[19])
 
     def apply(self, d: mujoco.MjData, qfrc: np.ndarray | None = None, kernel=None) -> None:
+        self._apply(d, qfrc, kernel)
+        if self.axial is not None:
+            self.axial.apply(d, qfrc)
+
+    def _apply(self, d: mujoco.MjData, qfrc: np.ndarray | None = None, kernel=None) -> None:
         if qfrc is None and kernel is None:
             if d is not self._bound_data:
                 self._gravity = np.array(self.model.opt.gravity, float)
@@ -494,12 +669,15 @@ class FluidForces:
         is stepped); other models are passed on to ``previous``."""
         model = self.model
         packed_kernel = kernel_packed
+        axial = self.axial
 
         def cb(m, d):
             if m is model:
                 # Hot path (the MjData bound last time): skip the method call; same as apply(d).
                 if d is self._bound_data and self._packed is not None:
                     packed_kernel(self._packed)
+                    if axial is not None:
+                        axial.apply(d)
                 else:
                     self.apply(d)
             elif previous is not None:
@@ -550,4 +728,6 @@ def runtime(rm: RodModel) -> tuple[RodModel, FluidForces | None]:
     m.body_gravcomp[:] = 0.0
     rt = RodModel(**{**rm.__dict__, "model": m})
     ff.rm, ff.model = rt, m
+    if ff.axial is not None:
+        ff.axial.model = m
     return rt, ff

@@ -221,6 +221,11 @@ class Head:
         mass: [kg]. com: centre of mass offset from the geometric centre [m], head frame.
         inertia: diagonal inertia about the com [kg m^2], or None for a uniform solid of ``mass``.
         cd: drag coefficients (x, y, z) on the frontal areas; cr: rotational drag coefficient.
+        rotational_drag: the speed that scales the rotational drag: "angular" (|w| w) or "linear"
+            (|v| w, 001 eq. 22 and the authors' SoRoSim code: the whole twist times |v|).
+        shaft: (length, diameter, cd lateral, ct axial) of the motor shaft between canister and hook,
+            or None; disk: (diameter, thickness, cd) of the disk there, or None (001 Fig. 3c; fluid
+            elements only, at the canister face: see :func:`prb_swim.engine.hydro.elements`).
     """
 
     shape: str
@@ -233,6 +238,9 @@ class Head:
     inertia: tuple | None = None
     cd: tuple = (1.0, 1.0, 1.0)
     cr: float = 0.0
+    rotational_drag: str = "angular"
+    shaft: tuple | None = None
+    disk: tuple | None = None
 
     @property
     def semi_axes(self) -> tuple:
@@ -323,6 +331,7 @@ class Fluid:
     ct: float = 0.0
     added_mass: bool = False
     added_mass_coefficient: float | None = None
+    added_mass_axial: bool = True
     shape: str = "inertia"
     preset: str = "rft"
     cn_linear: float = 0.0
@@ -638,9 +647,21 @@ def _parse_head(t: Table) -> Head:
         raise SpecError(t.key("cd"), "must be a number or a list of 3 numbers")
     cdv = tuple(number(x, t.key("cd"), nonnegative=True) for x in cd)
     cr = t.number("cr", 0.0, nonnegative=True)
+    rot = t.choice("rotational_drag", ("angular", "linear"), "angular")
+    shaft = disk = None
+    if t.has("shaft"):
+        st = t.table("shaft")
+        shaft = (st.number("length", required=True, positive=True), st.number("diameter", required=True, positive=True),
+                 st.number("cd", 2.5, nonnegative=True), st.number("ct", 0.01, nonnegative=True))
+        st.finish()
+    if t.has("disk"):
+        dt = t.table("disk")
+        disk = (dt.number("diameter", required=True, positive=True), dt.number("thickness", required=True, positive=True),
+                dt.number("cd", 2.5, nonnegative=True))
+        dt.finish()
     t.finish()
     head = Head(shape=shape, length=length, diameter=diameter or 0.0, width=width, height=height,
-                mass=1.0, com=com, inertia=inertia, cd=cdv, cr=cr)
+                mass=1.0, com=com, inertia=inertia, cd=cdv, cr=cr, rotational_drag=rot, shaft=shaft, disk=disk)
     if mass is None and density is None:
         raise SpecError(t.key("mass"), "give the head's mass or density")
     if mass is not None and density is not None:
@@ -708,6 +729,7 @@ def _parse_fluid(t: Table) -> Fluid:
         ct=t.number("ct", 0.0, nonnegative=True),
         added_mass=t.boolean("added_mass", model != "mujoco"),
         added_mass_coefficient=t.number("added_mass_coefficient", None, nonnegative=True),
+        added_mass_axial=t.boolean("added_mass_axial", True),
         shape=t.choice("shape", ("inertia", "ellipsoid"), "inertia"),
         preset=t.choice("preset", ("rft", "sphere", "element", "custom"), "rft"),
         cn_linear=t.number("cn", 0.0, nonnegative=True),

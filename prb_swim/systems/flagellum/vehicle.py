@@ -351,11 +351,15 @@ def compile_balanced(vm: VehicleModel, motor_angles, keep: bool = False):
 # Hydrodynamics
 
 def shell_element(vm: VehicleModel) -> dict:
-    """The shell's fluid element (001 eq. 24) at its geometric centre: quad (3, 3), rquad (3,)."""
+    """The shell's fluid element (001 eq. 24) at its geometric centre: quad (3, 3), rquad (6,)
+    (:class:`prb_swim.engine.hydro.FluidElements`: the rotational block scaled by |w| or, with
+    ``rotational_drag = "linear"``, by |v|)."""
     sh, rho = vm.spec.shell, vm.density
     A = np.array(sh.areas)
+    rot = 0.5 * rho * np.array(sh.cr) * A * sh.radius ** 3
+    z = np.zeros(3)
     return {"quad": 0.5 * rho * np.diag(np.array(sh.cd) * A),
-            "rquad": 0.5 * rho * np.array(sh.cr) * A * sh.radius ** 3}
+            "rquad": np.concatenate([z, rot]) if sh.rotational_drag == "linear" else np.concatenate([rot, z])}
 
 
 def module_coefficients(vm: VehicleModel, fraction: float, running) -> list:

@@ -41,7 +41,10 @@ class ShellSpec:
     mass [kg] or None (neutral buoyancy of the whole vehicle); com (3,) [m, shell frame] or None
     (balanced: vehicle com = vehicle centre of buoyancy + com_offset); inertia (3,) [kg m^2] about
     the com or None (uniform solid ellipsoid); cd (3,) drag coefficients on the areas normal to x, y,
-    z; cr (3,) rotational coefficients about x, y, z (001 eq. 24); added_mass: 001 eqs. 20-21.
+    z; cr (3,) rotational coefficients about x, y, z (001 eq. 24); added_mass: 001 eqs. 20-21;
+    drag_areas (3,) [m^2] or None (the ellipsoid's projected areas, :attr:`areas`): the areas the
+    coefficients multiply; rotational_drag: "angular" (torque ~ |w| w) or "linear" (~ |v| w, 001
+    eq. 22 and the authors' code).
     """
 
     semi_axes: tuple
@@ -52,6 +55,8 @@ class ShellSpec:
     cd: tuple
     cr: tuple
     added_mass: bool
+    drag_areas: tuple | None = None
+    rotational_drag: str = "angular"
 
     @property
     def volume(self) -> float:
@@ -60,7 +65,10 @@ class ShellSpec:
 
     @property
     def areas(self) -> tuple:
-        """(A_x, A_y, A_z) [m^2]: projected areas normal to x (frontal), y and z."""
+        """(A_x, A_y, A_z) [m^2]: the drag areas, ``drag_areas`` or the ellipsoid's projected areas
+        normal to x (frontal), y and z."""
+        if self.drag_areas is not None:
+            return tuple(self.drag_areas)
         a, b, c = self.semi_axes
         return math.pi * b * c, math.pi * a * c, math.pi * a * b
 
@@ -137,7 +145,9 @@ def _parse_shell(t: Table) -> ShellSpec:
                    inertia=inertia,
                    cd=_nonneg3(t, "cd", (0.45, 0.5, 0.5)),
                    cr=_nonneg3(t, "cr", (0.0, 0.05, 0.05)),
-                   added_mass=t.boolean("added_mass", True))
+                   added_mass=t.boolean("added_mass", True),
+                   drag_areas=_vec_or_word(t, "drag_areas", "ellipsoid", 3, positive=True),
+                   rotational_drag=t.choice("rotational_drag", ("angular", "linear"), "angular"))
     t.finish()
     return sh
 
