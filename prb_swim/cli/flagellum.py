@@ -16,16 +16,19 @@ This module parses, prints and writes; the work is :mod:`prb_swim.systems.flagel
 from __future__ import annotations
 
 import math
+import os
+import time
 
 import numpy as np
 
 from prb_swim.cli import common
 from prb_swim.core.errors import InputError, require_positive
+from prb_swim.core.io import DATA_DIR
 from prb_swim.core.records import provenance, save_record
 from prb_swim.core.tables import write_table
 from prb_swim.engine.spec import load_spec
 from prb_swim.media import flagellum_plots as plots
-from prb_swim.systems.flagellum import drag_lift, merry_go_round, module, vehicle
+from prb_swim.systems.flagellum import calibration, drag_lift, merry_go_round, module, vehicle
 
 __all__ = ["register", "run_module", "run_vehicle", "run_table_iv", "run_fit_speeds", "run_drag_lift",
            "table_iv_lines", "fit_speeds_lines", "drag_lift_lines", "cases_of"]
@@ -212,6 +215,15 @@ def run_vehicle(args) -> int:
                f" path {r.path_length * 100:.1f} cm",
                f"  roll rate {math.degrees(r.roll_rate):+.3f} deg/s, pitch rate {math.degrees(r.pitch_rate):+.3f} "
                f"deg/s, max tilt {math.degrees(r.max_tilt):.2f} deg")
+    pd = r.meta.get("protocol_distance", math.nan)
+    if r.mode == "straight" and math.isfinite(pd):
+        common.say(args, f"  001's protocol: {pd * 100:.1f} cm covered in the first {r.meta['protocol_time']:g} s of "
+                         f"running from rest (001 Sec. VI-A: {vehicle.PROTOCOL_DISTANCE * 100:g} cm; "
+                         f"{100 * (pd / vehicle.PROTOCOL_DISTANCE - 1):+.1f} %), beside the steady "
+                         f"{r.forward_speed * 100:.2f} cm/s")
+    elif r.mode == "straight":
+        common.say(args, f"  001's protocol needs {vehicle.PROTOCOL_RUN:g} s of running: run --duration "
+                         f"{vehicle.PROTOCOL_RUN:g} or more for the distance 001 measured")
     if r.mode == "steer":
         fit = "" if math.isnan(r.turn_radius_fit) else f" (circle fit {r.turn_radius_fit * 100:.1f} cm)"
         side = "left" if r.turn_rate > 0 else "right"
@@ -249,7 +261,32 @@ def add_reproduce_arguments(parser) -> None:
     common.add_out(parser, "write the table (CSV)")
     common.add_plot(parser, "PNG of the speeds against motor speed and the arms' spin-up")
     common.add_workers(parser, "parallel simulations (default 1: serial)")
+    parser.add_argument("--cross-validate", action="store_true",
+                        help="calibrate the rig unknowns on two materials and predict the other two, for every "
+                             "split (response surface; the held-out speeds verified by simulation)")
+    parser.add_argument("--design-cache", default=None, metavar="PATH",
+                        help="--cross-validate: reuse (or write) the design runs here (JSON)")
     common.add_quiet(parser)
+
+
+def cross_validation_lines(cv) -> list:
+    """The printed form of a :class:`~prb_swim.systems.flagellum.calibration.CrossValidation`."""
+    out = ["001 Table IV cross-validation: the rig unknowns calibrated on two materials, the other two predicted"]
+    for sp in cv.splits:
+        vals = ", ".join(f"{k} {v:.4g}" for k, v in sp["values"].items())
+        ver = sp["verified_pct"]
+        out.append(f"  train {' + '.join(sp['train'])} ({vals}; train error {sp['train_surrogate_pct']:.1f} %)")
+        out.append(f"    held out {' + '.join(sp['test'])}: mean error "
+                   + (f"{ver:.1f} % (simulated; surrogate {sp['surrogate_pct']:.1f} %)" if ver is not None
+                      else f"{sp['surrogate_pct']:.1f} % (surrogate)"))
+        d = cv.design.data
+        for i, v in zip(sp["rows"], sp["verified"] or sp["surrogate"]):
+            out.append(f"      {d.material[i]:<15} {d.fraction[i]:5.2f} {v:+8.4f} vs {d.speed[i]:+7.3f} "
+                       f"({100 * (v - d.speed[i]) / abs(d.speed[i]):+6.1f} %)")
+        if sp["degenerate"]:
+            out.append("    near-degenerate: " + ", ".join(f"{a} ~ {b} ({r:+.3f})" for a, b, r in sp["degenerate"]))
+    out.append(f"  worst held-out mean error {cv.worst_pct:.1f} %")
+    return out
 
 
 def table_iv_lines(res) -> list:
@@ -284,6 +321,17 @@ def run_table_iv(args) -> int:
     common.check_outputs(args.out, args.plot)
     spec = common.spec_of(args)
     merry_go_round.load_rig_spec(spec, list(args.set))       # a bad spec fails before any simulation
+    if args.cross_validate:
+        data = merry_go_round.read_speeds(os.path.join(DATA_DIR, "flagellum_merry_go_round_speeds.csv"),
+                                          "speed_exp_m_s")
+        with common.Progress(args, "table-iv design", unit="run") as progress, \
+                merry_go_round.CasePool(args.workers) as pool:
+            design = calibration.cached_design(args.design_cache, data, spec, pool=pool, progress=progress,
+                                               links=args.links, rigid_links=args.rigid_links,
+                                               duration=args.duration, overrides=list(args.set))
+            cv = calibration.cross_validate(design, pool=pool)
+        common.say(args, *cross_validation_lines(cv))
+        return 0
     with common.Progress(args, "table-iv", unit="case") as progress:
         res = merry_go_round.reproduce_table_iv(spec, workers=args.workers, links=args.links,
                                                 duration=args.duration, overrides=list(args.set),
@@ -326,7 +374,26 @@ def add_fit_speeds_arguments(parser) -> None:
                         help=f"filament links of the rigid ABS module (default {mg.RIGID_LINKS})")
     parser.add_argument("--duration", type=float, default=None, help="simulated time per case [s]")
     parser.add_argument("--starts", type=int, default=2, help="multistart count (default 2)")
+    parser.add_argument("--method", choices=("direct", "surface"), default="direct",
+                        help="rig fits: direct (simulate every case at every evaluation) or surface (a response "
+                             "surface over a design of arm inertias and loads, fitted and then verified by "
+                             "simulation; prb_swim.systems.flagellum.calibration; the parameters are then of "
+                             f"{', '.join(calibration.UNKNOWNS)}, default all)")
+    parser.add_argument("--design-cache", default=None, metavar="PATH",
+                        help="surface method: reuse (or write) the design runs here (JSON; reused only when "
+                             "the cases, spec and settings match)")
     common.add_quiet(parser)
+
+
+def identifiability_lines(fit) -> list:
+    """The correlation of the fitted unknowns and the near-degenerate pairs (|r| > 0.9)."""
+    names = [p.name for p in fit.params]
+    out = ["  identifiability (correlation of the fitted unknowns; |r| > 0.9 = near-degenerate):"]
+    for i, a in enumerate(names):
+        out.append("    " + f"{a:<14}" + " ".join(f"{fit.corr[i, j]:+7.3f}" for j in range(len(names))))
+    pairs = calibration.near_degenerate(fit)
+    out.append("    near-degenerate: " + (", ".join(f"{a} ~ {b} ({r:+.3f})" for a, b, r in pairs) if pairs else "none"))
+    return out
 
 
 def fit_speeds_lines(res) -> list:
@@ -373,25 +440,53 @@ def run_fit_speeds(args) -> int:
     spec_path = common.spec_of(args)
     spec = merry_go_round.load_rig_spec(spec_path, list(args.set))
     names = [x.strip() for x in str(args.parameters).split(",") if x.strip()]
+    if args.method == "surface":
+        if args.fit != "rig":
+            raise InputError("--method surface: only for --fit rig")
+        if args.parameters == ",".join(merry_go_round.DEFAULT_RIG):
+            names = list(calibration.UNKNOWNS)
+        for nm in names:
+            if nm not in calibration.UNKNOWNS:
+                raise InputError(f"--parameters: {nm!r} is not a surface unknown (one of {', '.join(calibration.UNKNOWNS)})")
     with common.Progress(args, "fit speeds") as progress:
-        res = merry_go_round.fit_speeds(data, spec, fit=args.fit, parameters=names, coefficients=args.coefficients,
-                                        log=progress.note, workers=args.workers, links=args.links,
-                                        rigid_links=args.rigid_links, duration=args.duration, starts=args.starts)
+        if args.method == "surface":
+            res, cal = _surface_fit(args, data, spec, names, progress)
+        else:
+            cal = None
+            res = merry_go_round.fit_speeds(data, spec, fit=args.fit, parameters=names, coefficients=args.coefficients,
+                                            log=progress.note, workers=args.workers, links=args.links,
+                                            rigid_links=args.rigid_links, duration=args.duration,
+                                            starts=args.starts)
     argv = ["prb-swim", "fit", "speeds", spec_path, args.speeds, "--fit", args.fit, "--out", args.out,
             "--parameters", args.parameters, "--coefficients", args.coefficients, "--column", args.column,
             "--rigid-links", str(args.rigid_links), "--starts", str(args.starts), "--workers", str(args.workers)]
     argv += (["--links", str(args.links)] if args.links is not None else [])
     argv += (["--duration", repr(args.duration)] if args.duration is not None else [])
     argv += (["--plot", args.plot] if args.plot else [])
+    argv += ["--method", args.method]
     for item in args.set:
         argv += ["--set", item]
     rec = merry_go_round.fit_record(res, data_path=args.speeds, spec_path=spec_path, spec_data=spec.raw, argv=argv)
     common.say(args, *fit_speeds_lines(res))
+    if cal is not None:
+        common.say(args, *identifiability_lines(cal.fit),
+                   f"  mean |fitted - measured| / |measured|: {cal.verified_pct():.1f} % (full model at the optimum; "
+                   f"surrogate {cal.surrogate_pct():.1f} %)")
     if args.plot:
         plots.plot_speeds_fit(res, args.plot)
     save_record(rec, args.out)
     common.say(args, f"  wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
+
+
+def _surface_fit(args, data, spec, names, progress):
+    """(SpeedsFit, Calibration) of a surface rig fit (the design runs, the fit, the verification)."""
+    t0 = time.perf_counter()
+    with merry_go_round.CasePool(args.workers) as pool:
+        design = calibration.cached_design(args.design_cache, data, spec, pool=pool, progress=progress,
+                                           links=args.links, rigid_links=args.rigid_links, duration=args.duration)
+        cal = calibration.calibrate(design, names, pool=pool, starts=max(args.starts, 1))
+    return calibration.as_speeds_fit(cal, time.perf_counter() - t0), cal
 
 
 # --------------------------------------------------------------------------------------------------

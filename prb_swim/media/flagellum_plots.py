@@ -227,6 +227,11 @@ def plot_trajectory(runs, path: str, title: str = "") -> None:
         ax.quiver(r.pos[idx, 0] * 100, r.pos[idx, 1] * 100, L * np.cos(r.yaw[idx]), L * np.sin(r.yaw[idx]),
                   color=c, angles="xy", scale_units="xy", scale=1, width=0.004)
         ax.plot(r.pos[0, 0] * 100, r.pos[0, 1] * 100, "o", color=c, ms=5)
+        tp = r.meta.get("protocol_time")
+        if r.mode == "straight" and tp is not None and r.t[-1] >= tp - 1e-9:
+            px, py = np.interp(tp, r.t, r.pos[:, 0]) * 100, np.interp(tp, r.t, r.pos[:, 1]) * 100
+            ax.plot(px, py, "s", color=c, ms=6,
+                    label=f"after {tp:g} s of running (001's protocol): {r.meta['protocol_distance'] * 100:.1f} cm")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [cm]")
     ax.set_ylabel("y [cm]")

@@ -460,6 +460,7 @@ RIG_PARAMETERS = {
     "canister_cd": ("head.cd.0", "1", 0.05, 20.0, False),
     "arm_damping": ("mount.damping", "N m s/rad", 0.0, 0.5, False),
     "arm_friction": ("mount.frictionloss", "N m", 0.0, 0.05, False),
+    "arm_inertia": ("mount.inertia", "kg m^2", 0.01, 2.0, True),
 }
 DEFAULT_RIG = ("canister_cd", "arm_damping")
 #: least-squares settings for simulated residuals: finite-difference steps well above the runs'
@@ -477,7 +478,7 @@ CL_BOUNDS = (-2.0, 1.0)
 def _rig_value(spec, name):
     s = load_rig_spec(spec)
     return {"canister_cd": s.head.cd[0], "arm_damping": s.mount.damping,
-            "arm_friction": s.mount.frictionloss}[name]
+            "arm_friction": s.mount.frictionloss, "arm_inertia": s.mount.inertia}[name]
 
 
 def rig_overrides(values: dict) -> list:

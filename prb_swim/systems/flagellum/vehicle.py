@@ -57,7 +57,7 @@ from prb_swim.systems.flagellum.vehicle_spec import (SPEC_PATH, ModuleMount, She
 __all__ = ["MODES", "SPEC_PATH", "default_spec", "ShellSpec", "ModuleMount", "VehicleSpec", "parse_vehicle",
            "load_vehicle", "mount_frame", "ModuleInfo", "is_vehicle_spec", "VehicleModel", "build_vehicle",
            "balance", "compile_balanced", "shell_element", "module_coefficients", "fluid_elements",
-           "forces_for", "VehicleRun", "initial_angles", "running_modules", "prepare_run", "start_data",
+           "forces_for", "PROTOCOL_RUN", "PROTOCOL_DISTANCE", "VehicleRun", "initial_angles", "running_modules", "prepare_run", "start_data",
            "run", "run_states"]
 
 MODES = ("straight", "steer", "hold")
@@ -415,13 +415,26 @@ def fluid_elements(vm: VehicleModel, model: mujoco.MjModel, coefficients, shell_
     return hydro.FluidElements(**cat)
 
 
-def forces_for(model: mujoco.MjModel, fe: hydro.FluidElements) -> hydro.FluidForces:
-    """A :class:`prb_swim.engine.hydro.FluidForces` for a composite model (it only reads ``.model``)."""
-    return hydro.FluidForces(types.SimpleNamespace(model=model), fe=fe)
+def forces_for(model: mujoco.MjModel, fe: hydro.FluidElements, vm: VehicleModel | None = None) -> hydro.FluidForces:
+    """A :class:`prb_swim.engine.hydro.FluidForces` for a composite model (it only reads ``.model``).
+    With ``vm`` it also carries every module's axial added-mass correction when the module spec
+    sets ``added_mass_axial = false`` (:func:`prb_swim.engine.hydro.axial_added_mass`, bodies mapped)."""
+    ff = hydro.FluidForces(types.SimpleNamespace(model=model), fe=fe)
+    ax = hydro.axial_added_mass(vm.module_rm) if vm is not None else None
+    if ax is not None:
+        ff.axial = hydro.AxialAddedMass(model, np.concatenate([mod.body_map[ax.body] for mod in vm.modules]),
+                                        np.concatenate([ax.pos] * len(vm.modules)),
+                                        np.concatenate([ax.mass] * len(vm.modules)))
+    return ff
 
 
 # --------------------------------------------------------------------------------------------------
 # Runs
+
+#: 001 Sec. VI-A's protocol: 12 s of running from rest (motors on at 1 s, 70 cm covered at 13 s) [s]
+PROTOCOL_RUN = 12.0
+#: the distance 001 measured over it [m]
+PROTOCOL_DISTANCE = 0.70
 
 @dataclass
 class VehicleRun:
@@ -587,7 +600,7 @@ def prepare_run(vm: VehicleModel, mode: str, fraction: float):
             m.actuator_biasprm[a, 1] = -kp
             m.actuator_biasprm[a, 2] = -kv
             targets[k] = q0[k]
-    return m, forces_for(m, fe), q0, running, targets, bal
+    return m, forces_for(m, fe, vm), q0, running, targets, bal
 
 
 def start_data(vm: VehicleModel, model: mujoco.MjModel, q0, targets) -> mujoco.MjData:
@@ -736,6 +749,13 @@ def _metrics(vm, mode, fraction, running, q0, targets, t, qp, ma, msp, mt, settl
     held = [k for k, on in enumerate(running) if not on]
     hold_error = float(np.max(np.abs(ma[:, held] - targets[held]))) if held else 0.0
     dist = float(np.linalg.norm((pos[-1] - pos[0])[:2]))
+    # 001's protocol (Sec. VI-A, Fig. 17): the motors start at 1 s and the vehicle has covered 70 cm
+    # at 13 s, i.e. after 12 s of running from rest; ours run from t = 0
+    if T >= PROTOCOL_RUN - 1e-9:
+        p12 = np.array([np.interp(PROTOCOL_RUN, t, pos[:, k]) for k in range(3)])
+        protocol_distance = float(np.linalg.norm((p12 - pos[0])[:2]))
+    else:
+        protocol_distance = math.nan
     links = vm.module_spec.segments[flagellum.filament_index(vm.module_spec)].links
     axes = np.array([mm.frame[:, 0] for mm in vm.modules])
     reaction = -mt @ axes
@@ -748,7 +768,8 @@ def _metrics(vm, mode, fraction, running, q0, targets, t, qp, ma, msp, mt, settl
                       average_speed=dist / T if T > 0 else 0.0, path_length=path_length, turn_rate=turn_rate,
                       turn_radius=turn_radius, turn_radius_fit=turn_radius_fit, roll_rate=roll_rate,
                       pitch_rate=pitch_rate, max_tilt=max_tilt, hold_error=hold_error, wall_time=wall,
-                      meta={"timestep": dt, "links": links,
+                      meta={"timestep": dt, "links": links, "protocol_distance": protocol_distance,
+                            "protocol_time": PROTOCOL_RUN,
                             "shell_mass": bal["mass"], "shell_com_x": float(bal["com"][0]),
                             "shell_com_z": float(bal["com"][2]), "vehicle_mass": bal["vehicle_mass"],
                             "spec": vm.spec.name})
