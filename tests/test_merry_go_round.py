@@ -52,9 +52,11 @@ def test_rig_carries_the_static_module_on_a_tangent_arm():
 
 # ------------------------------------------------------------------------------------- the physics
 def _towed(cd, damping, torque, **kw):
-    """Motor held still, no drag on the rod, no rotational drag on the canister: a torque on the
-    arm against the canister's axial drag 0.5 rho cd A v^2 (at R_a) and the arm's damping c w."""
-    ov = ["motor.speed=0.0", "head.cr=0.0", f"head.cd.0={cd!r}", f"mount.damping={damping!r}"]
+    """Motor held still, no drag on the rod, no rotational drag on the canister, no shaft or disk
+    drag: a torque on the arm against the canister's axial drag 0.5 rho cd A v^2 (at R_a) and the
+    arm's damping c w."""
+    ov = ["motor.speed=0.0", "head.cr=0.0", f"head.cd.0={cd!r}", f"mount.damping={damping!r}",
+          "head.disk.cd=0.0", "head.shaft.cd=0.0", "head.shaft.ct=0.0"]
     return mg.arm_speed(SPEC, "Dragon Skin 30", 1.0, links=2, coefficients_from=(0.0, 0.0), overrides=ov,
                         arm_torque=torque, **kw)
 
@@ -268,3 +270,91 @@ def test_lift_recovery_one_material():
     assert f.values["cl"] == pytest.approx(truth, abs=0.05)
     rec = mg.fit_record(res, argv=["x"])
     assert set(rec.parameters) == {"cl_mold_star_30"} and rec.extra["coefficients_mode"] == "lift"
+
+
+# ------------------------------------------------------------------------ Table IV at low resolution
+#: tolerance of the fast Table IV check: the shipped rig's prediction misses these two cases by
+#: +18 % (Dragon Skin 30) and -21 % (ABS) at 4 links (measured; 16 links are ~+4 % faster on the
+#: soft module, the slide's convergence), so 30 % catches a broken chain (a sign, a factor of two
+#: in the canister block or the thrust) without tracking the reproduction's own error
+TABLE_IV_TOLERANCE = 0.30
+
+
+@pytest.mark.parametrize("material,measured", [("Dragon Skin 30", 0.074), ("ABS", -0.036)])
+def test_table_iv_case_at_low_link_count(material, measured):
+    """One soft and the rigid case of 001 Table IV (omega_max) with the shipped rig, 4 links, 6 s,
+    the arm starting at the measured speed: the sign of the experiment, within the tolerance."""
+    r = mg.arm_speed(SPEC, material=material, fraction=1.0, links=4, duration=6.0, initial_speed=measured)
+    assert np.sign(r.speed) == np.sign(measured)
+    assert abs(r.speed / measured - 1.0) < TABLE_IV_TOLERANCE, r.speed
+
+
+# --------------------------------------------------------------------- the response-surface calibration
+def _synthetic_design(truth, noise=0.01, seed=4):
+    """A design whose runs follow a known rig law instead of the simulation: each case's arm speed u
+    solves  a0 (1 + k ln I) - a1 u = R_a 0.5 rho C A_fr u^2 + tau_f + tau_load  (thrust falling with
+    speed, the canister's drag, the bearing's friction, the load), with per-case a0, a1, k; the
+    'measured' speeds are that law at ``truth`` with relative noise."""
+    from prb_swim.systems.flagellum import calibration as cal
+
+    s = mg.load_rig_spec(SPEC)
+    R, rho, A, c0 = s.mount.radius, s.fluid.density, s.head.frontal_areas[0], s.head.cd[0]
+    rng = np.random.default_rng(seed)
+    mats = ["Dragon Skin 30", "Mold Star 30", "Smooth-Sil 940", "ABS"]
+    cases = [(m, f) for m in mats for f in (0.75, 0.85, 0.95, 1.0)]
+    a0 = rng.uniform(0.01, 0.02, len(cases))               # N m
+    a1 = rng.uniform(0.02, 0.06, len(cases))               # N m s/m
+    k = np.array([0.02 if m != "ABS" else 0.35 for m, _ in cases])
+    sign = np.array([1.0 if m != "ABS" else -1.0 for m, _ in cases])
+
+    def law(i, C, inertia, tau):
+        q = R * 0.5 * rho * C * A
+        rhs = a0[i] * (1 + k[i] * math.log(inertia)) - tau       # q u^2 + a1 u - rhs = 0
+        return (-a1[i] + math.sqrt(a1[i] ** 2 + 4 * q * max(rhs, 0.0))) / (2 * q)
+
+    meas = np.array([sign[i] * law(i, truth["canister_cd"], truth["arm_inertia"], truth["arm_friction"])
+                     for i in range(len(cases))])
+    meas = meas * (1 + noise * rng.standard_normal(len(cases)))
+    data = mg.SpeedData(path="synthetic", material=tuple(m for m, _ in cases),
+                        fraction=tuple(f for _, f in cases), speed=tuple(meas))
+    torques = np.array([[f * R * 0.5 * rho * c0 * A * v * v for f in cal.DESIGN_LOADS] for v in meas])
+    speeds = np.array([[[sign[c] * law(c, c0, inertia, torques[c, j]) for j in range(len(cal.DESIGN_LOADS))]
+                        for inertia in cal.DESIGN_INERTIAS] for c in range(len(cases))])
+    return cal.Design(data=data, spec=s, inertias=cal.DESIGN_INERTIAS, loads=cal.DESIGN_LOADS, torques=torques,
+                      speeds=speeds, c0=c0, radius=R, area=A, rho=rho, run={}, simulations=0, wall_time=0.0)
+
+
+def test_surface_calibration_recovers_a_known_rig_from_noisy_speeds():
+    from prb_swim.systems.flagellum import calibration as cal
+
+    truth = {"canister_cd": 3.2, "arm_inertia": 0.4, "arm_friction": 2e-4}
+    d = _synthetic_design(truth)
+    c = cal.calibrate(d, starts=2)                 # starts at the spec's C = 2.5, I = 0.22, no friction
+    for name in ("canister_cd", "arm_inertia"):
+        lo, hi = c.fit.ci95[name]
+        assert lo <= truth[name] <= hi, (name, c.fit.values[name], (lo, hi))
+        assert c.fit.values[name] == pytest.approx(truth[name], rel=0.15)
+    assert c.surrogate_pct() < 2.0                 # ~ the 1 % noise
+
+
+@pytest.mark.slow
+def test_surface_cross_validation_on_a_known_rig():
+    """With ABS among the training materials (the one the arm's inertia moves) the held-out ones
+    come within a few %; without it the inertia is not determined."""
+    from prb_swim.systems.flagellum import calibration as cal
+
+    d = _synthetic_design({"canister_cd": 3.2, "arm_inertia": 0.4, "arm_friction": 2e-4})
+    cv = cal.cross_validate(d, starts=2)
+    assert len(cv.splits) == 6
+    for sp in cv.splits:
+        if "ABS" in sp["train"]:
+            assert sp["surrogate_pct"] < 5.0, sp
+
+
+def test_surface_is_exact_at_the_design_points():
+    from prb_swim.systems.flagellum import calibration as cal
+
+    d = _synthetic_design({"canister_cd": 2.5, "arm_inertia": 0.3, "arm_friction": 0.0}, noise=0.0)
+    for i, inertia in enumerate(cal.DESIGN_INERTIAS):
+        u = cal.surrogate_speeds(d, {"canister_cd": d.c0, "arm_inertia": inertia, "arm_friction": 0.0})
+        np.testing.assert_allclose(u, d.speeds[:, i, 0], rtol=1e-9)

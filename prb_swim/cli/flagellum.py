@@ -168,6 +168,14 @@ def run_module(args) -> int:
         common.say(args, f"hull drag for {args.match_speed * 100:g} cm/s: damping {h['damping']:.4g} N s/m, i.e."
                          f" {h['hull_drag']:.4g} N at {h['speed'] * 100:.3f} cm/s ({h['simulations']} simulations;"
                          f" {h['speed_without_hull'] * 100:.3f} cm/s without it)")
+        # the same drag as a bluff body's C A = 2 F / (rho v^2), against the canister's own (001 Sec. V-B:
+        # two canoe hulls, beams, ballast and tethers: resistance 001 does not measure)
+        sp = load_spec(spec, list(args.set))
+        hd = sp.head
+        ca_hull = 2.0 * h["hull_drag"] / (sp.fluid.density * h["speed"] ** 2)
+        ca_can = hd.cd[0] * hd.frontal_areas[0]
+        common.say(args, f"  as a bluff body: C A = 2 F / (rho v^2) = {ca_hull:.4g} m^2, {ca_hull / ca_can:.3g} x the "
+                         f"canister's C A_fr ({ca_can:.3g} m^2)")
     if args.out:
         _write_rows(args.out, [r.row() for r in results])
     if args.plot:

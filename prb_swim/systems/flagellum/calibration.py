@@ -198,40 +198,44 @@ def _lagrange(x, nodes) -> np.ndarray:
 def surrogate_speeds(design: Design, values: dict, rows=None) -> np.ndarray:
     """The surrogate's speeds [m/s] (signed as the measurements) of ``design``'s cases ``rows``
     (default all) at the rig ``values`` ({canister_cd, arm_inertia, arm_friction}; missing ones
-    take the design's C_0, the spec's inertia, zero friction)."""
-    rows = range(len(design.data)) if rows is None else rows
+    take the design's C_0, the spec's inertia, zero friction). Vectorised over the cases."""
+    rows = np.arange(len(design.data)) if rows is None else np.asarray(list(rows), int)
     c = float(values.get("canister_cd", design.c0))
     inertia = float(values.get("arm_inertia", design.spec.mount.inertia))
     tau_f = float(values.get("arm_friction", 0.0))
     wi = _lagrange(math.log(inertia), [math.log(x) for x in design.inertias])
     k = design.radius * 0.5 * design.rho * (c - design.c0) * design.area
-    out = []
-    for r in rows:
-        sign = math.copysign(1.0, design.data.speed[r])
-        g = sign * (wi @ design.speeds[r])              # speed magnitude at the loads (nload,)
-        tau = design.torques[r]
+    sign = np.sign(np.array(design.data.speed, float)[rows])
+    g = sign[:, None] * np.einsum("i,rij->rj", wi, design.speeds[rows])     # magnitudes at the loads
+    tau = design.torques[rows]
+    nl = tau.shape[1]
 
-        def G(t, g=g, tau=tau):
-            return float(_lagrange(t, tau) @ g)
+    def G(t):                                   # Lagrange in the load, per case
+        out = np.zeros_like(t)
+        for a in range(nl):
+            w = np.ones_like(t)
+            for b in range(nl):
+                if a != b:
+                    w *= (t - tau[:, b]) / (tau[:, a] - tau[:, b])
+            out += w * g[:, a]
+        return out
 
-        def F(u):
-            return u - G(tau_f + k * u * u)
+    def F(u):
+        return u - G(tau_f + k * u * u)
 
-        hi = max(2.0 * abs(g).max(), 1e-4)
-        if F(0.0) >= 0.0:
-            out.append(0.0)                            # the load holds the arm still
-            continue
-        while F(hi) < 0.0 and hi < 10.0:
-            hi *= 2.0
-        lo = 0.0
-        for _ in range(60):                            # bisection: F rises through its one root
-            mid = 0.5 * (lo + hi)
-            if F(mid) < 0.0:
-                lo = mid
-            else:
-                hi = mid
-        out.append(sign * 0.5 * (lo + hi))
-    return np.array(out)
+    lo = np.zeros(len(rows))
+    hi = np.maximum(2.0 * np.abs(g).max(axis=1), 1e-4)
+    stuck = F(lo) >= 0.0                        # the load holds the arm still
+    for _ in range(8):
+        grow = F(hi) < 0.0
+        if not grow.any():
+            break
+        hi = np.where(grow, 2.0 * hi, hi)
+    for _ in range(48):                         # bisection: F rises through its one root
+        mid = 0.5 * (lo + hi)
+        below = F(mid) < 0.0
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return np.where(stuck, 0.0, sign * 0.5 * (lo + hi))
 
 
 def near_degenerate(fit_result, threshold: float = DEGENERATE) -> list:
