@@ -297,18 +297,30 @@ def _simulate(design: Design, values: dict, rows, pool: mg.CasePool) -> list:
     return pool.map(cases)
 
 
+#: cross-validation's weak prior on the arm's inertia: the prediction's figure (the spec's), within a
+#: factor PRIOR_FACTOR, weighted as one residual of PRIOR_SPEED [m/s] (Table IV gives 1 mm/s)
+PRIOR_FACTOR = 2.0
+PRIOR_SPEED = 0.002
+
+
 def calibrate(design: Design, names=tuple(UNKNOWNS), rows=None, *, pool: mg.CasePool | None = None,
-              starts: int = 4, seed: int = 0) -> Calibration:
+              starts: int = 4, seed: int = 0, prior: bool = False) -> Calibration:
     """Fit the rig unknowns ``names`` to ``design``'s measured speeds ``rows`` (default all) on the
-    surrogate; with ``pool``, simulate the cases at the optimum to verify."""
+    surrogate; with ``pool``, simulate the cases at the optimum to verify. ``prior``: add the weak
+    prior on the arm's inertia (``PRIOR_SPEED * ln(I / I_spec) / ln(PRIOR_FACTOR)`` as one more
+    residual), which decides it only where the speeds do not (cases without the rigid module)."""
     rows = list(range(len(design.data))) if rows is None else list(rows)
     params = _params(design, names)
     meas = np.array([design.data.speed[i] for i in rows])
     if len(rows) <= len(params):
         raise InputError(f"{len(rows)} speeds cannot determine {len(params)} rig unknowns")
+    i0 = float(design.spec.mount.inertia)
 
     def residual(v):
-        return surrogate_speeds(design, v, rows) - meas
+        r = surrogate_speeds(design, v, rows) - meas
+        if prior and "arm_inertia" in v:
+            r = np.append(r, PRIOR_SPEED * math.log(v["arm_inertia"] / i0) / math.log(PRIOR_FACTOR))
+        return r
 
     res = lsq(residual, params, starts=starts, seed=seed, skip_errors=(SimulationDiverged,))
     sur = surrogate_speeds(design, res.values, rows)
@@ -331,16 +343,18 @@ class CrossValidation:
 
 
 def cross_validate(design: Design, names=tuple(UNKNOWNS), *, pool: mg.CasePool | None = None,
-                   starts: int = 4, seed: int = 0) -> CrossValidation:
+                   starts: int = 4, seed: int = 0, prior: bool = True) -> CrossValidation:
     """For each pair of materials: calibrate on its cases, predict the other two materials' cases
-    (surrogate, and with ``pool`` the full model at the calibrated values)."""
+    (surrogate, and with ``pool`` the full model at the calibrated values). ``prior``: the weak prior
+    on the arm's inertia (:func:`calibrate`): the soft modules barely feel the inertia, so a split
+    trained on two silicones cannot determine it and keeps the prediction's figure."""
     d = design.data
     mats = d.materials()
     splits = []
     for train in itertools.combinations(mats, 2):
         tr = [i for i, m in enumerate(d.material) if m in train]
         te = [i for i, m in enumerate(d.material) if m not in train]
-        cal = calibrate(design, names, tr, starts=starts, seed=seed)
+        cal = calibrate(design, names, tr, starts=starts, seed=seed, prior=prior)
         meas = [d.speed[i] for i in te]
         sur = surrogate_speeds(design, cal.values, te)
         ver = _simulate(design, cal.values, te, pool) if pool is not None else None
