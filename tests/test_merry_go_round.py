@@ -160,6 +160,10 @@ def test_cli_rejects_bad_input_before_simulating(tmp_path, capsys):
     # the old order (speeds first, --spec), with a deprecation line
     fails(["fit", "speeds", TABLE_IV, "--column", "speed_exp_m_s", "--spec", SPEC, "--fit", "rig", "--parameters",
            "arm_colour", "--out", str(tmp_path / "r.json")], "unknown rig parameter")
+    fails(["fit", "speeds", SPEC, TABLE_IV, "--column", "speed_exp_m_s", "--fit", "coefficients", "--method",
+           "surface", "--out", str(tmp_path / "r.json")], "only for --fit rig")
+    fails(["fit", "speeds", SPEC, TABLE_IV, "--column", "speed_exp_m_s", "--fit", "rig", "--method", "surface",
+           "--parameters", "arm_damping", "--out", str(tmp_path / "r.json")], "not a surface unknown")
     assert not os.listdir(tmp_path)
 
 
