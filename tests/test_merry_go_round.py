@@ -202,11 +202,17 @@ def test_table_iv_columns_and_csv(tmp_path):
 
 
 # -------------------------------------------------------------------------------------- recoveries
+#: the recoveries run on a light arm (the rig's former 0.04 kg m^2): it spins up from rest within the
+#: short runs; the inertia is the same in the synthetic truth and in the fit
+LIGHT = ["mount.inertia=0.04"]
+
+
 def _synthetic(cases, truth_overrides, noise, seed, links, duration, coefficients=None):
     """Speeds the model makes with known parameters (long runs from rest), times (1 + noise N(0,1))."""
     coefficients = coefficients or {}
     runs = mg.run_cases([dict(spec=SPEC, material=m, fraction=f, links=links, duration=duration,
-                              overrides=tuple(truth_overrides), coefficients_from=coefficients.get(m, "table-ii"))
+                              overrides=tuple(LIGHT + list(truth_overrides)),
+                              coefficients_from=coefficients.get(m, "table-ii"))
                          for m, f in cases], workers=2)
     assert all(r.steady for r in runs)
     v = np.array([r.speed for r in runs]) * (1 + noise * np.random.default_rng(seed).standard_normal(len(runs)))
@@ -218,7 +224,7 @@ def test_rig_recovery_canister_drag(tmp_path):
     cases = [("Dragon Skin 30", 0.85), ("Dragon Skin 30", 1.0), ("Smooth-Sil 940", 1.0)]
     data = _synthetic(cases, [f"head.cd.0={truth}"], 0.01, 3, links=2, duration=9.0)
     res = mg.fit_speeds(data, SPEC, fit="rig", parameters=["canister_cd"], links=2, duration=4.0, settle=1.0,
-                        starts=1)
+                        starts=1, overrides=LIGHT)
     f = res.fits["rig"]
     lo, hi = f.ci95["canister_cd"]
     assert lo < truth < hi
@@ -245,7 +251,7 @@ def test_rig_recovery_canister_drag_and_arm_damping():
     truth = {"canister_cd": 2.0, "arm_damping": 0.05}
     cases = [(m, f) for m in ("Dragon Skin 30", "Smooth-Sil 940") for f in (0.75, 0.85, 1.0)]
     data = _synthetic(cases, mg.rig_overrides(truth), 0.01, 5, links=2, duration=12.0)
-    res = mg.fit_speeds(data, SPEC, fit="rig", links=2, duration=8.0, starts=1)
+    res = mg.fit_speeds(data, SPEC, fit="rig", links=2, duration=8.0, starts=1, overrides=LIGHT)
     f = res.fits["rig"]
     for k, v in truth.items():
         lo, hi = f.ci95[k]
@@ -261,13 +267,14 @@ def test_lift_recovery_one_material():
     cases = [("Mold Star 30", f) for f in flagellum.FRACTIONS]
     cd = float(np.mean([flagellum.coefficients("Mold Star 30", f)[0] for f in flagellum.FRACTIONS]))
     co = {("Mold Star 30", f): (cd, truth) for f in flagellum.FRACTIONS}
-    runs = mg.run_cases([dict(spec=SPEC, material=m, fraction=f, links=2, duration=12.0,
+    runs = mg.run_cases([dict(spec=SPEC, material=m, fraction=f, links=2, duration=12.0, overrides=tuple(LIGHT),
                               coefficients_from=co[(m, f)]) for m, f in cases], workers=2)
     assert all(r.steady for r in runs)
     # 3 % noise, about the rounding of Table IV's speeds (two significant figures)
     v = np.array([r.speed for r in runs]) * (1 + 0.03 * np.random.default_rng(7).standard_normal(len(runs)))
     data = mg.SpeedData("<synthetic>", tuple(m for m, _ in cases), tuple(f for _, f in cases), tuple(v))
-    res = mg.fit_speeds(data, SPEC, fit="coefficients", coefficients="lift", links=2, duration=9.0, starts=1)
+    res = mg.fit_speeds(data, SPEC, fit="coefficients", coefficients="lift", links=2, duration=9.0, starts=1,
+                        overrides=LIGHT)
     f = res.fits["Mold Star 30"]
     lo, hi = f.ci95["cl"]
     assert lo < truth < hi, (f.values["cl"], (lo, hi))
