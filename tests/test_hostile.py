@@ -175,7 +175,8 @@ def big_spec(d):
 CASES = [
     # 1. tracebacks instead of exit 2: MuJoCo compile errors, overflow, domain errors, huge integers
     ("rod.length=1e300", ["build", "S.toml", "--set", "rod.length=1e300", "--out", "o.xml"], None, {2}, "rod.length"),
-    ("width=1e12", ["build", "S.toml", "--set", "rod.section.width=1e12", "--out", "o.xml"], None, {2}, "rod"),
+    ("width=1e12", ["build", "S.toml", "--set", "rod.section.width=1e12", "--out", "o.xml"], None, {2},
+     "rod.section.width"),
     ("motor.axis=1e300", ["build", "S.toml", "--set", "motor.axis=[1e300,0,0]", "--out", "o.xml"], None, {2},
      "motor.axis"),
     ("head.diameter=1e300", ["build", "S.toml", "--set", "head.diameter=1e300", "--out", "o.xml"], None, {2},
@@ -185,7 +186,7 @@ CASES = [
     ("tip.diameter=1e300", ["build", "S.toml", "--set", "tip.diameter=1e300", "--out", "o.xml"], None, {2},
      "tip.diameter"),
     ("head.length=1e12", ["build", "S.toml", "--set", "head.length=1e12", "--out", "o.xml"], None, {2},
-     "MuJoCo cannot compile"),
+     "head.length"),
     ("links=1e20", ["build", "S.toml", "--set", "rod.links=99999999999999999999", "--out", "o.xml"], None, {2},
      "rod.links"),
     ("--timestep 1e-300", ["simulate", "S.toml", "--timestep", "1e-300", "--out", "o.csv"], None, {2}, "--timestep"),

@@ -22,12 +22,19 @@ import math
 from prb_swim.core.errors import SpecError
 
 __all__ = ["MAX_MAGNITUDE", "MIN_MAGNITUDE", "MAX_INTEGER", "MAX_LINKS", "MAX_STEPS", "MAX_SAMPLES",
-           "check_magnitude", "check_integer", "check_links", "check_run", "human_bytes"]
+           "MAX_SIZE", "SIZE_NAMES", "check_magnitude", "check_size", "check_integer", "check_links", "check_run", "human_bytes"]
 
 #: Largest size of a spec number (SI). 1e24 cubed is 1e72, its fourth power 1e96: finite.
 MAX_MAGNITUDE = 1e24
 #: Smallest size of a non-zero spec number (SI). 1e-24 to the fourth is 1e-96: not zero.
 MIN_MAGNITUDE = 1e-24
+#: Largest body dimension (length, diameter, width, thickness, radius) [m]. The swimmers modelled here
+#: are centimetres to metres; MuJoCo's compiler fails on a 1e6 m head beside a 0.1 m rod (measured:
+#: "Inertia matrix is too close to singular ... at link_16"), an error it reports on the rod, not on
+#: the key that caused it. A bound on sizes names the key instead.
+MAX_SIZE = 1e3
+#: Spec keys (their last part) that are body dimensions in metres.
+SIZE_NAMES = frozenset({"length", "diameter", "width", "thickness", "radius", "height"})
 #: Largest integer in a spec (links, joints, cycles, quadrature points...).
 MAX_INTEGER = 1_000_000
 #: Most links a rod may have, over all its segments. MuJoCo 3/4's compiler refuses a chain deeper than
@@ -54,6 +61,13 @@ def check_magnitude(key: str, v: float) -> float:
     if v != 0.0 and not (MIN_MAGNITUDE <= abs(v) <= MAX_MAGNITUDE):
         raise SpecError(key, f"{v:g} is out of range: a spec number is 0 or between {MIN_MAGNITUDE:g} "
                              f"and {MAX_MAGNITUDE:g} in size (SI units)")
+    return v
+
+
+def check_size(key: str, v: float) -> float:
+    """``v`` unless ``key`` names a body dimension (its last part in SIZE_NAMES) above MAX_SIZE [m]."""
+    if key.rsplit(".", 1)[-1] in SIZE_NAMES and abs(v) > MAX_SIZE:
+        raise SpecError(key, f"{v:g} m is larger than the {MAX_SIZE:g} m prb_swim models (a body dimension)")
     return v
 
 

@@ -124,6 +124,7 @@ def number(v: Any, key: str, *, positive: bool = False, nonnegative: bool = Fals
         raise SpecError(key, f"must be positive, got {v:g}")
     if nonnegative and v < 0.0:
         raise SpecError(key, f"must be non-negative, got {v:g}")
+    limits.check_size(key, v)
     return limits.check_magnitude(key, v)
 
 
