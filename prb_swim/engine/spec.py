@@ -125,6 +125,10 @@ def number(v: Any, key: str, *, positive: bool = False, nonnegative: bool = Fals
     if nonnegative and v < 0.0:
         raise SpecError(key, f"must be non-negative, got {v:g}")
     limits.check_size(key, v)
+    if not positive and 0.0 < abs(v) < limits.MIN_MAGNITUDE:
+        # Below every physical scale here: zero (a fitter's value that converged onto a bound of 0, such
+        # as a friction of 2e-31 N m, must not be refused). A key that must be positive is refused.
+        return 0.0
     return limits.check_magnitude(key, v)
 
 

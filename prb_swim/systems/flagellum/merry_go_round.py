@@ -695,7 +695,8 @@ def fit_record(res: SpeedsFit, data_path=None, spec_path=None, spec_data=None, a
         for p in f.params:
             name = p.name if g in ("rig", "shared") else f"{p.name}_{flagellum.slug(g)}"
             params[name] = Param(name=name, value=f.values[p.name], unit=p.unit, bounds=(p.lower, p.upper),
-                                 ci95=f.ci95[p.name], stderr=f.stderr[p.name])
+                                 ci95=f.ci95[p.name], stderr=f.stderr[p.name], interval=f.method.get(p.name),
+                                 flags=f.flags.get(p.name, ()))
         groups[g] = f.statistics()
     r = res.residuals
     nparam = len(params)
