@@ -1,19 +1,20 @@
 """Coloured-marker tracking in videos, calibrated to metres: the traces ``prb-swim fit`` reads.
 
 Detection (:func:`detect`): each frame is converted to HSV (OpenCV: H 0-179, S and V 0-255) and
-thresholded on the marker colour (a named colour or explicit ranges; red wraps round H = 0); the
-connected components (8-connected) of at least ``min_area`` pixels are the candidate markers, each
-placed at its sub-pixel centroid weighted by brightness V (an anti-aliased edge pixel is dimmer in
-proportion to how much of it the marker covers, so the weighted centroid is that of the covered
-area, not of the thresholded pixel grid).
+thresholded on the marker colour (a named colour or explicit ranges; red wraps round H = 0). The
+mask's connected components are grouped into markers and centred by
+:func:`prb_swim.media.blobs.candidates`: fragments of a marker split or partly hidden by the body (a
+line across it, a highlight, an occluding edge) are joined, and each marker is placed at its
+brightness-weighted sub-pixel centroid when it is seen whole, else at the centre of a circle fitted
+robustly to the visible outline. Groups of fewer than ``min_area`` pixels are dropped.
 
 Association (:func:`associate`): the K markers are started in the first frame that shows at least
 K candidates (the K largest); afterwards each marker is predicted at constant velocity from its last
 two known positions (or held at its last one) and the markers are matched to the candidates by a
 minimum-total-distance assignment (Hungarian), refusing matches farther than ``max_jump`` pixels
 per frame since the marker was last seen. A blob that is also the nearest candidate of a marker
-left without a match, or much larger than the marker's recent size (``merge_ratio``, default 1.8),
-is two markers seen as one (overlapping in the image) and is given to neither. A marker without
+left without a match, or much larger than the marker's unhidden size (``merge_ratio``, default 1.8,
+times its largest recent area) with another marker predicted inside it, is two markers seen as one (overlapping in the image) and is given to neither. A marker without
 a match is NaN in that frame and is re-associated in the next one. Identity through an overlap
 rests on the constant-velocity prediction, so the frame rate must resolve the markers' relative
 motion (the flagellum closed loop needs 100 fps at omega_max; at 50 fps two markers swapped).
@@ -50,6 +51,7 @@ from scipy.optimize import linear_sum_assignment
 
 from prb_swim.core.errors import InputError, require_positive
 from prb_swim.core.tables import write_table
+from prb_swim.media.blobs import candidates
 from prb_swim.media.calibration import (Calibration, dlt_calibration, homography_calibration, read_calibration,
                                         scale_calibration, triangulate)
 from prb_swim.systems.flagellum.drag_lift import N_DEFAULT_MARKERS, Markers, write_markers
@@ -64,6 +66,8 @@ __all__ = ["MIN_FRAMES", "MERGE_RATIO", "MAX_REPROJECTION", "COLORS", "ColorRang
 MIN_FRAMES = 10
 #: a blob this much larger than a marker's recent median area is two markers seen as one
 MERGE_RATIO = 1.8
+#: detections of a marker whose largest area is its unhidden size (for MERGE_RATIO)
+AREA_HISTORY = 25
 #: a triangulated marker reprojecting farther than this from a view's detection [px] is rejected
 MAX_REPROJECTION = 2.0
 #: named colours: hue ranges (OpenCV H, 0-179) and the saturation and value floors
@@ -126,29 +130,14 @@ def parse_color(color) -> ColorRange:
     return ColorRange(name=text, hue=hue, sat=(s0, s1), val=(v0, v1))
 
 
-def detect(frame_bgr: np.ndarray, color: ColorRange, *, min_area: int = 4, max_area=None) -> np.ndarray:
+def detect(frame_bgr: np.ndarray, color: ColorRange, *, min_area: int = 4, max_area=None, join=None) -> np.ndarray:
     """Candidate markers in one BGR frame: (M, 3) rows (column, row, area) [px, px, px^2], largest
-    first; centroids weighted by brightness V over each component (module docstring)."""
+    first: the colour mask's fragments grouped into markers and centred by
+    :func:`prb_swim.media.blobs.candidates` (``join``: the largest gap [px] bridged inside one marker)."""
     import cv2
 
     hsv = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2HSV)
-    mask = color.mask(hsv)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    val = hsv[:, :, 2].astype(np.float64)
-    out = []
-    for i in range(1, n):
-        x, y, w, h, area = stats[i]
-        if area < min_area or (max_area is not None and area > max_area):
-            continue
-        lab = labels[y:y + h, x:x + w] == i
-        wgt = val[y:y + h, x:x + w] * lab
-        tot = wgt.sum()
-        if tot <= 0:
-            continue
-        rows, cols = np.mgrid[y:y + h, x:x + w]
-        out.append(((wgt * cols).sum() / tot, (wgt * rows).sum() / tot, float(area)))
-    out.sort(key=lambda r: -r[2])
-    return np.array(out, float).reshape(-1, 3)
+    return candidates(color.mask(hsv), hsv[:, :, 2], min_area=min_area, max_area=max_area, join=join)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -161,10 +150,11 @@ def associate(detections: list, markers: int, *, max_jump: float,
         detections: F arrays (M_f, 3) of (column, row, area) (:func:`detect`).
         markers: K, the number of markers to track.
         max_jump: largest distance [px] a marker may move per frame from its prediction.
-        merge_ratio: a candidate larger than this times the marker's median area over its last
-            five detections is taken for two markers seen as one (overlapping in the image) and is
-            not assigned; so is a candidate that is also the nearest one of a marker left without
-            a match. Both markers are then missed in that frame rather than misplaced.
+        merge_ratio: a candidate larger than this times the marker's largest area over its last
+            ``AREA_HISTORY`` detections (its unhidden size), with another marker predicted inside it,
+            is taken for two markers seen as one (overlapping in the image) and is not assigned; so
+            is a candidate that is also the nearest one of a marker left without a match. Both
+            markers are then missed in that frame rather than misplaced.
 
     Returns:
         (px (F, K, 2) [px] with NaN where a marker was missed, area (F, K) [px^2], f0 the first frame
@@ -208,13 +198,21 @@ def associate(detections: list, markers: int, *, max_jump: float,
                 if cost[k, j] <= gate[k]:
                     claimed.add(j)
         for k, j in match.items():
-            if j in claimed or d[j, 2] > merge_ratio * float(np.median(areas[k])):
+            if j in claimed or (d[j, 2] > merge_ratio * max(areas[k]) and _holds_another(d[j], pred, k)):
                 continue
             px[f, k] = d[j, :2]
             area[f, k] = d[j, 2]
             last[k] = [last[k][-1], (f, d[j, :2].copy())]
-            areas[k] = (areas[k] + [float(d[j, 2])])[-5:]
+            areas[k] = (areas[k] + [float(d[j, 2])])[-AREA_HISTORY:]
     return px, area, f0
+
+
+def _holds_another(blob, pred, k) -> bool:
+    """Whether another marker than ``k`` is predicted inside ``blob`` (column, row, area) [px]
+    (within 1.5 equivalent radii of its centre): the blob may be two markers seen as one."""
+    reach = 1.5 * math.sqrt(blob[2] / math.pi)
+    dist = np.linalg.norm(pred - blob[:2], axis=1)
+    return bool(np.any(np.delete(dist, k) <= reach))
 
 
 def body_order(px: np.ndarray, f0: int, base=None) -> np.ndarray:
