@@ -280,3 +280,134 @@ def test_track_cli(tmp_path, capsys):
         assert main(["track", *argv]) == 2, argv
         err = capsys.readouterr().err
         assert needle in err and err.count("error:") == 1, err
+
+
+# ------------------------------------------------------------------------------------------------
+# markers split or partly hidden by the body
+def _occluded_frame(cx, cy, radius, hidden, occluder_bgr=(200, 200, 120), ss=8):
+    """BGR frame (H, W) of a red disc at (cx, cy) [px] on black with the region ``hidden(X, Y)``
+    (X, Y sub-pixel sample coordinates) painted over it in ``occluder_bgr``; exact coverage by
+    ``ss`` x ``ss`` supersampling."""
+    xs = (np.arange(W * ss) + 0.5) / ss - 0.5
+    ys = (np.arange(H * ss) + 0.5) / ss - 0.5
+    X, Y = np.meshgrid(xs, ys)
+    disc = (X - cx) ** 2 + (Y - cy) ** 2 <= radius ** 2
+    occ = hidden(X, Y)
+
+    def cover(a):
+        return a.reshape(H, ss, W, ss).mean(axis=(1, 3))[..., None]
+
+    img = cover(disc & ~occ) * np.array(RED, float) + cover(occ) * np.array(occluder_bgr, float)
+    return np.round(img).astype(np.uint8)
+
+
+def _band(offset, width):
+    """A straight band ``width`` [px] wide at ``offset`` [px] from the disc centre, at angle a."""
+    return lambda cx, cy, a: (lambda X, Y: np.abs((X - cx) * math.cos(a) + (Y - cy) * math.sin(a) - offset)
+                              <= width / 2)
+
+
+def _spot(offset, radius):
+    """A round highlight of ``radius`` [px] centred ``offset`` [px] from the disc centre."""
+    return lambda cx, cy, a: (lambda X, Y: (X - cx - offset * math.cos(a)) ** 2 + (Y - cy - offset * math.sin(a)) ** 2
+                              <= radius ** 2)
+
+
+def _beyond(offset):
+    """Everything beyond a straight edge at ``offset`` [px] from the disc centre (a covering body)."""
+    return lambda cx, cy, a: (lambda X, Y: (X - cx) * math.cos(a) + (Y - cy) * math.sin(a) >= offset)
+
+
+# (name, occluder, bgr, rms bound, max bound) [px]; measured on 12 placements (seed 3): line 0.04 /
+# 0.06, line near the rim 0.07 / 0.10, highlight 0.03 / 0.05, cut through the middle 0.01 / 0.02,
+# 40 % hidden 0.15 / 0.20 (rms / max, radius 6 px)
+OCCLUSIONS = [
+    ("a line across it, 2 px off centre", _band(2.0, 1.5), (200, 200, 120), 0.08, 0.12),
+    ("a wider line near the rim", _band(3.0, 2.5), (120, 120, 120), 0.12, 0.2),
+    ("the strip's edge through its centre", _band(0.0, 1.5), (230, 230, 230), 0.05, 0.08),
+    ("a specular highlight", _spot(3.0, 1.5), (255, 255, 255), 0.08, 0.12),
+    ("a highlight on its rim", _spot(4.8, 2.0), (255, 255, 255), 0.08, 0.12),
+    ("hidden beyond 0.4 radii (~30 %)", _beyond(2.4), (60, 60, 60), 0.25, 0.4),
+]
+
+
+@pytest.mark.parametrize("name,hidden,bgr,rms_max,err_max", OCCLUSIONS, ids=[o[0] for o in OCCLUSIONS])
+def test_a_marker_split_or_partly_hidden_is_one_marker_at_its_centre(name, hidden, bgr, rms_max, err_max):
+    """One candidate, at the disc's true centre to the stated sub-pixel error, for random centres
+    and orientations of the occluder."""
+    rng = np.random.default_rng(3)
+    red = track.parse_color("red")
+    errs = []
+    for _ in range(12):
+        cx, cy, a = 80 + rng.uniform(-0.5, 0.5), 60 + rng.uniform(-0.5, 0.5), rng.uniform(0, math.pi)
+        d = track.detect(_occluded_frame(cx, cy, 6.0, hidden(cx, cy, a), bgr), red)
+        assert len(d) == 1, (name, d)
+        errs.append(math.hypot(d[0, 0] - cx, d[0, 1] - cy))
+    rms = math.sqrt(np.mean(np.square(errs)))
+    print(f"\n{name}: centroid error rms {rms:.3f} px, max {max(errs):.3f} px")
+    assert rms < rms_max and max(errs) < err_max
+
+
+def test_the_whole_marker_keeps_the_area_centroid_and_close_markers_stay_apart():
+    """A whole disc is placed by its area centroid (as before: 0.03 px); two whole discs 2 px apart
+    (closer than the gap bridged inside one marker) stay two markers; a disc with the cut pieces of
+    another beside it is not joined to them."""
+    red = track.parse_color("red")
+    c = np.array([[60.3, 60.2], [75.7, 60.6]])        # radius 6.5: a gap of about 2 px
+    d = track.detect(_frame(c, radius=6.5), red)
+    assert len(d) == 2
+    got = d[np.argsort(d[:, 0]), :2]
+    assert np.max(np.linalg.norm(got - c, axis=1)) < 0.03
+    cut = _occluded_frame(100.2, 40.4, 6.0, _band(0.0, 1.5)(100.2, 40.4, 0.3))
+    both = np.maximum(cut, _frame([(86.1, 40.0)], radius=6.0))
+    d = track.detect(both, red)
+    assert len(d) == 2
+    got = d[np.argsort(d[:, 0]), :2]
+    assert np.max(np.linalg.norm(got - [[86.1, 40.0], [100.2, 40.4]], axis=1)) < 0.1
+
+
+def test_fragment_groups():
+    """Four quarters of a disc (a cross cut 2 px wide) join; two whole discs touching do not."""
+    from prb_swim.media.blobs import group_fragments
+
+    yy, xx = np.mgrid[0:40, 0:80]
+    disc = (xx - 20) ** 2 + (yy - 20) ** 2 <= 81
+    pieces = [disc & (xx < 19) & (yy < 19), disc & (xx > 20) & (yy < 19), disc & (xx < 19) & (yy > 20),
+              disc & (xx > 20) & (yy > 20), (xx - 60) ** 2 + (yy - 20) ** 2 <= 81]
+
+    def outline(m):
+        pad = np.pad(m, 1)
+        inner = pad[1:-1, 1:-1] & pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:]
+        return np.column_stack(np.nonzero(m & ~inner)[::-1]).astype(float)
+
+    assert group_fragments([outline(p) for p in pieces], [p.sum() for p in pieces]) == [[0, 1, 2, 3], [4]]
+    two = [(xx - 20) ** 2 + (yy - 20) ** 2 <= 81, (xx - 40) ** 2 + (yy - 20) ** 2 <= 81]
+    assert group_fragments([outline(p) for p in two], [p.sum() for p in two]) == [[0], [1]]
+
+
+def test_loss_is_reported_warned_and_refused(tmp_path, capsys):
+    """The tip hidden in frames 5-9 and 20 of 40 (15 %): found fraction and longest gap reported, a
+    warning naming the frames, and the trace refused (InputError, exit 2) unless --max-tip-loss allows
+    it; the ranges are compact."""
+    assert track.frame_ranges([3, 4, 5, 7, 9, 10]) == "3-5, 7, 9-10"
+    assert track.frame_ranges([]) == "none"
+    assert track.frame_ranges(np.arange(0, 60, 2), limit=3) == "0, 2, 4, and 27 more ranges"
+    truth = _swing(40)
+    frames = [_frame(c if k not in (5, 6, 7, 8, 9, 20) else c[:2]) for k, c in enumerate(truth)]
+    path = _video(tmp_path / "lossy.mp4", frames)
+    res = track.track_video(path, markers=3)
+    np.testing.assert_allclose(res.found_fraction, [1.0, 1.0, 34 / 40])
+    assert res.longest_gap.tolist() == [0, 0, 5]
+    lines, warnings = res.loss_report()
+    assert "found in 34/40 frames (85.0%), longest gap 5" in lines[2]
+    assert len(warnings) == 1 and "frames 5-9, 20" in warnings[0]
+    with pytest.raises(InputError, match=r"missing in 15.0% .*frames 5-9, 20"):
+        track.write_deflection_trace(str(tmp_path / "t.csv"), res, calibration.scale_calibration(1e-3, H))
+    out = tmp_path / "trace.csv"
+    assert main(["track", path, "--markers", "3", "--scale", "1e-3", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "frames 5-9, 20" in err and "--max-tip-loss" in err and not out.exists()
+    assert main(["track", path, "--markers", "3", "--scale", "1e-3", "--out", str(out), "--max-tip-loss", "0.2"]) == 0
+    printed = capsys.readouterr().out
+    assert "warning: marker 3 (tip) missing in 15.0%" in printed and "frames 5-9, 20" in printed
+    assert len(read_trace(str(out))) == 34

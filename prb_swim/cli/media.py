@@ -136,6 +136,9 @@ def add_track_arguments(parser) -> None:
                         help="added to the frame times [s] (markers: time of the first frame since the motor started)")
     parser.add_argument("--min-frames", type=int, default=track.MIN_FRAMES,
                         help=f"fewer frames is an error (default {track.MIN_FRAMES})")
+    parser.add_argument("--max-tip-loss", type=float, default=track.MAX_TIP_LOSS, metavar="SHARE",
+                        help=f"refuse the trace when the tip (the last marker) is missing in more than this share "
+                             f"of the frames (default {track.MAX_TIP_LOSS:g}; a warning above {track.WARN_LOSS:g})")
     parser.add_argument("--arc-lengths", help="markers format: arc lengths of the markers from the rod base [m], "
                                               "comma-separated (default: the six of prb-swim fit drag-lift)")
     common.add_quiet(parser)
@@ -168,6 +171,8 @@ def run_track(args) -> int:
     if args.min_frames is None or args.min_frames < 1:
         raise InputError(f"--min-frames: must be at least 1, got {args.min_frames}")
     require_positive("scale", args.scale)
+    if not 0.0 <= args.max_tip_loss <= 1.0:
+        raise InputError(f"--max-tip-loss: a share of the frames, 0 to 1, got {args.max_tip_loss}")
     arcs = None
     if args.arc_lengths:
         try:
@@ -188,8 +193,12 @@ def run_track(args) -> int:
         lines.append(f"track: {r.path}: {len(r.t)} frames at {r.fps:.6g} fps, {r.width}x{r.height}, "
                      f"{r.n_markers} {r.color} marker(s) from frame {r.first_frame}")
         lines += [f"  note: {note}" for note in r.notes]
+        found, warnings = r.loss_report()
+        lines += [f"  {line}" for line in found] + [f"  warning: {w}" for w in warnings]
+    for r in results:
+        track.check_tip_loss(r, max_loss=args.max_tip_loss)
     if args.format == "deflection":
-        n = track.write_deflection_trace(args.out, results[0], cals[0])
+        n = track.write_deflection_trace(args.out, results[0], cals[0], max_tip_loss=args.max_tip_loss)
         lines.append(f"  calibration: {cals[0].describe()}")
     else:
         t, pos, rejected = track.marker_positions_3d(results, cals)

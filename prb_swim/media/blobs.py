@@ -10,10 +10,10 @@ Grouping (agglomerative: the nearest two groups that may join are joined, until 
 groups of fragments belong to one marker when the gap between their pixels is at most ``join``
 [px] (default: the larger of 1.5 px and half the equivalent radius sqrt(A / pi) of the two
 together) and their union could be one marker: its largest extent at most 2.6 equivalent radii
-(two halves of a disc cut by a line have about 2.2; two neighbouring discs at least 2.8) or at most
-1.8 times the larger piece's extent (a quarter and a half of a disc: 1, two quarters across a cut:
-1.4; two whole discs side by side: 2 or more, so two markers of sizes within 20 % of each other are
-never joined).
+(two halves of a disc cut by a line have about 2.2; two neighbouring discs at least 2.8), or at
+most 1.8 times the larger piece's extent (a quarter and a half of a disc: 1, two quarters across a
+cut: 1.4; two whole discs side by side: 2 or more) when neither is a whole marker (a fragment whose
+outline is a circle, see below: a whole marker has no missing piece to be joined to).
 
 Centre. A group that is one fragment without holes and whose outline is a circle (see below) is
 placed at its centroid weighted by brightness V (an anti-aliased edge pixel is dimmer in proportion
@@ -63,8 +63,8 @@ def group_fragments(points: list, areas, *, join=None) -> list:
     """Group fragments into markers (module docstring).
 
     Args:
-        points: F arrays (P_i, 2) of each fragment's outline pixels (column, row) [px] (or all its
-            pixels: gaps and extents are the same).
+        points: F arrays (P_i, 2) of each fragment's outline pixels (column, row) [px]: its pixels
+            with a 4-neighbour outside it.
         areas: (F,) pixel counts.
         join: largest gap [px] between two fragments of one marker (default: module docstring).
 
@@ -85,6 +85,7 @@ def group_fragments(points: list, areas, *, join=None) -> list:
                 gap[i, j] = gap[j, i] = d
     groups = [[i] for i in range(n)]
     extents = [_extent(points[i]) for i in range(n)]
+    whole = [_whole_disc(points[i]) for i in range(n)]
     area = list(areas)
     while True:                            # agglomerate: the nearest two groups that may join
         best = None
@@ -94,17 +95,31 @@ def group_fragments(points: list, areas, *, join=None) -> list:
                 reach = join if join is not None else max(1.5, 0.5 * _equivalent_radius(area[a] + area[b]))
                 if d > reach or (best is not None and d >= best[0]):
                     continue
-                ext = _extent(np.concatenate([points[k] for k in groups[a] + groups[b]]))
-                if ext <= max(ROUNDNESS * _equivalent_radius(area[a] + area[b]),
-                              PIECE_GROWTH * max(extents[a], extents[b])):
+                pts = np.concatenate([points[k] for k in groups[a] + groups[b]])
+                ext = _extent(pts)
+                if ext <= ROUNDNESS * _equivalent_radius(area[a] + area[b]) or \
+                        (ext <= PIECE_GROWTH * max(extents[a], extents[b]) and not whole[a] and not whole[b]):
                     best = (d, a, b, ext)
         if best is None:
             break
         _, a, b, ext = best
         groups[a] = sorted(groups[a] + groups[b])
-        extents[a], area[a] = ext, area[a] + area[b]
-        del groups[b], extents[b], area[b]
+        extents[a], area[a], whole[a] = ext, area[a] + area[b], False
+        del groups[b], extents[b], area[b], whole[b]
     return sorted(groups)
+
+
+def _round_outline(resid: np.ndarray, r: float) -> bool:
+    """At most 5 % of an outline's residuals from its fitted circle beyond max(0.75, 0.1 r) px."""
+    return bool(np.mean(np.abs(resid) > max(0.75, 0.1 * r)) <= _OUTLIER_SHARE)
+
+
+def _whole_disc(outline: np.ndarray) -> bool:
+    """Whether one fragment's outline (P, 2) [px] is a whole circle (nothing cut off it)."""
+    if len(outline) < 8:
+        return False
+    _, r, res = fit_circle(outline)
+    return _round_outline(res, r)
 
 
 def fit_circle(points, *, start=None, scale: float = 0.3, iterations: int = 20):
@@ -174,9 +189,7 @@ def group_centre(mask: np.ndarray, val: np.ndarray, x0: int, y0: int, fragments:
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
         edge = pts + (cover - 0.5)[:, None] * u
         centre, r, resid = fit_circle(edge, start=(centre[0], centre[1], r))
-    tol = max(0.75, 0.1 * r)
-    round_outline = np.mean(np.abs(resid) > tol) <= _OUTLIER_SHARE
-    if fragments == 1 and round_outline and not _has_holes(mask):
+    if fragments == 1 and _round_outline(resid, r) and not _has_holes(mask):
         return centroid + (x0, y0), "centroid"
     return centre + (x0, y0), "circle"
 

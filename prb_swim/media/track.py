@@ -13,8 +13,10 @@ K candidates (the K largest); afterwards each marker is predicted at constant ve
 two known positions (or held at its last one) and the markers are matched to the candidates by a
 minimum-total-distance assignment (Hungarian), refusing matches farther than ``max_jump`` pixels
 per frame since the marker was last seen. A blob that is also the nearest candidate of a marker
-left without a match, or much larger than the marker's unhidden size (``merge_ratio``, default 1.8,
-times its largest recent area) with another marker predicted inside it, is two markers seen as one (overlapping in the image) and is given to neither. A marker without
+left without a match and predicted inside it (within 1.5 equivalent radii), or much larger than
+the marker's unhidden size (``merge_ratio``, default 1.8, times its largest recent area) with
+another marker predicted inside it, is two markers seen as one (overlapping in the image) and is
+given to neither. A marker without
 a match is NaN in that frame and is re-associated in the next one. Identity through an overlap
 rests on the constant-velocity prediction, so the frame rate must resolve the markers' relative
 motion (the flagellum closed loop needs 100 fps at omega_max; at 50 fps two markers swapped).
@@ -37,8 +39,15 @@ a marker whose views disagree, reprojecting more than ``max_reprojection`` px fr
 counts as missing).
 Times are ``frame index / fps + time_offset`` [s].
 
+Losses (:meth:`TrackResult.loss_report`): per marker the share of frames found and the longest run
+of frames without it; a marker missing in more than ``WARN_LOSS`` (2 %) of the frames is warned
+about with its frames named as ranges, and a trace whose tip is missing in more than
+``MAX_TIP_LOSS`` (10 %) of the frames is refused (:func:`check_tip_loss`): frames lost to an
+occlusion are not random (they follow the body's phase), so a fit of what is left would be biased.
+
 Bad input raises :class:`~prb_swim.core.errors.InputError` naming the file: missing, not a video or
-corrupt, fewer than ``min_frames`` frames, no markers found, fewer markers than asked.
+corrupt, fewer than ``min_frames`` frames, no markers found, fewer markers than asked, a tip missing
+in too many frames.
 """
 from __future__ import annotations
 
@@ -56,8 +65,8 @@ from prb_swim.media.calibration import (Calibration, dlt_calibration, homography
                                         scale_calibration, triangulate)
 from prb_swim.systems.flagellum.drag_lift import N_DEFAULT_MARKERS, Markers, write_markers
 
-__all__ = ["MIN_FRAMES", "MERGE_RATIO", "MAX_REPROJECTION", "COLORS", "ColorRange", "parse_color", "detect",
-           "associate", "body_order", "TrackResult", "open_video", "track_video", "write_deflection_trace",
+__all__ = ["MIN_FRAMES", "MERGE_RATIO", "MAX_REPROJECTION", "WARN_LOSS", "MAX_TIP_LOSS", "COLORS", "ColorRange", "parse_color", "detect",
+           "associate", "body_order", "frame_ranges", "check_tip_loss", "TrackResult", "open_video", "track_video", "write_deflection_trace",
            "marker_positions_3d", "write_marker_file",
            # re-exported from prb_swim.media.calibration
            "Calibration", "scale_calibration", "homography_calibration", "dlt_calibration", "read_calibration",
@@ -70,6 +79,10 @@ MERGE_RATIO = 1.8
 AREA_HISTORY = 25
 #: a triangulated marker reprojecting farther than this from a view's detection [px] is rejected
 MAX_REPROJECTION = 2.0
+#: a marker missing in more than this share of the frames is warned about
+WARN_LOSS = 0.02
+#: a trace whose tip is missing in more than this share of the frames is refused
+MAX_TIP_LOSS = 0.10
 #: named colours: hue ranges (OpenCV H, 0-179) and the saturation and value floors
 COLORS = {
     "red": ([(0, 10), (170, 179)], 100, 40),
@@ -153,7 +166,8 @@ def associate(detections: list, markers: int, *, max_jump: float,
         merge_ratio: a candidate larger than this times the marker's largest area over its last
             ``AREA_HISTORY`` detections (its unhidden size), with another marker predicted inside it,
             is taken for two markers seen as one (overlapping in the image) and is not assigned; so
-            is a candidate that is also the nearest one of a marker left without a match. Both
+            is a candidate that is also the nearest one of a marker left without a match and
+            predicted inside it (within 1.5 equivalent radii of its centre). Both
             markers are then missed in that frame rather than misplaced.
 
     Returns:
@@ -189,13 +203,13 @@ def associate(detections: list, markers: int, *, max_jump: float,
         big = 1e6 + cost.max()
         rows, cols = linear_sum_assignment(np.where(cost <= gate[:, None], cost, big))
         match = {int(k): int(j) for k, j in zip(rows, cols) if cost[k, j] <= gate[k]}
-        # a blob claimed by two markers (the nearest candidate of a marker left without one) is two
-        # markers seen as one: neither gets it
+        # a blob claimed by two markers (the nearest candidate of a marker left without one, which
+        # is predicted inside it) is two markers seen as one: neither gets it
         claimed = set()
         for k in range(K):
             if k not in match:
                 j = int(np.argmin(cost[k]))
-                if cost[k, j] <= gate[k]:
+                if cost[k, j] <= min(gate[k], 1.5 * math.sqrt(d[j, 2] / math.pi)):
                     claimed.add(j)
         for k, j in match.items():
             if j in claimed or (d[j, 2] > merge_ratio * max(areas[k]) and _holds_another(d[j], pred, k)):
@@ -235,14 +249,47 @@ def body_order(px: np.ndarray, f0: int, base=None) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------------
 # video
+def _runs(flags) -> list:
+    """(first, last) index pairs of the runs of True in a boolean sequence."""
+    f = np.asarray(flags, bool)
+    if not f.any():
+        return []
+    d = np.diff(np.concatenate([[0], f.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1))
+
+
+def frame_ranges(frames, *, limit: int = 12) -> str:
+    """Sorted frame indices as compact ranges ("3-7, 12, 40-41"); past ``limit`` ranges, the
+    count of the rest ("..., and 9 more ranges")."""
+    fr = np.unique(np.asarray(frames, int))
+    if fr.size == 0:
+        return "none"
+    cut = np.flatnonzero(np.diff(fr) != 1) + 1
+    parts = [f"{g[0]}" if len(g) == 1 else f"{g[0]}-{g[-1]}" for g in np.split(fr, cut)]
+    if len(parts) > limit:
+        return ", ".join(parts[:limit]) + f", and {len(parts) - limit} more ranges"
+    return ", ".join(parts)
+
+
+def check_tip_loss(res, *, max_loss: float = MAX_TIP_LOSS) -> None:
+    """InputError naming the frames when the tip (the last marker) is missing in more than
+    ``max_loss`` (0-1) of the frames of ``res`` (a :class:`TrackResult`)."""
+    k = res.n_markers - 1
+    loss = 1.0 - float(res.found_fraction[k])
+    if loss > max_loss:
+        raise InputError(f"{res.path}: the tip (marker {k + 1}) is missing in {loss:.1%} of the "
+                         f"{len(res.t)} frames (more than {max_loss:.0%}; --max-tip-loss): frames "
+                         f"{res.missing_frames(k)}")
+
+
 @dataclass
 class TrackResult:
     """Tracked markers of one video. F frames, K markers ordered base to tip.
 
     path; t (F,) [s] frame times (index / fps + time offset); px (F, K, 2) [px] (column, row; pixel
     centres at integers), NaN where missed; area (F, K) [px^2]; fps [Hz]; width, height [px];
-    candidates (F,) blobs of the colour per frame; first_frame: the first frame with all markers;
-    color; notes.
+    candidates (F,) blobs of the colour per frame; first_frame: the first frame with all markers
+    (an index into these arrays); color; notes; frames (F,) the video frame index of each row.
     """
 
     path: str
@@ -256,6 +303,11 @@ class TrackResult:
     first_frame: int
     color: str
     notes: list = field(default_factory=list)
+    frames: np.ndarray = None
+
+    def __post_init__(self):
+        if self.frames is None:
+            self.frames = np.arange(len(self.t))
 
     @property
     def n_markers(self) -> int:
@@ -265,6 +317,36 @@ class TrackResult:
     def missed(self) -> np.ndarray:
         """(K,) frames in which each marker was not found (from the first complete frame on)."""
         return np.isnan(self.px[self.first_frame:, :, 0]).sum(axis=0)
+
+    @property
+    def found_fraction(self) -> np.ndarray:
+        """(K,) share of the window's frames in which each marker was found (0-1)."""
+        return np.isfinite(self.px[:, :, 0]).mean(axis=0)
+
+    @property
+    def longest_gap(self) -> np.ndarray:
+        """(K,) the longest run of consecutive frames in which each marker was not found."""
+        return np.array([max((b - a + 1 for a, b in _runs(np.isnan(self.px[:, k, 0]))), default=0)
+                         for k in range(self.n_markers)], int)
+
+    def missing_frames(self, k: int) -> str:
+        """Video frame indices in which marker ``k`` (0 = base) was not found, as ranges ("3-7, 12")."""
+        return frame_ranges(self.frames[np.isnan(self.px[:, k, 0])])
+
+    def loss_report(self, *, warn_loss: float = WARN_LOSS) -> tuple[list, list]:
+        """(lines, warnings): per marker the share of frames found and the longest gap; a warning for
+        each marker missing in more than ``warn_loss`` (0-1) of the frames, naming the frames."""
+        lines, warnings = [], []
+        F = len(self.t)
+        for k, (share, gap) in enumerate(zip(self.found_fraction, self.longest_gap)):
+            role = " (tip)" if k == self.n_markers - 1 and self.n_markers > 1 else \
+                " (base)" if k == 0 and self.n_markers > 1 else ""
+            lines.append(f"marker {k + 1}{role}: found in {int(round(share * F))}/{F} frames ({share:.1%}), "
+                         f"longest gap {gap} frame(s)")
+            if 1.0 - share > warn_loss:
+                warnings.append(f"marker {k + 1}{role} missing in {1 - share:.1%} of the frames (above "
+                                f"{warn_loss:.0%}): frames {self.missing_frames(k)}")
+        return lines, warnings
 
 
 def open_video(path: str, fps=None):
@@ -359,15 +441,12 @@ def track_video(path, *, markers: int = 1, color="red", min_area: int = 4, max_a
     px, area = px[:, order], area[:, order]
     t = np.array(idx, float) / rate + float(time_offset)
     res = TrackResult(path=path, t=t, px=px, area=area, fps=rate, width=w, height=h, candidates=counts,
-                      first_frame=int(f0), color=col.name)
+                      first_frame=int(f0), color=col.name, frames=np.array(idx, int))
     if end is None and stated > i + 1:
         res.notes.append(f"the file states {stated} frames but only {i + 1} could be decoded (truncated or corrupt?)")
     if f0 > 0:
         res.notes.append(f"the first {f0} frame(s) show fewer than {markers} markers: tracking starts at "
                          f"frame {idx[f0]}")
-    miss = res.missed
-    if miss.any():
-        res.notes.append("missed frames per marker (base to tip): " + ", ".join(str(int(m)) for m in miss))
     extra = int(np.sum(np.maximum(counts[f0:] - markers, 0)))
     if extra:
         res.notes.append(f"{extra} extra {col.name} blob(s) ignored")
@@ -377,8 +456,11 @@ def track_video(path, *, markers: int = 1, color="red", min_area: int = 4, max_a
 
 # ------------------------------------------------------------------------------------------------
 # outputs
-def write_deflection_trace(path: str, res: TrackResult, cal: Calibration, comments=()) -> int:
-    """Write the deflection trace (module docstring) atomically; returns the rows written."""
+def write_deflection_trace(path: str, res: TrackResult, cal: Calibration, comments=(), *,
+                           max_tip_loss: float = MAX_TIP_LOSS) -> int:
+    """Write the deflection trace (module docstring) atomically; returns the rows written. A tip
+    missing in more than ``max_tip_loss`` (0-1) of the frames is refused (:func:`check_tip_loss`)."""
+    check_tip_loss(res, max_loss=max_tip_loss)
     xy = cal.to_plane(res.px)                          # (F, K, 2)
     K = res.n_markers
     keep = np.all(np.isfinite(xy[:, -1, :]), axis=1)
