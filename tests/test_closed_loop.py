@@ -17,14 +17,21 @@ their projections) and the fitter must give the known parameters back.
 from __future__ import annotations
 
 import os
+import re
 
 import mujoco
 import numpy as np
 import pytest
 
-from prb_swim.media import calibration, render, track
+from prb_swim.cli.main import main
+from prb_swim.core.records import load_record
+from prb_swim.core.tables import read_table
 from prb_swim.engine.build import build
 from prb_swim.engine.simulate import simulate
+from prb_swim.fitting.deflection import StripModel, fit_deflection
+from prb_swim.fitting.traces import read_trace
+from prb_swim.media import calibration, render, track
+from prb_swim.systems.flagellum import drag_lift as shape_fit
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STRIP = os.path.join(ROOT, "models", "deflection_strip.toml")
@@ -37,8 +44,6 @@ def _rms(a, b):
 
 
 def test_deflection_closed_loop(tmp_path):
-    from prb_swim.fitting.deflection import StripModel, fit_deflection
-    from prb_swim.fitting.traces import read_trace
 
     k, c, u0 = 0.4, 6.0e-5, 0.015                 # N m/rad, N m s/rad, m (not the spec's values)
     fps, W, H = 250, 320, 240                     # 250 fps: a sample every 160 steps of 2.5e-5 s
@@ -97,6 +102,98 @@ def test_deflection_closed_loop(tmp_path):
         assert lo <= truth <= hi, (name, truth, lo, hi)
 
 
+# ------------------------------------------------------------------------------------------------
+# the closed loop through the CLI, on a strip that is not shipped (issue 15's first acceptance line)
+LOOP_K, LOOP_C, LOOP_U0 = 0.031, 3.0e-5, 0.015     # N m/rad, N m s/rad, m: the truth
+LOOP_DT, LOOP_FPS = 3.0e-5, 240.0                  # s, Hz: 1/240 s is 138.9 steps (does not divide)
+LOOP_SPEC = """# a 120 x 20 x 0.3 mm fiberglass strip of our own (issue 15's closed loop; not a shipped model)
+name = "loop_strip"
+[rod]
+length = 0.12
+links = 6
+section = {{ shape = "rectangle", width = 0.02, thickness = 0.0003 }}
+material = "Fiberglass"
+stiffness = {k}                 # N m/rad: the truth the fit must find
+joint_damping = {c}             # N m s/rad: the truth the fit must find
+[mount]
+type = "clamped"
+euler_deg = [90.0, 0.0, 0.0]    # width vertical: seen from the top the strip is a line through its markers
+[environment]
+gravity = [0.0, 0.0, -9.81]
+fluid = {{ model = "none" }}
+[simulation]
+timestep = {dt}                 # s: the frame interval is not a whole number of steps
+integrator = "implicitfast"
+duration = 1.0
+sample_rate = 240.0
+"""
+
+
+def _loop(tmp_path, capsys):
+    """Render, track and fit through the CLI; returns (tracked share of the tip, the fit record)."""
+    assert abs((1 / LOOP_FPS) / LOOP_DT - round((1 / LOOP_FPS) / LOOP_DT)) > 0.1
+    plain = tmp_path / "plain.toml"
+    plain.write_text(LOOP_SPEC.format(k=LOOP_K, c=LOOP_C, dt=LOOP_DT))
+    # released from rest in the chain's own shape under a tip load (what the fitter assumes)
+    theta = StripModel(str(plain)).initial_angles(LOOP_K, LOOP_U0)
+    spec = tmp_path / "strip.toml"
+    spec.write_text(plain.read_text() + "initial_joint_angles = [" + ", ".join(f"{a:.12g}" for a in theta)
+                    + "]   # rad: at rest with the tip 15 mm aside\n")
+    video = tmp_path / "release.mp4"
+    assert main(["render", str(spec), "--camera", "top", "--markers", "2", "--fps", "240",
+                 "--out", str(video), "--quiet"]) == 0
+    # calibration as a user would make it: the markers' known spacing (half the strip apart, in
+    # the initial shape) over their distance in pixels in the first frame (tracked at 1 px = 1 m)
+    px_trace = tmp_path / "px.csv"
+    assert main(["track", str(video), "--markers", "2", "--scale", "1", "--out", str(px_trace), "--quiet"]) == 0
+    first = read_table(str(px_trace))
+    p1 = np.array([first["m1_x"][0], first["m1_y"][0]])
+    p2 = np.array([first["m2_x"][0], first["m2_y"][0]])
+    rm = render.add_marker_geoms(build(str(spec)), [0.5, 1.0])
+    d = mujoco.MjData(rm.model)
+    d.qpos[rm.joint_qpos()] = theta
+    mujoco.mj_kinematics(rm.model, d)
+    world = d.geom_xpos[render.marker_geom_ids(rm.model)]
+    scale = float(np.linalg.norm(world[1] - world[0]) / np.linalg.norm(p2 - p1))
+    height = 480
+    base = p1 - (p2 - p1)                                  # about where the clamp is, (x, y) up
+    trace = tmp_path / "trace.csv"
+    capsys.readouterr()
+    assert main(["track", str(video), "--markers", "2", "--scale", f"{scale:.9g}",
+                 "--base", f"{base[0]:.1f},{height - 1 - base[1]:.1f}", "--out", str(trace)]) == 0
+    printed = capsys.readouterr().out
+    found, frames = (int(v) for v in re.search(r"marker 2 \(tip\): found in (\d+)/(\d+) frames", printed).groups())
+    rows = len(read_trace(str(trace)))
+    assert rows == found and frames == int(LOOP_FPS * 1.0)
+    record = tmp_path / "fit.json"
+    assert main(["fit", "deflection", str(spec), str(trace), "--out", str(record), "--quiet"]) == 0
+    fit = load_record(str(record))
+    k, c = fit.parameters["stiffness"], fit.parameters["damping"]
+    print(f"\nCLI closed loop: {printed.strip()}\n  tip found in {rows}/{frames} frames; "
+          f"k {k.value:.5g} ({k.value / LOOP_K - 1:+.2%}), 95 % CI {k.ci95}; "
+          f"c {c.value:.4g} ({c.value / LOOP_C - 1:+.2%}), 95 % CI {c.ci95}")
+    return rows / frames, printed, k, c
+
+
+@pytest.mark.slow
+def test_cli_closed_loop_on_a_strip_of_our_own(tmp_path, capsys):
+    """Issue 15's loop: ``render --camera top --markers 2 --fps 240``, ``track --scale S --base X,Y``,
+    ``fit deflection``; the strip's edge cuts each marker in two from the top. ~2 min on 2 loaded cores."""
+    found, printed, k, c = _loop(tmp_path, capsys)
+    assert found >= 0.98
+    assert "marker 2 (tip): found in" in printed and "warning" not in printed
+    assert abs(k.value / LOOP_K - 1) < 0.02 and abs(c.value / LOOP_C - 1) < 0.15
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="the truths inside the 95 % intervals rest on the autocorrelation-aware intervals "
+                          "of issue 15's interval work (another branch); enabled after the merge", strict=False)
+def test_cli_closed_loop_intervals_cover_the_truth(tmp_path, capsys):
+    _, _, k, c = _loop(tmp_path, capsys)
+    assert k.ci95[0] <= LOOP_K <= k.ci95[1]
+    assert c.ci95[0] <= LOOP_C <= c.ci95[1]
+
+
 def _virtual_target():
     """Calibration target: the corners of a 0.3 x 0.3 x 0.45 m box around the module and two inner
     points [m] (world frame of the flagellum specs: the module hangs along -z from z = -0.035)."""
@@ -108,7 +205,6 @@ def _virtual_target():
 @pytest.mark.slow
 def test_flagellum_static_closed_loop(tmp_path):
     """~15 s: simulation 1 s, two 117-frame videos, tracking, an 8 s fit."""
-    from prb_swim.systems.flagellum import drag_lift as shape_fit
 
     links, fraction, cd, cl = 2, 1.0, 0.7, -0.3
     fps, W, H = 100, 320, 240

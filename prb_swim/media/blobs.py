@@ -44,6 +44,7 @@ ROUNDNESS = 2.6
 #: quarters of a disc across a cut: sqrt(2); two whole discs side by side: 2)
 PIECE_GROWTH = 1.8
 _OUTLIER_SHARE = 0.05
+_RIDGE = 1e-9 * np.eye(3)
 
 
 def _equivalent_radius(area: float) -> float:
@@ -85,7 +86,13 @@ def group_fragments(points: list, areas, *, join=None) -> list:
                 gap[i, j] = gap[j, i] = d
     groups = [[i] for i in range(n)]
     extents = [_extent(points[i]) for i in range(n)]
-    whole = [_whole_disc(points[i]) for i in range(n)]
+    whole = [None] * n                     # whether each group is a whole marker (computed when needed)
+
+    def is_whole(g):
+        if whole[g] is None:
+            whole[g] = len(groups[g]) == 1 and _whole_disc(points[groups[g][0]])
+        return whole[g]
+
     area = list(areas)
     while True:                            # agglomerate: the nearest two groups that may join
         best = None
@@ -98,7 +105,7 @@ def group_fragments(points: list, areas, *, join=None) -> list:
                 pts = np.concatenate([points[k] for k in groups[a] + groups[b]])
                 ext = _extent(pts)
                 if ext <= ROUNDNESS * _equivalent_radius(area[a] + area[b]) or \
-                        (ext <= PIECE_GROWTH * max(extents[a], extents[b]) and not whole[a] and not whole[b]):
+                        (ext <= PIECE_GROWTH * max(extents[a], extents[b]) and not is_whole(a) and not is_whole(b)):
                     best = (d, a, b, ext)
         if best is None:
             break
@@ -141,11 +148,11 @@ def fit_circle(points, *, start=None, scale: float = 0.3, iterations: int = 20):
         J = np.column_stack([-d / rho[:, None], -np.ones(len(p))])
         JW = J * w[:, None]
         try:
-            step = np.linalg.solve(JW.T @ J + 1e-9 * np.eye(3), -JW.T @ res)
+            step = np.linalg.solve(JW.T @ J + _RIDGE, -JW.T @ res)
         except np.linalg.LinAlgError:
             break
         q += step
-        if np.max(np.abs(step)) < 1e-6:
+        if np.max(np.abs(step)) < 1e-4:      # px: far below the edge noise
             break
     d = p - q[:2]
     return q[:2].copy(), float(abs(q[2])), np.hypot(d[:, 0], d[:, 1]) - abs(q[2])
