@@ -20,7 +20,7 @@ from prb_swim.core.errors import InputError
 from prb_swim.engine.build import build
 from prb_swim.engine.simulate import curvature_angles, simulate
 from prb_swim.fitting.traces import write_trace
-from prb_swim.media import render
+from prb_swim.media import render, track
 from prb_swim.systems.flagellum.drag_lift import Markers, write_markers
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -439,3 +439,32 @@ def test_render_cli_bad_input(tmp_path, capsys, argv, needle):
     err = capsys.readouterr().err
     assert needle in err and err.count("error:") == 1, err
     assert not (tmp_path / "x.mp4").exists()
+
+
+# ------------------------------------------------------------------------------------------------
+# the markers of `render --markers` are trackable from every built-in camera
+FLAGELLUM = os.path.join(ROOT, "models", "flagellum_smooth_sil_940.toml")
+# the strip bends in the horizontal plane along x (seen end-on from the front, where its markers are
+# in line); the flagellum hangs along -z from its canister and turns (seen end-on from the top, but
+# its pre-curved hook swings the filament out)
+CAMERA_CASES = ([("strip", cam) for cam in render.PRESETS if cam != "front"]
+                + [("flagellum", cam) for cam in ("front", "side", "top", "oblique")])
+
+
+@pytest.mark.parametrize("body,camera", CAMERA_CASES, ids=[f"{b}-{c}" for b, c in CAMERA_CASES])
+def test_render_markers_are_trackable_from_every_camera(tmp_path, body, camera):
+    """Two default markers (mid-rod and tip; 240 x 180, 120 fps, 0.15 s): the tracker finds both in
+    every frame within 0.6 px RMS (1.2 px at worst) of their projected centres, whatever part of a
+    marker the body hides (the strip's edge from the top, the round rod through a sphere)."""
+    spec, ov, start = ((STRIP, ["rod.links=3", "simulation.initial_curvature=1"], 0.0) if body == "strip" else
+                       (FLAGELLUM, ["rod.segments.1.links=3"], 1.0))
+    out = tmp_path / f"{body}_{camera}.mp4"
+    st = render.render_spec(spec, str(out), overrides=ov, markers=2, start=start, fps=120, duration=0.15,
+                            width=240, height=180, camera=camera, overlays=())
+    res = track.track_video(str(out), markers=2, min_frames=5)
+    err = np.linalg.norm(res.px - st.marker_px, axis=-1)
+    rms = float(np.sqrt(np.nanmean(err ** 2)))
+    print(f"\n{body} {camera} ({st.camera.name}): found {res.found_fraction.tolist()}, rms {rms:.3f} px, "
+          f"max {np.nanmax(err):.3f} px")
+    assert res.found_fraction.tolist() == [1.0, 1.0]
+    assert rms < 0.6 and np.nanmax(err) < 1.2

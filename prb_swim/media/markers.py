@@ -28,10 +28,12 @@ from prb_swim.fitting.traces import read_trace
 from prb_swim.systems.flagellum.drag_lift import body_of_arc_length, read_markers
 from prb_swim.engine.build import compile_spec
 
-__all__ = ["MARKER_RGBA", "marker_geom_ids", "add_marker_geoms", "MeasuredMarkers", "register_trace",
+__all__ = ["MARKER_RGBA", "ROD_MARKER_RATIO", "marker_geom_ids", "add_marker_geoms", "MeasuredMarkers", "register_trace",
            "measured_markers"]
 
 MARKER_RGBA = (1.0, 0.0, 0.0, 1.0)          # pure red: hue 0, full saturation
+#: a marker sphere on a round rod is this many times the rod's radius (add_marker_geoms)
+ROD_MARKER_RATIO = 2.0
 
 
 def marker_geom_ids(model: mujoco.MjModel) -> np.ndarray:
@@ -64,8 +66,11 @@ def add_marker_geoms(rm, fractions=None, *, arc_lengths=None, radius=None, rgba=
     Args:
         fractions: (K,) positions as fractions of the rod length (0 = base, 1 = tip); or
         arc_lengths: (K,) [m] from the rod base.
-        radius: sphere radius [m] (default: the larger of 2 % of the rod length and 1.25 x a circular
-            section's local radius, so a marker stands out of a round rod all round).
+        radius: sphere radius [m] (default: the larger of 2 % of the rod length and, on a round rod,
+            ``ROD_MARKER_RATIO`` (2) x the rod's radius there, as drawn (the link geoms') or as
+            specified, whichever is larger: seen from any side the rod, which runs through the
+            sphere's centre, hides a band of the marker as wide as the rod, and leaves caps as tall as
+            the rod's radius on both sides for the tracker to fit the marker's outline to).
         rgba: colour (default pure red). offset: (3,) [m] added in the link's frame (x along the rod;
             e.g. ``(0, width / 2, 0)`` puts a marker on a strip's edge).
 
@@ -95,8 +100,10 @@ def add_marker_geoms(rm, fractions=None, *, arc_lengths=None, radius=None, rgba=
     for i, (b, x, si) in enumerate(zip(bodies, along, s), 1):
         if radius is not None:
             r = float(radius)
+        elif _circle_at(rm, si):
+            r = max(0.02 * L, ROD_MARKER_RATIO * max(_local_radius(rm, si), _drawn_radius(rm, int(b))))
         else:
-            r = max(0.02 * L, 1.25 * _local_radius(rm, si)) if _circle_at(rm, si) else 0.02 * L
+            r = 0.02 * L
         body = ms.body(rm.body_names[int(b)])
         body.add_geom(name=f"marker_{i:02d}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0.0, 0.0],
                       pos=[float(x) + off[0], off[1], off[2]], material=mat, contype=0, conaffinity=0,
@@ -106,6 +113,20 @@ def add_marker_geoms(rm, fractions=None, *, arc_lengths=None, radius=None, rgba=
         raise RuntimeError("adding marker geoms changed nq")
     _copy_runtime_fields(rm.model, model)
     return dataclasses.replace(rm, model=model, mjspec=ms)
+
+
+def _drawn_radius(rm, b: int) -> float:
+    """The largest radius [m] of the round geoms drawn on link body ``b`` and on the body before it
+    (a marker sphere reaches into the neighbouring link): a tapered rod's links are drawn with
+    one diameter each, thicker than the section at most of their arc lengths."""
+    m = rm.model
+    ids = {m.body(rm.body_names[b]).id}
+    if b > 0:
+        ids.add(m.body(rm.body_names[b - 1]).id)
+    round_types = (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_SPHERE)
+    sizes = [float(m.geom_size[g, 0]) for g in range(m.ngeom)
+             if m.geom_bodyid[g] in ids and m.geom_type[g] in round_types]
+    return max(sizes, default=0.0)
 
 
 def _circle_at(rm, s: float) -> bool:
