@@ -221,11 +221,11 @@ def test_flagellum_static_closed_loop(tmp_path):
     results, cals = [], []
     for view in ("side", "front"):
         video = tmp_path / f"{view}.mp4"
-        # mp4v: in the front view markers 5 and 6 overlap for 8 frames; tracked from H.264 (CRF 12) they
-        # came out of the overlap swapped (20.9 px RMS on those two), from mp4v not (0.127 px): marker
-        # identity through overlaps is fragile, whatever the codec (docs/video.md).
+        # H.264 (the default): in the front view markers 5 and 6 overlap for 8 frames, while marker 5
+        # turns; predicted at constant velocity they came out of the overlap swapped (11.8 px RMS over
+        # all markers), at constant acceleration (track.predict) they do not
         st = render.render_video(rmk, traj, str(video), fps=fps, width=W, height=H, camera=view, overlays=(),
-                                 start=t0, show_body=False, codec="mp4v")
+                                 start=t0, show_body=False)
         mujoco.mj_forward(m, d)
         cal = calibration.dlt_calibration(render.project(m, d, st.camera, target, W, H), target, source=view)
         assert cal.rms_px < 1e-6

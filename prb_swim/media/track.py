@@ -9,8 +9,8 @@ brightness-weighted sub-pixel centroid when it is seen whole, else at the centre
 robustly to the visible outline. Groups of fewer than ``min_area`` pixels are dropped.
 
 Association (:func:`associate`): the K markers are started in the first frame that shows at least
-K candidates (the K largest); afterwards each marker is predicted at constant velocity from its last
-two known positions (or held at its last one) and the markers are matched to the candidates by a
+K candidates (the K largest); afterwards each marker is predicted from its last five known
+positions (:func:`predict`: at constant acceleration, or constant velocity from two) and the markers are matched to the candidates by a
 minimum-total-distance assignment (Hungarian), refusing matches farther than ``max_jump`` pixels
 per frame since the marker was last seen. A blob that is also the nearest candidate of a marker
 left without a match and predicted inside it (within 1.5 equivalent radii), or much larger than
@@ -66,7 +66,7 @@ from prb_swim.media.calibration import (Calibration, dlt_calibration, homography
 from prb_swim.systems.flagellum.drag_lift import N_DEFAULT_MARKERS, Markers, write_markers
 
 __all__ = ["MIN_FRAMES", "MERGE_RATIO", "MAX_REPROJECTION", "WARN_LOSS", "MAX_TIP_LOSS", "COLORS", "ColorRange", "parse_color", "detect",
-           "associate", "body_order", "frame_ranges", "check_tip_loss", "TrackResult", "open_video", "track_video", "write_deflection_trace",
+           "associate", "predict", "body_order", "frame_ranges", "check_tip_loss", "TrackResult", "open_video", "track_video", "write_deflection_trace",
            "marker_positions_3d", "write_marker_file",
            # re-exported from prb_swim.media.calibration
            "Calibration", "scale_calibration", "homography_calibration", "dlt_calibration", "read_calibration",
@@ -75,6 +75,8 @@ __all__ = ["MIN_FRAMES", "MERGE_RATIO", "MAX_REPROJECTION", "WARN_LOSS", "MAX_TI
 MIN_FRAMES = 10
 #: a blob this much larger than a marker's recent median area is two markers seen as one
 MERGE_RATIO = 1.8
+#: the recent detections of a marker its position is predicted from (:func:`predict`)
+PREDICTION_POINTS = 5
 #: detections of a marker whose largest area is its unhidden size (for MERGE_RATIO)
 AREA_HISTORY = 25
 #: a triangulated marker reprojecting farther than this from a view's detection [px] is rejected
@@ -183,7 +185,7 @@ def associate(detections: list, markers: int, *, max_jump: float,
     d0 = detections[f0][:K]
     px[f0] = d0[:, :2]
     area[f0] = d0[:, 2]
-    last = [[(f0, d0[k, :2].copy())] for k in range(K)]        # up to two (frame, position) per marker
+    last = [[(f0, d0[k, :2].copy())] for k in range(K)]        # recent (frame, position) per marker
     areas = [[float(d0[k, 2])] for k in range(K)]
     for f in range(f0 + 1, F):
         d = detections[f]
@@ -192,12 +194,8 @@ def associate(detections: list, markers: int, *, max_jump: float,
         pred = np.zeros((K, 2))
         gate = np.zeros(K)
         for k in range(K):
-            fb, pb = last[k][-1]
-            if len(last[k]) == 2:
-                fa, pa = last[k][0]
-                pred[k] = pb + (pb - pa) * (f - fb) / (fb - fa)
-            else:
-                pred[k] = pb
+            fb = last[k][-1][0]
+            pred[k] = predict(last[k], f)
             gate[k] = max_jump * (f - fb)
         cost = np.linalg.norm(pred[:, None, :] - d[None, :, :2], axis=2)
         big = 1e6 + cost.max()
@@ -216,9 +214,28 @@ def associate(detections: list, markers: int, *, max_jump: float,
                 continue
             px[f, k] = d[j, :2]
             area[f, k] = d[j, 2]
-            last[k] = [last[k][-1], (f, d[j, :2].copy())]
+            last[k] = (last[k] + [(f, d[j, :2].copy())])[-PREDICTION_POINTS:]
             areas[k] = (areas[k] + [float(d[j, 2])])[-AREA_HISTORY:]
     return px, area, f0
+
+
+def predict(history, frame: int) -> np.ndarray:
+    """Where a marker is expected in ``frame`` [px] from its recent ``history`` of (frame, (2,)
+    position) pairs, oldest first: held at one point, constant velocity from two, and from three or
+    more the least-squares quadratic in the frame index (constant acceleration; through a long
+    miss, such as two markers seen as one for several frames, a marker that turns meanwhile is
+    expected where it went, not where its last velocity pointed)."""
+    if len(history) == 1:
+        return np.asarray(history[0][1], float).copy()
+    f = np.array([h[0] for h in history], float)
+    p = np.array([h[1] for h in history], float)
+    if len(history) == 2:
+        return p[1] + (p[1] - p[0]) * (frame - f[1]) / (f[1] - f[0])
+    x = f - f[-1]
+    A = np.column_stack([np.ones_like(x), x, 0.5 * x ** 2])
+    coef, *_ = np.linalg.lstsq(A, p, rcond=None)
+    dt = frame - f[-1]
+    return coef[0] + coef[1] * dt + 0.5 * coef[2] * dt * dt
 
 
 def _holds_another(blob, pred, k) -> bool:
