@@ -16,6 +16,8 @@ their projections) and the fitter must give the known parameters back.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import re
 
@@ -129,8 +131,11 @@ sample_rate = 240.0
 """
 
 
-def _loop(tmp_path, capsys):
-    """Render, track and fit through the CLI; returns (tracked share of the tip, the fit record)."""
+@pytest.fixture(scope="module")
+def cli_loop(tmp_path_factory):
+    """Render, track and fit through the CLI (once for the module's tests): (tracked share of the tip,
+    the track command's printout, the fitted k and c records)."""
+    tmp_path = tmp_path_factory.mktemp("cli_loop")
     assert abs((1 / LOOP_FPS) / LOOP_DT - round((1 / LOOP_FPS) / LOOP_DT)) > 0.1
     plain = tmp_path / "plain.toml"
     plain.write_text(LOOP_SPEC.format(k=LOOP_K, c=LOOP_C, dt=LOOP_DT))
@@ -158,10 +163,10 @@ def _loop(tmp_path, capsys):
     height = 480
     base = p1 - (p2 - p1)                                  # about where the clamp is, (x, y) up
     trace = tmp_path / "trace.csv"
-    capsys.readouterr()
-    assert main(["track", str(video), "--markers", "2", "--scale", f"{scale:.9g}",
-                 "--base", f"{base[0]:.1f},{height - 1 - base[1]:.1f}", "--out", str(trace)]) == 0
-    printed = capsys.readouterr().out
+    with contextlib.redirect_stdout(io.StringIO()) as buf:
+        assert main(["track", str(video), "--markers", "2", "--scale", f"{scale:.9g}",
+                     "--base", f"{base[0]:.1f},{height - 1 - base[1]:.1f}", "--out", str(trace)]) == 0
+    printed = buf.getvalue()
     found, frames = (int(v) for v in re.search(r"marker 2 \(tip\): found in (\d+)/(\d+) frames", printed).groups())
     rows = len(read_trace(str(trace)))
     assert rows == found and frames == int(LOOP_FPS * 1.0)
@@ -176,10 +181,10 @@ def _loop(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_cli_closed_loop_on_a_strip_of_our_own(tmp_path, capsys):
+def test_cli_closed_loop_on_a_strip_of_our_own(cli_loop):
     """Issue 15's loop: ``render --camera top --markers 2 --fps 240``, ``track --scale S --base X,Y``,
-    ``fit deflection``; the strip's edge cuts each marker in two from the top. ~2 min on 2 loaded cores."""
-    found, printed, k, c = _loop(tmp_path, capsys)
+    ``fit deflection``; the strip's edge cuts each marker in two from the top. ~80 s on 2 loaded cores."""
+    found, printed, k, c = cli_loop
     assert found >= 0.98
     assert "marker 2 (tip): found in" in printed and "warning" not in printed
     assert abs(k.value / LOOP_K - 1) < 0.02 and abs(c.value / LOOP_C - 1) < 0.15
@@ -188,8 +193,8 @@ def test_cli_closed_loop_on_a_strip_of_our_own(tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.xfail(reason="the truths inside the 95 % intervals rest on the autocorrelation-aware intervals "
                           "of issue 15's interval work (another branch); enabled after the merge", strict=False)
-def test_cli_closed_loop_intervals_cover_the_truth(tmp_path, capsys):
-    _, _, k, c = _loop(tmp_path, capsys)
+def test_cli_closed_loop_intervals_cover_the_truth(cli_loop):
+    _, _, k, c = cli_loop
     assert k.ci95[0] <= LOOP_K <= k.ci95[1]
     assert c.ci95[0] <= LOOP_C <= c.ci95[1]
 

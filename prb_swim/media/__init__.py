@@ -8,6 +8,8 @@
   systems registry);
 * :mod:`~prb_swim.media.render`: the video (:func:`render_video`, :func:`render_spec`);
 * :mod:`~prb_swim.media.track`: coloured-marker tracking into the traces the fitters read;
+* :mod:`~prb_swim.media.blobs`: marker candidates from a colour mask (split or partly hidden markers
+  grouped, sub-pixel centres);
 * :mod:`~prb_swim.media.calibration`: pixels to metres (scale, homography, camera matrix).
 
 Media may import every layer below it (core, engine, fitting, systems), never scale or cli.
