@@ -45,6 +45,7 @@ ROUNDNESS = 2.6
 PIECE_GROWTH = 1.8
 _OUTLIER_SHARE = 0.05
 _RIDGE = 1e-9 * np.eye(3)
+SUBPIXEL_PASSES = 2
 
 
 def _equivalent_radius(area: float) -> float:
@@ -152,7 +153,7 @@ def fit_circle(points, *, start=None, scale: float = 0.3, iterations: int = 20):
         except np.linalg.LinAlgError:
             break
         q += step
-        if np.max(np.abs(step)) < 1e-4:      # px: far below the edge noise
+        if np.max(np.abs(step)) < 1e-3:      # px: far below the edge noise
             break
     d = p - q[:2]
     return q[:2].copy(), float(abs(q[2])), np.hypot(d[:, 0], d[:, 1]) - abs(q[2])
@@ -191,7 +192,7 @@ def group_centre(mask: np.ndarray, val: np.ndarray, x0: int, y0: int, fragments:
     cover = np.clip(val[br, bc] / ref, 0.0, 1.0)
     pts = np.column_stack([bc, br]).astype(np.float64)
     centre, r, resid = fit_circle(pts)
-    for _ in range(2):                     # move each outline pixel to the sub-pixel edge along the radius
+    for _ in range(SUBPIXEL_PASSES):       # move each outline pixel to the sub-pixel edge along the radius
         u = pts - centre
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
         edge = pts + (cover - 0.5)[:, None] * u
