@@ -447,12 +447,15 @@ FLAGELLUM = os.path.join(ROOT, "models", "flagellum_smooth_sil_940.toml")
 # the strip bends in the horizontal plane along x (seen end-on from the front, where its markers are
 # in line); the flagellum hangs along -z from its canister and turns (seen end-on from the top, but
 # its pre-curved hook swings the filament out)
-CAMERA_CASES = ([("strip", cam) for cam in render.PRESETS if cam != "front"]
-                + [("flagellum", cam) for cam in ("front", "side", "top", "oblique")])
+# (the strip's 3 links ring at release: its tip jitters by ~15 px from frame to frame at 120 fps, which
+# a constant-acceleration prediction once extrapolated out of reach; mp4v as well as H.264)
+CAMERA_CASES = ([("strip", cam, None) for cam in render.PRESETS if cam != "front"] + [("strip", "top", "mp4v")]
+                + [("flagellum", cam, None) for cam in ("front", "side", "top", "oblique")])
 
 
-@pytest.mark.parametrize("body,camera", CAMERA_CASES, ids=[f"{b}-{c}" for b, c in CAMERA_CASES])
-def test_render_markers_are_trackable_from_every_camera(tmp_path, body, camera):
+@pytest.mark.parametrize("body,camera,codec", CAMERA_CASES,
+                         ids=[f"{b}-{c}" + (f"-{k}" if k else "") for b, c, k in CAMERA_CASES])
+def test_render_markers_are_trackable_from_every_camera(tmp_path, body, camera, codec):
     """Two default markers (mid-rod and tip; 240 x 180, 120 fps, 0.15 s): the tracker finds both in
     every frame within 0.6 px RMS (1.2 px at worst) of their projected centres, whatever part of a
     marker the body hides (the strip's edge from the top, the round rod through a sphere)."""
@@ -460,7 +463,7 @@ def test_render_markers_are_trackable_from_every_camera(tmp_path, body, camera):
                        (FLAGELLUM, ["rod.segments.1.links=3"], 1.0))
     out = tmp_path / f"{body}_{camera}.mp4"
     st = render.render_spec(spec, str(out), overrides=ov, markers=2, start=start, fps=120, duration=0.15,
-                            width=240, height=180, camera=camera, overlays=())
+                            width=240, height=180, camera=camera, overlays=(), codec=codec)
     res = track.track_video(str(out), markers=2, min_frames=5)
     err = np.linalg.norm(res.px - st.marker_px, axis=-1)
     rms = float(np.sqrt(np.nanmean(err ** 2)))

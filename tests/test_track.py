@@ -411,3 +411,19 @@ def test_loss_is_reported_warned_and_refused(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "warning: marker 3 (tip) missing in 15.0%" in printed and "frames 5-9, 20" in printed
     assert len(read_trace(str(out))) == 34
+
+
+def test_prediction_holds_extrapolates_velocity_and_acceleration():
+    """One point: held; two: constant velocity; three or more: the constant-acceleration path is
+    followed exactly, also across a gap (a marker that turns while hidden is expected where it went)."""
+    p = np.array([3.0, 4.0])
+    np.testing.assert_allclose(track.predict([(5, p)], 9), p)
+    np.testing.assert_allclose(track.predict([(5, p), (7, p + [2.0, -1.0])], 10), p + [5.0, -2.5])
+
+    def path(f):                                       # turns back at frame 12
+        return np.array([100.0 + 4.0 * f - 0.5 * 0.333 * f * f, 60.0 - 0.1 * f])
+
+    hist = [(f, path(f)) for f in (3, 4, 6, 7, 8)]
+    np.testing.assert_allclose(track.predict(hist, 17), path(17), atol=1e-9)
+    linear = hist[-1][1] + (hist[-1][1] - hist[-2][1]) * 9
+    assert np.linalg.norm(linear - path(17)) > 10.0    # what a constant velocity would have expected

@@ -10,16 +10,18 @@ robustly to the visible outline. Groups of fewer than ``min_area`` pixels are dr
 
 Association (:func:`associate`): the K markers are started in the first frame that shows at least
 K candidates (the K largest); afterwards each marker is predicted from its last five known
-positions (:func:`predict`: at constant acceleration, or constant velocity from two) and the markers are matched to the candidates by a
-minimum-total-distance assignment (Hungarian), refusing matches farther than ``max_jump`` pixels
-per frame since the marker was last seen. A blob that is also the nearest candidate of a marker
-left without a match and predicted inside it (within 1.5 equivalent radii), or much larger than
-the marker's unhidden size (``merge_ratio``, default 1.8, times its largest recent area) with
-another marker predicted inside it, is two markers seen as one (overlapping in the image) and is
-given to neither. A marker without
-a match is NaN in that frame and is re-associated in the next one. Identity through an overlap
-rests on the constant-velocity prediction, so the frame rate must resolve the markers' relative
-motion (the flagellum closed loop needs 100 fps at omega_max; at 50 fps two markers swapped).
+positions (:func:`predict`: at constant acceleration where the path is smooth, else constant
+velocity) and the markers are matched to the candidates by a minimum-total-distance assignment
+(Hungarian), refusing matches farther than ``max_jump`` pixels per frame since the marker was last
+seen; a marker left without a match is then matched to the blobs left over near where it was last
+seen (a prediction thrown off by a jolt). A blob that is also the nearest candidate of a marker left
+without a match and predicted inside it (within 1.5 equivalent radii), or much larger than the
+marker's unhidden size (``merge_ratio``, default 1.8, times its largest recent area) with another
+marker predicted inside it, is two markers seen as one (overlapping in the image) and is given to
+neither. A marker without a match is NaN in that frame and is re-associated in the next one.
+Identity through an overlap rests on the prediction, so the frame rate must resolve the markers'
+relative motion (the flagellum closed loop needs 100 fps at omega_max; at 50 fps two markers
+swapped with a constant-velocity prediction).
 
 Order along the body: by distance from a given base point [px] in the first complete frame, or
 along the principal axis of that frame's markers, directed from the marker that moves least (a
@@ -77,6 +79,8 @@ MIN_FRAMES = 10
 MERGE_RATIO = 1.8
 #: the recent detections of a marker its position is predicted from (:func:`predict`)
 PREDICTION_POINTS = 5
+#: a history the constant-acceleration fit leaves with a larger RMS residual [px] is predicted linearly
+SMOOTH_PATH = 0.5
 #: detections of a marker whose largest area is its unhidden size (for MERGE_RATIO)
 AREA_HISTORY = 25
 #: a triangulated marker reprojecting farther than this from a view's detection [px] is rejected
@@ -201,6 +205,14 @@ def associate(detections: list, markers: int, *, max_jump: float,
         big = 1e6 + cost.max()
         rows, cols = linear_sum_assignment(np.where(cost <= gate[:, None], cost, big))
         match = {int(k): int(j) for k, j in zip(rows, cols) if cost[k, j] <= gate[k]}
+        lost = [k for k in range(K) if k not in match]
+        free = [j for j in range(len(d)) if j not in match.values()]
+        if lost and free:                  # re-acquire a lost marker near where it was last seen
+            held = np.array([last[k][-1][1] for k in lost])
+            c2 = np.linalg.norm(held[:, None, :] - d[free][None, :, :2], axis=2)
+            g2 = gate[lost][:, None]
+            r2, q2 = linear_sum_assignment(np.where(c2 <= g2, c2, 1e6 + c2.max()))
+            match.update({lost[a]: free[b] for a, b in zip(r2, q2) if c2[a, b] <= g2[a, 0]})
         # a blob claimed by two markers (the nearest candidate of a marker left without one, which
         # is predicted inside it) is two markers seen as one: neither gets it
         claimed = set()
@@ -221,19 +233,24 @@ def associate(detections: list, markers: int, *, max_jump: float,
 
 def predict(history, frame: int) -> np.ndarray:
     """Where a marker is expected in ``frame`` [px] from its recent ``history`` of (frame, (2,)
-    position) pairs, oldest first: held at one point, constant velocity from two, and from three or
-    more the least-squares quadratic in the frame index (constant acceleration; through a long
-    miss, such as two markers seen as one for several frames, a marker that turns meanwhile is
-    expected where it went, not where its last velocity pointed)."""
+    position) pairs, oldest first: held at one point, constant velocity from the last two, and from
+    four or more the least-squares quadratic in the frame index (constant acceleration; through a
+    long miss, such as two markers seen as one for several frames, a marker that turns meanwhile is
+    expected where it went, not where its last velocity pointed) when that quadratic fits the history
+    within ``SMOOTH_PATH`` px RMS (else the constant velocity: a vibrating marker's acceleration
+    extrapolated would throw its prediction away)."""
     if len(history) == 1:
         return np.asarray(history[0][1], float).copy()
     f = np.array([h[0] for h in history], float)
     p = np.array([h[1] for h in history], float)
-    if len(history) == 2:
-        return p[1] + (p[1] - p[0]) * (frame - f[1]) / (f[1] - f[0])
+    linear = p[-1] + (p[-1] - p[-2]) * (frame - f[-1]) / (f[-1] - f[-2])
+    if len(history) < 4:
+        return linear
     x = f - f[-1]
     A = np.column_stack([np.ones_like(x), x, 0.5 * x ** 2])
     coef, *_ = np.linalg.lstsq(A, p, rcond=None)
+    if np.sqrt(np.mean((A @ coef - p) ** 2)) > SMOOTH_PATH:
+        return linear                      # a jittery path (vibration, noise): no acceleration to trust
     dt = frame - f[-1]
     return coef[0] + coef[1] * dt + 0.5 * coef[2] * dt * dt
 
