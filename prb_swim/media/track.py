@@ -1,22 +1,27 @@
 """Coloured-marker tracking in videos, calibrated to metres: the traces ``prb-swim fit`` reads.
 
 Detection (:func:`detect`): each frame is converted to HSV (OpenCV: H 0-179, S and V 0-255) and
-thresholded on the marker colour (a named colour or explicit ranges; red wraps round H = 0); the
-connected components (8-connected) of at least ``min_area`` pixels are the candidate markers, each
-placed at its sub-pixel centroid weighted by brightness V (an anti-aliased edge pixel is dimmer in
-proportion to how much of it the marker covers, so the weighted centroid is that of the covered
-area, not of the thresholded pixel grid).
+thresholded on the marker colour (a named colour or explicit ranges; red wraps round H = 0). The
+mask's connected components are grouped into markers and centred by
+:func:`prb_swim.media.blobs.candidates`: fragments of a marker split or partly hidden by the body (a
+line across it, a highlight, an occluding edge) are joined, and each marker is placed at its
+brightness-weighted sub-pixel centroid when it is seen whole, else at the centre of a circle fitted
+robustly to the visible outline. Groups of fewer than ``min_area`` pixels are dropped.
 
 Association (:func:`associate`): the K markers are started in the first frame that shows at least
-K candidates (the K largest); afterwards each marker is predicted at constant velocity from its last
-two known positions (or held at its last one) and the markers are matched to the candidates by a
-minimum-total-distance assignment (Hungarian), refusing matches farther than ``max_jump`` pixels
-per frame since the marker was last seen. A blob that is also the nearest candidate of a marker
-left without a match, or much larger than the marker's recent size (``merge_ratio``, default 1.8),
-is two markers seen as one (overlapping in the image) and is given to neither. A marker without
-a match is NaN in that frame and is re-associated in the next one. Identity through an overlap
-rests on the constant-velocity prediction, so the frame rate must resolve the markers' relative
-motion (the flagellum closed loop needs 100 fps at omega_max; at 50 fps two markers swapped).
+K candidates (the K largest); afterwards each marker is predicted from its last five known
+positions (:func:`predict`: at constant acceleration where the path is smooth, else constant
+velocity) and the markers are matched to the candidates by a minimum-total-distance assignment
+(Hungarian), refusing matches farther than ``max_jump`` pixels per frame since the marker was last
+seen; a marker left without a match is then matched to the blobs left over near where it was last
+seen (a prediction thrown off by a jolt). A blob that is also the nearest candidate of a marker left
+without a match and predicted inside it (within 1.5 equivalent radii), or much larger than the
+marker's unhidden size (``merge_ratio``, default 1.8, times its largest recent area) with another
+marker predicted inside it, is two markers seen as one (overlapping in the image) and is given to
+neither. A marker without a match is NaN in that frame and is re-associated in the next one.
+Identity through an overlap rests on the prediction, so the frame rate must resolve the markers'
+relative motion (the flagellum closed loop needs 100 fps at omega_max; at 50 fps two markers
+swapped with a constant-velocity prediction).
 
 Order along the body: by distance from a given base point [px] in the first complete frame, or
 along the principal axis of that frame's markers, directed from the marker that moves least (a
@@ -36,8 +41,15 @@ a marker whose views disagree, reprojecting more than ``max_reprojection`` px fr
 counts as missing).
 Times are ``frame index / fps + time_offset`` [s].
 
+Losses (:meth:`TrackResult.loss_report`): per marker the share of frames found and the longest run
+of frames without it; a marker missing in more than ``WARN_LOSS`` (2 %) of the frames is warned
+about with its frames named as ranges, and a trace whose tip is missing in more than
+``MAX_TIP_LOSS`` (10 %) of the frames is refused (:func:`check_tip_loss`): frames lost to an
+occlusion are not random (they follow the body's phase), so a fit of what is left would be biased.
+
 Bad input raises :class:`~prb_swim.core.errors.InputError` naming the file: missing, not a video or
-corrupt, fewer than ``min_frames`` frames, no markers found, fewer markers than asked.
+corrupt, fewer than ``min_frames`` frames, no markers found, fewer markers than asked, a tip missing
+in too many frames.
 """
 from __future__ import annotations
 
@@ -50,12 +62,13 @@ from scipy.optimize import linear_sum_assignment
 
 from prb_swim.core.errors import InputError, require_positive
 from prb_swim.core.tables import write_table
+from prb_swim.media.blobs import candidates
 from prb_swim.media.calibration import (Calibration, dlt_calibration, homography_calibration, read_calibration,
                                         scale_calibration, triangulate)
 from prb_swim.systems.flagellum.drag_lift import N_DEFAULT_MARKERS, Markers, write_markers
 
-__all__ = ["MIN_FRAMES", "MERGE_RATIO", "MAX_REPROJECTION", "COLORS", "ColorRange", "parse_color", "detect",
-           "associate", "body_order", "TrackResult", "open_video", "track_video", "write_deflection_trace",
+__all__ = ["MIN_FRAMES", "MERGE_RATIO", "MAX_REPROJECTION", "WARN_LOSS", "MAX_TIP_LOSS", "COLORS", "ColorRange", "parse_color", "detect",
+           "associate", "predict", "body_order", "frame_ranges", "check_tip_loss", "TrackResult", "open_video", "track_video", "write_deflection_trace",
            "marker_positions_3d", "write_marker_file",
            # re-exported from prb_swim.media.calibration
            "Calibration", "scale_calibration", "homography_calibration", "dlt_calibration", "read_calibration",
@@ -64,8 +77,18 @@ __all__ = ["MIN_FRAMES", "MERGE_RATIO", "MAX_REPROJECTION", "COLORS", "ColorRang
 MIN_FRAMES = 10
 #: a blob this much larger than a marker's recent median area is two markers seen as one
 MERGE_RATIO = 1.8
+#: the recent detections of a marker its position is predicted from (:func:`predict`)
+PREDICTION_POINTS = 5
+#: a history the constant-acceleration fit leaves with a larger RMS residual [px] is predicted linearly
+SMOOTH_PATH = 0.5
+#: detections of a marker whose largest area is its unhidden size (for MERGE_RATIO)
+AREA_HISTORY = 25
 #: a triangulated marker reprojecting farther than this from a view's detection [px] is rejected
 MAX_REPROJECTION = 2.0
+#: a marker missing in more than this share of the frames is warned about
+WARN_LOSS = 0.02
+#: a trace whose tip is missing in more than this share of the frames is refused
+MAX_TIP_LOSS = 0.10
 #: named colours: hue ranges (OpenCV H, 0-179) and the saturation and value floors
 COLORS = {
     "red": ([(0, 10), (170, 179)], 100, 40),
@@ -126,29 +149,14 @@ def parse_color(color) -> ColorRange:
     return ColorRange(name=text, hue=hue, sat=(s0, s1), val=(v0, v1))
 
 
-def detect(frame_bgr: np.ndarray, color: ColorRange, *, min_area: int = 4, max_area=None) -> np.ndarray:
+def detect(frame_bgr: np.ndarray, color: ColorRange, *, min_area: int = 4, max_area=None, join=None) -> np.ndarray:
     """Candidate markers in one BGR frame: (M, 3) rows (column, row, area) [px, px, px^2], largest
-    first; centroids weighted by brightness V over each component (module docstring)."""
+    first: the colour mask's fragments grouped into markers and centred by
+    :func:`prb_swim.media.blobs.candidates` (``join``: the largest gap [px] bridged inside one marker)."""
     import cv2
 
     hsv = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2HSV)
-    mask = color.mask(hsv)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    val = hsv[:, :, 2].astype(np.float64)
-    out = []
-    for i in range(1, n):
-        x, y, w, h, area = stats[i]
-        if area < min_area or (max_area is not None and area > max_area):
-            continue
-        lab = labels[y:y + h, x:x + w] == i
-        wgt = val[y:y + h, x:x + w] * lab
-        tot = wgt.sum()
-        if tot <= 0:
-            continue
-        rows, cols = np.mgrid[y:y + h, x:x + w]
-        out.append(((wgt * cols).sum() / tot, (wgt * rows).sum() / tot, float(area)))
-    out.sort(key=lambda r: -r[2])
-    return np.array(out, float).reshape(-1, 3)
+    return candidates(color.mask(hsv), hsv[:, :, 2], min_area=min_area, max_area=max_area, join=join)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -161,10 +169,12 @@ def associate(detections: list, markers: int, *, max_jump: float,
         detections: F arrays (M_f, 3) of (column, row, area) (:func:`detect`).
         markers: K, the number of markers to track.
         max_jump: largest distance [px] a marker may move per frame from its prediction.
-        merge_ratio: a candidate larger than this times the marker's median area over its last
-            five detections is taken for two markers seen as one (overlapping in the image) and is
-            not assigned; so is a candidate that is also the nearest one of a marker left without
-            a match. Both markers are then missed in that frame rather than misplaced.
+        merge_ratio: a candidate larger than this times the marker's largest area over its last
+            ``AREA_HISTORY`` detections (its unhidden size), with another marker predicted inside it,
+            is taken for two markers seen as one (overlapping in the image) and is not assigned; so
+            is a candidate that is also the nearest one of a marker left without a match and
+            predicted inside it (within 1.5 equivalent radii of its centre). Both
+            markers are then missed in that frame rather than misplaced.
 
     Returns:
         (px (F, K, 2) [px] with NaN where a marker was missed, area (F, K) [px^2], f0 the first frame
@@ -179,7 +189,7 @@ def associate(detections: list, markers: int, *, max_jump: float,
     d0 = detections[f0][:K]
     px[f0] = d0[:, :2]
     area[f0] = d0[:, 2]
-    last = [[(f0, d0[k, :2].copy())] for k in range(K)]        # up to two (frame, position) per marker
+    last = [[(f0, d0[k, :2].copy())] for k in range(K)]        # recent (frame, position) per marker
     areas = [[float(d0[k, 2])] for k in range(K)]
     for f in range(f0 + 1, F):
         d = detections[f]
@@ -188,33 +198,69 @@ def associate(detections: list, markers: int, *, max_jump: float,
         pred = np.zeros((K, 2))
         gate = np.zeros(K)
         for k in range(K):
-            fb, pb = last[k][-1]
-            if len(last[k]) == 2:
-                fa, pa = last[k][0]
-                pred[k] = pb + (pb - pa) * (f - fb) / (fb - fa)
-            else:
-                pred[k] = pb
+            fb = last[k][-1][0]
+            pred[k] = predict(last[k], f)
             gate[k] = max_jump * (f - fb)
         cost = np.linalg.norm(pred[:, None, :] - d[None, :, :2], axis=2)
         big = 1e6 + cost.max()
         rows, cols = linear_sum_assignment(np.where(cost <= gate[:, None], cost, big))
         match = {int(k): int(j) for k, j in zip(rows, cols) if cost[k, j] <= gate[k]}
-        # a blob claimed by two markers (the nearest candidate of a marker left without one) is two
-        # markers seen as one: neither gets it
+        lost = [k for k in range(K) if k not in match]
+        free = [j for j in range(len(d)) if j not in match.values()]
+        if lost and free:                  # re-acquire a lost marker near where it was last seen
+            held = np.array([last[k][-1][1] for k in lost])
+            c2 = np.linalg.norm(held[:, None, :] - d[free][None, :, :2], axis=2)
+            g2 = gate[lost][:, None]
+            r2, q2 = linear_sum_assignment(np.where(c2 <= g2, c2, 1e6 + c2.max()))
+            match.update({lost[a]: free[b] for a, b in zip(r2, q2) if c2[a, b] <= g2[a, 0]})
+        # a blob claimed by two markers (the nearest candidate of a marker left without one, which
+        # is predicted inside it) is two markers seen as one: neither gets it
         claimed = set()
         for k in range(K):
             if k not in match:
                 j = int(np.argmin(cost[k]))
-                if cost[k, j] <= gate[k]:
+                if cost[k, j] <= min(gate[k], 1.5 * math.sqrt(d[j, 2] / math.pi)):
                     claimed.add(j)
         for k, j in match.items():
-            if j in claimed or d[j, 2] > merge_ratio * float(np.median(areas[k])):
+            if j in claimed or (d[j, 2] > merge_ratio * max(areas[k]) and _holds_another(d[j], pred, k)):
                 continue
             px[f, k] = d[j, :2]
             area[f, k] = d[j, 2]
-            last[k] = [last[k][-1], (f, d[j, :2].copy())]
-            areas[k] = (areas[k] + [float(d[j, 2])])[-5:]
+            last[k] = (last[k] + [(f, d[j, :2].copy())])[-PREDICTION_POINTS:]
+            areas[k] = (areas[k] + [float(d[j, 2])])[-AREA_HISTORY:]
     return px, area, f0
+
+
+def predict(history, frame: int) -> np.ndarray:
+    """Where a marker is expected in ``frame`` [px] from its recent ``history`` of (frame, (2,)
+    position) pairs, oldest first: held at one point, constant velocity from the last two, and from
+    four or more the least-squares quadratic in the frame index (constant acceleration; through a
+    long miss, such as two markers seen as one for several frames, a marker that turns meanwhile is
+    expected where it went, not where its last velocity pointed) when that quadratic fits the history
+    within ``SMOOTH_PATH`` px RMS (else the constant velocity: a vibrating marker's acceleration
+    extrapolated would throw its prediction away)."""
+    if len(history) == 1:
+        return np.asarray(history[0][1], float).copy()
+    f = np.array([h[0] for h in history], float)
+    p = np.array([h[1] for h in history], float)
+    linear = p[-1] + (p[-1] - p[-2]) * (frame - f[-1]) / (f[-1] - f[-2])
+    if len(history) < 4:
+        return linear
+    x = f - f[-1]
+    A = np.column_stack([np.ones_like(x), x, 0.5 * x ** 2])
+    coef, *_ = np.linalg.lstsq(A, p, rcond=None)
+    if np.sqrt(np.mean((A @ coef - p) ** 2)) > SMOOTH_PATH:
+        return linear                      # a jittery path (vibration, noise): no acceleration to trust
+    dt = frame - f[-1]
+    return coef[0] + coef[1] * dt + 0.5 * coef[2] * dt * dt
+
+
+def _holds_another(blob, pred, k) -> bool:
+    """Whether another marker than ``k`` is predicted inside ``blob`` (column, row, area) [px]
+    (within 1.5 equivalent radii of its centre): the blob may be two markers seen as one."""
+    reach = 1.5 * math.sqrt(blob[2] / math.pi)
+    dist = np.linalg.norm(pred - blob[:2], axis=1)
+    return bool(np.any(np.delete(dist, k) <= reach))
 
 
 def body_order(px: np.ndarray, f0: int, base=None) -> np.ndarray:
@@ -237,14 +283,47 @@ def body_order(px: np.ndarray, f0: int, base=None) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------------
 # video
+def _runs(flags) -> list:
+    """(first, last) index pairs of the runs of True in a boolean sequence."""
+    f = np.asarray(flags, bool)
+    if not f.any():
+        return []
+    d = np.diff(np.concatenate([[0], f.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1))
+
+
+def frame_ranges(frames, *, limit: int = 12) -> str:
+    """Sorted frame indices as compact ranges ("3-7, 12, 40-41"); past ``limit`` ranges, the
+    count of the rest ("..., and 9 more ranges")."""
+    fr = np.unique(np.asarray(frames, int))
+    if fr.size == 0:
+        return "none"
+    cut = np.flatnonzero(np.diff(fr) != 1) + 1
+    parts = [f"{g[0]}" if len(g) == 1 else f"{g[0]}-{g[-1]}" for g in np.split(fr, cut)]
+    if len(parts) > limit:
+        return ", ".join(parts[:limit]) + f", and {len(parts) - limit} more ranges"
+    return ", ".join(parts)
+
+
+def check_tip_loss(res, *, max_loss: float = MAX_TIP_LOSS) -> None:
+    """InputError naming the frames when the tip (the last marker) is missing in more than
+    ``max_loss`` (0-1) of the frames of ``res`` (a :class:`TrackResult`)."""
+    k = res.n_markers - 1
+    loss = 1.0 - float(res.found_fraction[k])
+    if loss > max_loss:
+        raise InputError(f"{res.path}: the tip (marker {k + 1}) is missing in {loss:.1%} of the "
+                         f"{len(res.t)} frames (more than {max_loss:.0%}; --max-tip-loss): frames "
+                         f"{res.missing_frames(k)}")
+
+
 @dataclass
 class TrackResult:
     """Tracked markers of one video. F frames, K markers ordered base to tip.
 
     path; t (F,) [s] frame times (index / fps + time offset); px (F, K, 2) [px] (column, row; pixel
     centres at integers), NaN where missed; area (F, K) [px^2]; fps [Hz]; width, height [px];
-    candidates (F,) blobs of the colour per frame; first_frame: the first frame with all markers;
-    color; notes.
+    candidates (F,) blobs of the colour per frame; first_frame: the first frame with all markers
+    (an index into these arrays); color; notes; frames (F,) the video frame index of each row.
     """
 
     path: str
@@ -258,6 +337,11 @@ class TrackResult:
     first_frame: int
     color: str
     notes: list = field(default_factory=list)
+    frames: np.ndarray = None
+
+    def __post_init__(self):
+        if self.frames is None:
+            self.frames = np.arange(len(self.t))
 
     @property
     def n_markers(self) -> int:
@@ -267,6 +351,36 @@ class TrackResult:
     def missed(self) -> np.ndarray:
         """(K,) frames in which each marker was not found (from the first complete frame on)."""
         return np.isnan(self.px[self.first_frame:, :, 0]).sum(axis=0)
+
+    @property
+    def found_fraction(self) -> np.ndarray:
+        """(K,) share of the window's frames in which each marker was found (0-1)."""
+        return np.isfinite(self.px[:, :, 0]).mean(axis=0)
+
+    @property
+    def longest_gap(self) -> np.ndarray:
+        """(K,) the longest run of consecutive frames in which each marker was not found."""
+        return np.array([max((b - a + 1 for a, b in _runs(np.isnan(self.px[:, k, 0]))), default=0)
+                         for k in range(self.n_markers)], int)
+
+    def missing_frames(self, k: int) -> str:
+        """Video frame indices in which marker ``k`` (0 = base) was not found, as ranges ("3-7, 12")."""
+        return frame_ranges(self.frames[np.isnan(self.px[:, k, 0])])
+
+    def loss_report(self, *, warn_loss: float = WARN_LOSS) -> tuple[list, list]:
+        """(lines, warnings): per marker the share of frames found and the longest gap; a warning for
+        each marker missing in more than ``warn_loss`` (0-1) of the frames, naming the frames."""
+        lines, warnings = [], []
+        F = len(self.t)
+        for k, (share, gap) in enumerate(zip(self.found_fraction, self.longest_gap)):
+            role = " (tip)" if k == self.n_markers - 1 and self.n_markers > 1 else \
+                " (base)" if k == 0 and self.n_markers > 1 else ""
+            lines.append(f"marker {k + 1}{role}: found in {int(round(share * F))}/{F} frames ({share:.1%}), "
+                         f"longest gap {gap} frame(s)")
+            if 1.0 - share > warn_loss:
+                warnings.append(f"marker {k + 1}{role} missing in {1 - share:.1%} of the frames (above "
+                                f"{warn_loss:.0%}): frames {self.missing_frames(k)}")
+        return lines, warnings
 
 
 def open_video(path: str, fps=None):
@@ -361,15 +475,12 @@ def track_video(path, *, markers: int = 1, color="red", min_area: int = 4, max_a
     px, area = px[:, order], area[:, order]
     t = np.array(idx, float) / rate + float(time_offset)
     res = TrackResult(path=path, t=t, px=px, area=area, fps=rate, width=w, height=h, candidates=counts,
-                      first_frame=int(f0), color=col.name)
+                      first_frame=int(f0), color=col.name, frames=np.array(idx, int))
     if end is None and stated > i + 1:
         res.notes.append(f"the file states {stated} frames but only {i + 1} could be decoded (truncated or corrupt?)")
     if f0 > 0:
         res.notes.append(f"the first {f0} frame(s) show fewer than {markers} markers: tracking starts at "
                          f"frame {idx[f0]}")
-    miss = res.missed
-    if miss.any():
-        res.notes.append("missed frames per marker (base to tip): " + ", ".join(str(int(m)) for m in miss))
     extra = int(np.sum(np.maximum(counts[f0:] - markers, 0)))
     if extra:
         res.notes.append(f"{extra} extra {col.name} blob(s) ignored")
@@ -379,8 +490,11 @@ def track_video(path, *, markers: int = 1, color="red", min_area: int = 4, max_a
 
 # ------------------------------------------------------------------------------------------------
 # outputs
-def write_deflection_trace(path: str, res: TrackResult, cal: Calibration, comments=()) -> int:
-    """Write the deflection trace (module docstring) atomically; returns the rows written."""
+def write_deflection_trace(path: str, res: TrackResult, cal: Calibration, comments=(), *,
+                           max_tip_loss: float = MAX_TIP_LOSS) -> int:
+    """Write the deflection trace (module docstring) atomically; returns the rows written. A tip
+    missing in more than ``max_tip_loss`` (0-1) of the frames is refused (:func:`check_tip_loss`)."""
+    check_tip_loss(res, max_loss=max_tip_loss)
     xy = cal.to_plane(res.px)                          # (F, K, 2)
     K = res.n_markers
     keep = np.all(np.isfinite(xy[:, -1, :]), axis=1)
