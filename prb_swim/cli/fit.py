@@ -16,12 +16,12 @@ self-contained HTML report of :mod:`prb_swim.media.fit_report`.
 from __future__ import annotations
 
 import os
-import tempfile
 
 from prb_swim.cli import common
 from prb_swim.core.errors import InputError
 from prb_swim.core.records import provenance, save_record
 from prb_swim.engine.spec import load_spec
+from prb_swim.core.io import scratch_dir
 from prb_swim.fitting import deflection
 from prb_swim.fitting.fitter import FitResult, Parameter
 from prb_swim.fitting.traces import deflection_signal, read_trace
@@ -61,7 +61,7 @@ def write_report(args, record, result=None, plot=None, title: str = "") -> None:
         figs = [("data and fit (the command's --plot figure)", args.plot)] if getattr(args, "plot", None) else []
         write_fit_report(path, record, result, figures=figs, video=video, title=title)
     else:
-        with tempfile.TemporaryDirectory(prefix="prb_report_") as tmp:
+        with scratch_dir(prefix="prb_report_") as tmp:
             png = os.path.join(tmp, "fit.png")
             plot(png)
             write_fit_report(path, record, result, figures=[("data and fit", png)], video=video, title=title)

@@ -45,6 +45,7 @@ MAX_NESTING = 32
 _TMP_TAG = ".prb-tmp-"
 _live: set = set()          # temporary files this process has open (removed on SIGTERM/SIGHUP)
 _staged: list = []          # transaction stack: lists of [tmp, target, user path]
+_scratch: set = set()       # real paths of scratch directories (their files are written at once)
 
 
 # ---------------------------------------------------------------------------------------- inputs
@@ -267,7 +268,7 @@ def atomic_path(path: str, suffix: str = "", *, immediate: bool = False):
             if e.filename in (tmp, None) or e.filename2 == tmp:
                 raise InputError(f"{path}: cannot write ({e.strerror or e})") from None
             raise
-        if _staged and not immediate:
+        if _staged and not immediate and not _in_scratch(target):
             txn = _staged[-1]
             for item in [x for x in txn if x[1] == target]:   # written twice: the later one counts
                 txn.remove(item)
@@ -282,6 +283,35 @@ def atomic_path(path: str, suffix: str = "", *, immediate: bool = False):
     except BaseException:
         _remove(tmp)
         raise
+
+
+def _in_scratch(target: str) -> bool:
+    return any(target.startswith(s + os.sep) for s in _scratch)
+
+
+@contextlib.contextmanager
+def scratch_dir(prefix: str = "prb_swim_"):
+    """A temporary directory (removed at the end) for intermediate files a command reads back, such as
+    a figure embedded in a report: files written there by :func:`atomic_path` land at once, even inside
+    a :func:`transaction`."""
+    with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
+        real = os.path.realpath(tmp)
+        _scratch.add(real)
+        try:
+            yield tmp
+        finally:
+            _scratch.discard(real)
+
+
+def pending(path) -> str:
+    """The file that holds ``path``'s content now: inside a :func:`transaction`, the staged temporary
+    file of an output written but not yet renamed into place; otherwise ``path`` itself."""
+    target = os.path.realpath(os.fspath(path))
+    for txn in reversed(_staged):
+        for tmp, tgt, _ in reversed(txn):
+            if tgt == target:
+                return tmp
+    return os.fspath(path)
 
 
 @contextlib.contextmanager

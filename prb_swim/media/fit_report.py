@@ -19,12 +19,11 @@ import base64
 import html
 import math
 import os
-import tempfile
 
 import numpy as np
 
 from prb_swim.core.errors import InputError
-from prb_swim.core.io import atomic_write_text
+from prb_swim.core.io import atomic_write_text, pending, scratch_dir
 from prb_swim.core.records import FitRecord
 from prb_swim.fitting.fitter import FitResult
 from prb_swim.media.figures import plt, save_figure
@@ -81,7 +80,7 @@ def _png_uri(path: str) -> str:
 
 def _figure_uri(fig) -> str:
     """A matplotlib figure as a PNG data URI (written through :func:`save_figure`)."""
-    with tempfile.TemporaryDirectory(prefix="prb_report_") as tmp:
+    with scratch_dir(prefix="prb_report_") as tmp:
         path = os.path.join(tmp, "fig.png")
         save_figure(fig, path)
         return _png_uri(path)
@@ -210,8 +209,8 @@ def fit_report_html(record: FitRecord, result: FitResult | None = None, *, figur
                '&plusmn;50 % and inside half its bounds, no correlation beyond 0.95.</div>'
     parts.append(f'<section id="warnings"><h2>Warnings ({len(warns)})</h2>{body}</section>')
 
-    figs = "".join(f"<figure>{_img(_png_uri(p), cap)}<figcaption>{_esc(cap)}</figcaption></figure>"
-                   for cap, p in figures if p and os.path.isfile(p))
+    figs = "".join(f"<figure>{_img(_png_uri(pending(p)), cap)}<figcaption>{_esc(cap)}</figcaption></figure>"
+                   for cap, p in figures if p and os.path.isfile(pending(p)))
     parts.append('<section id="data"><h2>Data and fit</h2>' + (figs or "<p>No figure of the data was made.</p>")
                  + "</section>")
 
