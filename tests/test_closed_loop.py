@@ -191,9 +191,9 @@ def test_cli_closed_loop_on_a_strip_of_our_own(cli_loop):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="the truths inside the 95 % intervals rest on the autocorrelation-aware intervals "
-                          "of issue 15's interval work (another branch); enabled after the merge", strict=False)
 def test_cli_closed_loop_intervals_cover_the_truth(cli_loop):
+    """The same loop: both truths inside the reported 95 % intervals (the autocorrelation-aware
+    intervals of prb_swim.fitting.intervals; the residuals of a tracked video are correlated in time)."""
     _, _, k, c = cli_loop
     assert k.ci95[0] <= LOOP_K <= k.ci95[1]
     assert c.ci95[0] <= LOOP_C <= c.ci95[1]
