@@ -115,6 +115,7 @@ def main(argv=None) -> int:
     runners = [("default (4 starts)" if args.starts == 4 else f"default ({args.starts} starts)",
                 lambda: default(defl, args.starts, overrides, args.truncate)),
                ("k, c only (1 start)", lambda: kc_only(defl, 1, overrides, args.truncate)),
+               (f"k, c only ({args.starts} starts)", lambda: kc_only(defl, args.starts, overrides, args.truncate)),
                ("default, batched 2 thr.", lambda: batched(defl, args.starts, overrides, args.truncate))]
     use_sysid = not args.no_sysid and args.links is None and args.truncate == 0.8
     if use_sysid:
