@@ -26,6 +26,7 @@ from prb_swim.core.errors import SpecError
 from prb_swim.core.io import DATA_DIR, REPO_DIR
 from prb_swim.core.records import load_record
 from prb_swim.core.tables import read_table
+from prb_swim.engine import limits
 from prb_swim.engine.spec import load_spec
 
 SPEC = """\
@@ -387,3 +388,15 @@ def test_workers_exit_when_the_parent_is_killed(tmp_path):
     finally:
         if p.poll() is None:
             p.kill()
+
+
+@pytest.mark.parametrize("duration, timestep, rate, key", [
+    (2.0, 1e-300, 1000.0, "kt"),     # a 2 s run at an absurd step: the step is to blame
+    (1e300, 5e-5, 1000.0, "kd"),     # an absurd duration at a usual step
+    (2.0, 5e-5, 1e300, "ks"),        # an absurd sample rate
+])
+def test_run_limits_name_the_value_out_of_its_usual_range(duration, timestep, rate, key):
+    """check_run names the key whose value is out of range, not the one that happens to be large."""
+    with pytest.raises(SpecError) as e:
+        limits.check_run(duration, timestep, rate, keys=("kd", "kt", "ks"))
+    assert str(e.value).startswith(key + ":")

@@ -92,7 +92,8 @@ def check_run(duration: float, timestep: float, sample_rate: float, *, columns: 
     kd, kt, ks = keys
     steps = duration / timestep
     if not math.isfinite(steps) or steps > MAX_STEPS:
-        raise SpecError(kd if duration >= 1.0 else kt,
+        # blame the one outside its usual range: a step below a microsecond, else a long duration
+        raise SpecError(kt if timestep < 1e-6 or duration < 1.0 else kd,
                         f"{duration:g} s at a timestep of {timestep:g} s is {steps:.3g} steps, more than the "
                         f"{MAX_STEPS:g} allowed (the motor targets alone would take {human_bytes(8 * steps)})")
     if steps < 2 - 1e-9:
@@ -100,7 +101,7 @@ def check_run(duration: float, timestep: float, sample_rate: float, *, columns: 
                             "needs at least 2 steps")
     samples = duration * sample_rate
     if not math.isfinite(samples) or samples > MAX_SAMPLES:
-        raise SpecError(ks if sample_rate >= duration else kd,
+        raise SpecError(ks if sample_rate > 1e6 or duration < 1.0 else kd,
                         f"{duration:g} s at {sample_rate:g} Hz is {samples:.3g} samples, more than the "
                         f"{MAX_SAMPLES:g} allowed (the trajectory would take {human_bytes(8.0 * columns * samples)})")
     if samples < 1 - 1e-9:
