@@ -285,6 +285,24 @@ def _lever_py(xpos, R, c, b, px, py, pz):
             xpos[b, 2] + R[6] * px + R[7] * py + R[8] * pz - c[2])
 
 
+def _project_py(wrench, work, qfrc, cdof, parentid, dofadr, dofnum, nb):
+    """Add to ``qfrc`` (nv,) the generalised forces of the per-body wrenches ``wrench`` (nbody, 6),
+    accumulated from the leaves to the root through ``work`` (nbody, 6), scratch."""
+    for b in range(nb):
+        for k in range(6):
+            work[b, k] = wrench[b, k]
+    for b in range(nb - 1, 0, -1):
+        for j in range(dofadr[b], dofadr[b] + dofnum[b]):
+            s = 0.0
+            for k in range(6):
+                s += work[b, k] * cdof[j, k]
+            qfrc[j] += s
+        pb = parentid[b]
+        if pb > 0:
+            for k in range(6):
+                work[pb, k] += work[b, k]
+
+
 def _add_wrench_py(wrench, b, dx, dy, dz, fx, fy, fz, tx, ty, tz):
     """Add force f at lever d plus couple t to body b's wrench [torque, force]."""
     wrench[b, 0] += dy * fz - dz * fy + tx
@@ -298,8 +316,9 @@ def _add_wrench_py(wrench, b, dx, dy, dz, fx, fy, fz, tx, ty, tz):
 if numba is not None:
     _lever = numba.njit(inline="always", cache=True)(_lever_py)
     _add_wrench = numba.njit(inline="always", cache=True)(_add_wrench_py)
+    _project = numba.njit(inline="always", cache=True)(_project_py)
 else:  # pragma: no cover
-    _lever, _add_wrench = _lever_py, _add_wrench_py
+    _lever, _add_wrench, _project = _lever_py, _add_wrench_py, _project_py
 
 
 def kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dofnum, gravity,
@@ -347,19 +366,7 @@ def kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dof
         dx, dy, dz = _lever(xpos, R, subtree_com[r], b, c_arm[c, 0], c_arm[c, 1], c_arm[c, 2])
         _add_wrench(wrench, b, dx, dy, dz, -c_mass[c] * gravity[0], -c_mass[c] * gravity[1],
                     -c_mass[c] * gravity[2], 0.0, 0.0, 0.0)
-    for b in range(nb):
-        for k in range(6):
-            work[b, k] = wrench[b, k]
-    for b in range(nb - 1, 0, -1):
-        for j in range(dofadr[b], dofadr[b] + dofnum[b]):
-            s = 0.0
-            for k in range(6):
-                s += work[b, k] * cdof[j, k]
-            qfrc[j] += s
-        pb = parentid[b]
-        if pb > 0:
-            for k in range(6):
-                work[pb, k] += work[b, k]
+    _project(wrench, work, qfrc, cdof, parentid, dofadr, dofnum, nb)
 
 
 # The packed argument of kernel_packed (int64): p[0:4] = nbody, nv, elements, couples; p[4:11] = data
@@ -490,19 +497,7 @@ def axial_kernel_py(xpos, xmat, cvel, subtree_com, cdof, cdof_dot, qvel, qacc, r
         s2 = a_mass[e] * (x0 * vx + x1 * vy + x2 * vz)
         _add_wrench(wrench, b, dx, dy, dz, s1 * x0 + s2 * xd0, s1 * x1 + s2 * xd1, s1 * x2 + s2 * xd2,
                     0.0, 0.0, 0.0)
-    for b in range(nb):
-        for k in range(6):
-            work[b, k] = wrench[b, k]
-    for b in range(nb - 1, 0, -1):
-        for j in range(dofadr[b], dofadr[b] + dofnum[b]):
-            s = 0.0
-            for k in range(6):
-                s += work[b, k] * cdof[j, k]
-            qfrc[j] += s
-        pb = parentid[b]
-        if pb > 0:
-            for k in range(6):
-                work[pb, k] += work[b, k]
+    _project(wrench, work, qfrc, cdof, parentid, dofadr, dofnum, nb)
 
 
 axial_kernel = numba.njit(cache=True, fastmath=False)(axial_kernel_py) if numba is not None else axial_kernel_py

@@ -32,6 +32,25 @@ def _without(msg: str, prefix: str) -> str:
     return msg[len(prefix) + 2:] if msg.startswith(f"{prefix}: ") else msg
 
 
+def _loads(text: str, key: str, bad: str, nested: str) -> dict:
+    """``tomllib.loads(text)`` nested at most MAX_NESTING deep; SpecError naming ``key`` for a value
+    Python cannot convert (``bad`` + why) or one nested too deep (``nested`` + " deeper than ...").
+    A TOMLDecodeError passes through (the callers differ on it)."""
+    try:
+        data = tomllib.loads(text)
+    except ValueError as exc:                   # e.g. an integer of more digits than Python converts
+        if isinstance(exc, tomllib.TOMLDecodeError):
+            raise
+        raise SpecError(key, f"{bad}{' '.join(str(exc).split())[:120]}") from None
+    except RecursionError:
+        raise SpecError(key, f"{nested} deeper than {MAX_NESTING} levels") from None
+    try:
+        check_depth(data, key)
+    except InputError as exc:
+        raise SpecError(key, _without(str(exc), key)) from None
+    return data
+
+
 def parse_value(text: str, key: str = "") -> Any:
     """Parse a ``--set`` value as a TOML literal (number, bool, string, list, inline table); text that is
     not one is the string itself. SpecError naming ``key`` for a line break or nesting deeper than
@@ -39,18 +58,9 @@ def parse_value(text: str, key: str = "") -> Any:
     if "\n" in text or "\r" in text:
         raise SpecError(key, "a --set value must be on one line")
     try:
-        v = tomllib.loads(f"v = {text}")["v"]
+        return _loads(f"v = {text}", key, "cannot read the value: ", "value nested")["v"]
     except tomllib.TOMLDecodeError:
         return text
-    except ValueError as exc:                   # e.g. an integer of more digits than Python converts
-        raise SpecError(key, f"cannot read the value: {' '.join(str(exc).split())[:120]}") from None
-    except RecursionError:
-        raise SpecError(key, f"value nested deeper than {MAX_NESTING} levels") from None
-    try:
-        check_depth(v, key)
-    except InputError as exc:
-        raise SpecError(key, _without(str(exc), key)) from None
-    return v
 
 
 def apply_overrides(data: dict, overrides) -> dict:
@@ -106,18 +116,9 @@ def read_toml(path: str, what: str = "spec") -> dict:
     except InputError as exc:
         raise SpecError(path, _without(str(exc), path)) from None
     try:
-        data = tomllib.loads(text)
+        return _loads(text, path, "broken TOML: ", "nested")
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(path, f"broken TOML: {exc}") from None
-    except ValueError as exc:                   # e.g. an integer of more digits than Python converts
-        raise SpecError(path, f"broken TOML: {' '.join(str(exc).split())[:120]}") from None
-    except RecursionError:
-        raise SpecError(path, f"nested deeper than {MAX_NESTING} levels") from None
-    try:
-        check_depth(data, path)
-    except InputError as exc:
-        raise SpecError(path, _without(str(exc), path)) from None
-    return data
 
 
 def toml_literal(v) -> str:
