@@ -34,6 +34,8 @@ import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from prb_swim.fitting.deflection import fit_deflection  # noqa: E402
+from prb_swim.fitting.traces import deflection_signal, read_trace  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
@@ -49,7 +51,6 @@ OVERRIDES = ["mount.pos=[0.0, 0.0, 0.05]"]
 
 
 def default(defl, starts, overrides, truncate):
-    from prb_swim.fitting.deflection import fit_deflection
 
     t0 = time.perf_counter()
     res = fit_deflection(defl, SPEC, starts=starts, overrides=overrides, truncate=truncate)
@@ -58,7 +59,6 @@ def default(defl, starts, overrides, truncate):
 
 def kc_only(defl, starts, overrides, truncate):
     """sysid's parameters: k and c, the initial deflection the first sample's, no release time or offset."""
-    from prb_swim.fitting.deflection import fit_deflection
 
     t0 = time.perf_counter()
     res = fit_deflection(defl, SPEC, starts=starts, overrides=overrides, truncate=truncate,
@@ -68,7 +68,6 @@ def kc_only(defl, starts, overrides, truncate):
 
 def batched(defl, starts, overrides, truncate, threads=2, speculative=False):
     """fit_deflection's fit, with the batch hook (the same problem, parameters, starts and options)."""
-    from prb_swim.fitting.deflection import fit_deflection
 
     t0 = time.perf_counter()
     res = fit_deflection(defl, SPEC, starts=starts, overrides=overrides, truncate=truncate, threads=threads)
@@ -104,7 +103,6 @@ def main(argv=None) -> int:
     overrides = OVERRIDES + ([f"rod.links={args.links}"] if args.links else [])
     import mujoco
 
-    from prb_swim.fitting.traces import deflection_signal, read_trace
 
     defl = deflection_signal(read_trace(TRACE))
     print(f"trace: models/data/deflection_trace.csv (synthetic; truth k = {TRUE['stiffness']}, "

@@ -29,6 +29,8 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import numpy as np  # noqa: E402
+from prb_swim.fitting.deflection import fit_deflection, synthesize  # noqa: E402
+from prb_swim.fitting.traces import deflection_signal, read_trace  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 SPEC = os.path.join(ROOT, "models", "deflection_strip.toml")
@@ -39,7 +41,6 @@ OVERRIDES = ["mount.pos=[0.0, 0.0, 0.05]"]
 
 
 def ours(defl, starts, restricted=False):
-    from prb_swim.fitting.deflection import fit_deflection
 
     kw = dict(fit_initial_deflection=False, fit_release_time=False, fit_offset=False) if restricted else {}
     t0 = time.perf_counter()
@@ -176,7 +177,6 @@ def main(argv=None):
     ap.add_argument("--draws", type=int, default=10,
                     help="also compare over this many fresh synthetic traces like the example (0: skip)")
     args = ap.parse_args(argv)
-    from prb_swim.fitting.traces import deflection_signal, read_trace
 
     import mujoco
 
@@ -211,8 +211,6 @@ def main(argv=None):
           "rolled out, finite-difference columns included)")
 
     if args.draws > 0:
-        from prb_swim.fitting.deflection import synthesize
-        from prb_swim.fitting.traces import deflection_signal as signal
 
         for title, between in (("release uniformly within the first frame (as in a real recording)", True),
                                ("release exactly at the first row (sysid's assumption holds)", False)):
@@ -222,7 +220,7 @@ def main(argv=None):
                 t_rel = float(rng.uniform(0.0, 1.0 / 360.0)) if between else 0.0
                 tr = synthesize(SPEC, TRUE["stiffness"], TRUE["damping"], 0.015, duration=1.5, noise=0.01,
                                 seed=100 + i, angle_deg=20.0, offset=(0.3, 0.1), release_time=t_rel)
-                for name, r in compare(signal(tr), quiet=True):
+                for name, r in compare(deflection_signal(tr), quiet=True):
                     st = stats.setdefault(name, {"ek": [], "ec": [], "ik": 0, "ic": 0, "wall": [], "sims": []})
                     st["ek"].append(abs(r["k"] / TRUE["stiffness"] - 1))
                     st["ec"].append(abs(r["c"] / TRUE["damping"] - 1))

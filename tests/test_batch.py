@@ -26,6 +26,11 @@ from prb_swim.engine.simulate import simulate
 from prb_swim.engine.spec import load_spec
 from prb_swim.scale import batch_executor
 from prb_swim.systems.rod import rod_metrics
+from prb_swim.fitting import fitter as fitting
+from prb_swim.fitting.deflection import StripModel
+from prb_swim.fitting.deflection import DeflectionProblem, synthesize
+from prb_swim.fitting.traces import deflection_signal
+from prb_swim.fitting.deflection import fit_deflection
 
 BACKENDS = ["batch", "rollout"] if batch.batch_available() else ["rollout"]
 
@@ -246,7 +251,6 @@ def test_batched_jacobians_without_scipys_workers(monkeypatch):
     """SciPy < 1.16 has no least_squares(workers=): the fit then passes its own forward differences
     (SciPy's step rule, the same Jacobians) as jac, and gets the serial fit within the solver's
     tolerance (a callable jac takes SciPy down a path that differs at ~1e-10)."""
-    from prb_swim.fitting import fitter as fitting
 
     monkeypatch.setattr(fitting, "_least_squares_has_workers", lambda: False)
     ref = fit(decay, PARAMS, starts=2)
@@ -264,7 +268,6 @@ def test_a_process_pool_gives_the_serial_fit():
 
 
 def test_batched_deflection_releases_equal_the_serial_ones():
-    from prb_swim.fitting.deflection import StripModel
 
     strip = StripModel("models/deflection_strip.toml")
     jobs = [(0.8, 3e-4, 0.015), (0.8 * (1 + 1e-7), 3e-4, 0.015), (0.9, 3.1e-4, 0.0151)]
@@ -278,8 +281,6 @@ def test_batched_deflection_releases_equal_the_serial_ones():
 
 
 def test_deflection_evaluator_gives_the_serial_residuals():
-    from prb_swim.fitting.deflection import DeflectionProblem, StripModel, synthesize
-    from prb_swim.fitting.traces import deflection_signal
 
     defl = deflection_signal(synthesize("models/deflection_strip.toml", 0.8, 3e-4, 0.015, duration=0.4))
     serial = DeflectionProblem(StripModel("models/deflection_strip.toml"), defl)
@@ -297,7 +298,6 @@ def test_deflection_evaluator_gives_the_serial_residuals():
 
 def test_fit_deflection_with_threads_is_the_serial_fit():
     """`prb-swim fit deflection --threads N`: the batched, speculative fit returns the serial k and c."""
-    from prb_swim.fitting.deflection import fit_deflection
 
     a = fit_deflection("models/data/deflection_trace.csv", "models/deflection_strip.toml")
     b = fit_deflection("models/data/deflection_trace.csv", "models/deflection_strip.toml", threads=2)

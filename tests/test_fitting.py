@@ -15,6 +15,7 @@ import scipy.stats
 from prb_swim.core.errors import InputError
 from prb_swim.fitting.fitter import Parameter, covariance, fit, latin_hypercube
 from prb_swim.core.records import SCHEMA, FitRecord, Param, load_record, provenance, save_record
+import prb_swim
 
 
 # ---------------------------------------------------------------------------------------------
@@ -96,7 +97,6 @@ def test_provenance_hashes_the_files(tmp_path):
     assert prov["command"].startswith("prb-swim fit deflection ")
     import datetime
 
-    import prb_swim
     assert prov["package_version"] == prb_swim.__version__
     date = datetime.datetime.fromisoformat(prov["date"])
     assert date.utcoffset() == datetime.timedelta(0)

@@ -18,6 +18,8 @@ from prb_swim.systems.flagellum import module as fl
 from prb_swim.engine.build import build
 from prb_swim.cli.main import main
 from prb_swim.core.errors import InputError
+from prb_swim.engine.stability import stable_timestep
+from prb_swim.engine import hydro
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = os.path.join(ROOT, "models")
@@ -130,7 +132,6 @@ def test_module_specs_match_the_tables(material):
 def test_prepare_picks_a_stable_step_for_a_stiff_filament():
     ov = fl.module_overrides(DS, material="ABS", links=16)
     rm = fl.prepare(DS, ov)
-    from prb_swim.engine.stability import stable_timestep
 
     assert rm.model.opt.timestep <= 0.5 * stable_timestep(rm.model, 1.0) + 1e-15
     assert fl.prepare(DS).model.opt.timestep == 1e-4        # a stable spec is left alone
@@ -195,7 +196,6 @@ def _free_canister(rot="linear"):
 @pytest.mark.parametrize("rot", ["linear", "angular"])
 def test_canister_block_matches_a_slow_reference_over_a_velocity_grid(rot):
     import mujoco
-    from prb_swim.engine import hydro
 
     rm = _free_canister(rot)
     m, d = rm.model, mujoco.MjData(rm.model)
@@ -247,7 +247,6 @@ def test_canister_block_matches_a_slow_reference_over_a_velocity_grid(rot):
 
 
 def test_shaft_and_disk_blocks_at_the_canister_face():
-    from prb_swim.engine import hydro
 
     rm = build(DS)
     head = rm.spec.head
@@ -275,7 +274,6 @@ def test_axial_added_mass_correction_is_the_rate_of_the_axial_fluid_momentum():
     """The kernel's force m_a d/dt[(x . v) x] at each link com against a finite difference of that
     momentum along a short free run (the exact accelerations, from mj_forward)."""
     import mujoco
-    from prb_swim.engine import hydro
 
     rm = build(DS, ["mount.type=free", "rod.segments.1.links=3"])
     ax = hydro.axial_added_mass(rm)
@@ -320,7 +318,6 @@ def test_rigid_cone_turning_steadily_gets_no_axial_correction():
     """x . v = 0 on a rigid cone spinning about its motor axis: the exact correction vanishes (the
     bare m_a (x . a) x would push along the axis)."""
     import mujoco
-    from prb_swim.engine import hydro
 
     rm = build(os.path.join(MODELS, "flagellum_abs.toml"), ["rod.segments.1.links=3"])
     ax = hydro.axial_added_mass(rm)

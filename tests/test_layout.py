@@ -5,6 +5,7 @@ import shutil
 import subprocess
 
 import pytest
+import prb_swim
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -31,7 +32,6 @@ def test_layer_contract_holds():
 
 
 def test_each_subpackage_names_its_public_api():
-    import prb_swim
 
     for sub in ("core", "engine", "fitting", "systems", "media", "scale", "cli"):
         init = ROOT / "prb_swim" / sub / "__init__.py"

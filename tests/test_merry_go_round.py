@@ -23,6 +23,7 @@ from prb_swim.core.errors import InputError
 from prb_swim.core.tables import read_table
 from prb_swim.core.records import load_record, save_record
 from prb_swim.engine.spec import load_spec
+from prb_swim.systems.flagellum import calibration as cal
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "models", "flagellum_merry_go_round.toml")
@@ -306,7 +307,6 @@ def _synthetic_design(truth, noise=0.01, seed=4):
     solves  a0 (1 + k ln I) - a1 u = R_a 0.5 rho C A_fr u^2 + tau_f + tau_load  (thrust falling with
     speed, the canister's drag, the bearing's friction, the load), with per-case a0, a1, k; the
     'measured' speeds are that law at ``truth`` with relative noise."""
-    from prb_swim.systems.flagellum import calibration as cal
 
     s = mg.load_rig_spec(SPEC)
     R, rho, A, c0 = s.mount.radius, s.fluid.density, s.head.frontal_areas[0], s.head.cd[0]
@@ -336,7 +336,6 @@ def _synthetic_design(truth, noise=0.01, seed=4):
 
 
 def test_surface_calibration_recovers_a_known_rig_from_noisy_speeds():
-    from prb_swim.systems.flagellum import calibration as cal
 
     truth = {"canister_cd": 3.2, "arm_inertia": 0.4, "arm_friction": 2e-4}
     d = _synthetic_design(truth)
@@ -352,7 +351,6 @@ def test_surface_calibration_recovers_a_known_rig_from_noisy_speeds():
 def test_surface_cross_validation_on_a_known_rig():
     """With ABS among the training materials (the one the arm's inertia moves) the held-out ones
     come within a few %; without it the inertia is not determined."""
-    from prb_swim.systems.flagellum import calibration as cal
 
     d = _synthetic_design({"canister_cd": 3.2, "arm_inertia": 0.4, "arm_friction": 2e-4})
     cv = cal.cross_validate(d, starts=2)
@@ -363,7 +361,6 @@ def test_surface_cross_validation_on_a_known_rig():
 
 
 def test_surface_is_exact_at_the_design_points():
-    from prb_swim.systems.flagellum import calibration as cal
 
     d = _synthetic_design({"canister_cd": 2.5, "arm_inertia": 0.3, "arm_friction": 0.0}, noise=0.0)
     for i, inertia in enumerate(cal.DESIGN_INERTIAS):

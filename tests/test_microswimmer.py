@@ -16,6 +16,9 @@ from prb_swim.engine.build import build
 from prb_swim.core.errors import SpecError
 from prb_swim.engine.metrics import cycle_mean
 from prb_swim.engine.simulate import simulate
+from prb_swim.engine.hydro import FluidForces
+from prb_swim.cli.main import main
+from prb_swim.cli import microswimmer as cli_ms
 
 FAST = {"swimmer.frequency": 90.0, "simulation.cycles": 5, "simulation.settle_cycles": 3}
 
@@ -183,7 +186,6 @@ def _shaft_minus_dissipation(sw, run=None) -> float:
     joint dampers; with the stored energy periodic, the two powers must agree as dt -> 0."""
     import mujoco
 
-    from prb_swim.engine.hydro import FluidForces
 
     run = run or ms.run_point(sw, "clamped")
     lg, (t0, t1) = run.log, run.window
@@ -303,7 +305,6 @@ def test_sweep_and_guidelines_through_the_cli(tmp_path, capsys):
     """A 2 x 2 microswimmer sweep through `prb-swim sweep`, then the guideline report on it."""
     import os
 
-    from prb_swim.cli.main import main
 
     base = os.path.abspath("models/microswimmer.toml")
     sweep_file = tmp_path / "small.toml"
@@ -337,7 +338,6 @@ def test_run_cli_writes_summary_and_plot(tmp_path, capsys):
 
     import matplotlib.image as mpimg
 
-    from prb_swim.cli.main import main
 
     js, png = tmp_path / "p.json", tmp_path / "p.png"
     args = ["microswimmer", "run"]
@@ -362,7 +362,6 @@ def test_run_cli_writes_summary_and_plot(tmp_path, capsys):
 def test_motor_cli_prints_the_design(tmp_path, capsys):
     import json
 
-    from prb_swim.cli.main import main
 
     js = tmp_path / "m.json"
     assert main(["microswimmer", "motor", "models/microswimmer.toml", "--set", 'compensator.kind="pid"',
@@ -381,8 +380,6 @@ def test_reproduce_without_results_runs_the_study(tmp_path, monkeypatch, capsys)
     stand-in) into microswimmer_results.csv in the working directory, then reports on it."""
     import os
 
-    from prb_swim.cli import microswimmer as cli_ms
-    from prb_swim.cli.main import main
 
     study = tmp_path / "study.toml"
     study.write_text(f'''[sweep]

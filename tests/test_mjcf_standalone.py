@@ -23,6 +23,7 @@ from prb_swim.engine.stepping import WARNINGS
 from prb_swim.systems import registry
 from prb_swim.systems.flagellum.vehicle import build_vehicle
 from prb_swim.systems.spine.model import build_with_home
+from prb_swim.systems.spine import equilibrium, gait_side
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = sorted(p for p in glob.glob(os.path.join(REPO, "models", "*.toml")) if "sweep" not in read_toml(p))
@@ -79,7 +80,6 @@ def test_rod_home_key_is_the_specs_start():
 
 
 def test_spine_home_is_its_rest_shape_at_any_link_count():
-    from prb_swim.systems.spine import equilibrium, gait_side
     rm = build_with_home(SPINE, ["rod.links=6"])
     eq = equilibrium(rm, gait_side(rm.spec))
     key = rm.model.key("home")

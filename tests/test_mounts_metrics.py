@@ -14,6 +14,7 @@ from prb_swim.engine.metrics import cycle_mean, mean_speed
 from prb_swim.engine.simulate import simulate
 from prb_swim.engine.spec import load_spec
 from prb_swim.systems import rod as rod_system
+from prb_swim.engine.build import retimed
 
 
 def rod(**kw):
@@ -146,7 +147,6 @@ def test_cycle_mean_uses_whole_cycles_only():
 def test_timestep_override_retimes_step_dependent_constraints():
     # Dry friction and the default length-constraint time constant follow the step (2 dt): a
     # --timestep override must carry them along, or a coarser step would run a too-stiff constraint.
-    from prb_swim.engine.build import retimed
 
     spec = {"rod": rod(length=0.2, links=6), "mount": {"type": "gantry", "frictionloss": 0.1},
             "length_constraint": {"length": 0.15},
@@ -165,7 +165,6 @@ def test_torque_motor_spins_up_as_torque_over_inertia():
     rod's moment of inertia about the motor axis from the geometry (m L^2 / 3 for a thin rod)."""
     import math
 
-    from prb_swim.engine.simulate import simulate
 
     L, r, rho, tau = 0.1, 0.002, 1000.0, 1e-4
     spec = {"rod": {"length": L, "links": 1, "section": {"shape": "circle", "diameter": 2 * r},

@@ -25,6 +25,8 @@ from prb_swim.engine.spec import overrides_for, parse_value, toml_literal
 from prb_swim.scale import batch_executor, evaluators
 from prb_swim.systems import registry
 from prb_swim.systems.rod import evaluate_rod
+import prb_swim
+from prb_swim.scale import sweep as sweep_module
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLE = os.path.join(ROOT, "models", "sweep_example.toml")
@@ -586,7 +588,6 @@ def test_batch_executor_runs_lone_structures_on_the_process_pool(tmp_path):
 
 # ------------------------------------------------------------------------------ the Python API
 def test_sweep_function_grid_lhs_and_points(tmp_path):
-    import prb_swim
 
     (tmp_path / "base.toml").write_text("name = \"base\"\n")
     base = str(tmp_path / "base.toml")
@@ -596,7 +597,6 @@ def test_sweep_function_grid_lhs_and_points(tmp_path):
     assert list(tab["a"]) == [x / 7.0 - y for x in (1.0, 4.0) for y in (0.5, 2.0)]
     assert tab[1]["geom.y"] == 2.0 and tab.failed == [] and "4 points" in repr(tab)
     # prb_swim.sweep is this function, and the module prb_swim.scale.sweep is callable as it
-    from prb_swim.scale import sweep as sweep_module
 
     assert prb_swim.sweep is sw.sweep.sweep and callable(prb_swim.scale.sweep) and prb_swim.scale.sweep is sweep_module
     assert list(sweep_module(base, {"geom.x": [9.0]}, system=FAKE)["b"]) == [1.0]

@@ -18,6 +18,7 @@ from prb_swim.core.errors import InputError
 from prb_swim.fitting.traces import read_trace
 from prb_swim.media import calibration, track
 from prb_swim.systems.flagellum.drag_lift import read_markers
+from prb_swim.media.blobs import group_fragments
 
 W, H, FPS = 160, 120, 50.0
 RED = (0, 0, 255)
@@ -368,7 +369,6 @@ def test_the_whole_marker_keeps_the_area_centroid_and_close_markers_stay_apart()
 
 def test_fragment_groups():
     """Four quarters of a disc (a cross cut 2 px wide) join; two whole discs touching do not."""
-    from prb_swim.media.blobs import group_fragments
 
     yy, xx = np.mgrid[0:40, 0:80]
     disc = (xx - 20) ** 2 + (yy - 20) ** 2 <= 81
