@@ -1,4 +1,5 @@
-"""Check the package's shape: no function-level imports of package modules, no module over 900 lines.
+"""Check the project's shape: no import of a package module inside a function or a block (in the package,
+its tests and its scripts), no package module over 900 lines.
 
     python scripts/check_layout.py [--verbose]      # exit 1 and a list of offences if any
 
@@ -12,6 +13,10 @@ import pathlib
 import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "prb_swim"
+#: the folders whose package imports must sit at module top (the line limit is the package's only)
+IMPORT_ROOTS = ("prb_swim", "tests", "scripts")
+#: statements that open a nested scope or block: an import under one is a hidden cycle or a layer crossed
+_NESTED = (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.If, ast.Try, ast.With, ast.For, ast.While)
 MAX_LINES = 900
 
 
@@ -23,20 +28,31 @@ def _package_import(node) -> bool:
     return False
 
 
+def _nested_imports(tree):
+    """(package import, name of the enclosing function or block) for every one below module level."""
+    def walk(node, where):
+        for child in ast.iter_child_nodes(node):
+            if where and _package_import(child):
+                yield child, where
+            inner = where
+            if isinstance(child, _NESTED):
+                inner = f"{child.name}()" if hasattr(child, "name") else f"a {type(child).__name__.lower()} block"
+            yield from walk(child, inner)
+    yield from walk(tree, None)
+
+
 def offences() -> list[str]:
     out = []
-    for path in sorted(ROOT.rglob("*.py")):
-        rel = path.relative_to(ROOT.parent)
-        text = path.read_text(encoding="utf-8")
-        n = text.count("\n")
-        if n > MAX_LINES:
-            out.append(f"{rel}: {n} lines (at most {MAX_LINES})")
-        tree = ast.parse(text, str(rel))
-        for fn in ast.walk(tree):
-            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                for node in ast.walk(fn):
-                    if _package_import(node):
-                        out.append(f"{rel}:{node.lineno}: package import inside {fn.name}()")
+    base = ROOT.parent
+    for folder in IMPORT_ROOTS:
+        for path in sorted((base / folder).rglob("*.py")):
+            rel = path.relative_to(base)
+            text = path.read_text(encoding="utf-8")
+            n = text.count("\n")
+            if folder == "prb_swim" and n > MAX_LINES:
+                out.append(f"{rel}: {n} lines (at most {MAX_LINES})")
+            for node, where in _nested_imports(ast.parse(text, str(rel))):
+                out.append(f"{rel}:{node.lineno}: package import inside {where}")
     return out
 
 

@@ -1,4 +1,5 @@
 """The package's shape (issue 12): layers, no function-level package imports, module and README sizes."""
+import ast
 import importlib.util
 import pathlib
 import shutil
@@ -19,6 +20,18 @@ def _check_layout():
 
 def test_no_function_level_package_imports_and_no_module_over_900_lines():
     assert _check_layout().offences() == []
+
+
+def test_the_layout_check_finds_imports_in_functions_and_blocks():
+    """The checker itself: a package import in a function, a method or an if/try block is found; one
+    at module top, or of another package, is not."""
+    code = ("import os\nfrom prb_swim.core import io\n"
+            "def f():\n    from prb_swim.engine import spec\n"
+            "class C:\n    def m(self):\n        import prb_swim.media\n"
+            "if os.name:\n    from prb_swim import cli\n"
+            "try:\n    import numpy\nexcept ImportError:\n    pass\n")
+    found = [(n.lineno, where) for n, where in _check_layout()._nested_imports(ast.parse(code))]
+    assert found == [(4, "f()"), (7, "m()"), (9, "a if block")]
 
 
 def test_readme_at_most_300_lines():
