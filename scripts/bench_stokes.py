@@ -5,10 +5,12 @@
    20 links, Sp = 2 and 4): thrust error against its linear theory and wall time, on the explicit
    path at half its stable step (the engine's estimate) and on the implicit path at dt = 1e-3 s.
 2. The 144-point microswimmer study (models/microswimmer_study.toml) on ``--workers`` processes:
-   "old" is today's path (``simulation.timestep = 1e-5``, ``fluid.implicit = false``, no
-   extrapolation: the study file as shipped), "new" the implicit drag at 2e-4 s with Richardson
-   extrapolation over 2e-4 / 4e-4 s. Printed: both wall times and their ratio, the largest relative deviation of vx
-   and fx between them (and the point where it occurs), and Table 3 (our guidelines) of both.
+   "old" is the path the study shipped with before issue 18 (explicit drag at ``simulation.timestep =
+   1e-5``, no extrapolation), "new" the study as shipped now (the implicit drag at 5e-5 s with
+   Richardson extrapolation over 5e-5 / 1e-4 s), and, unless ``--no-reference``, "reference": the
+   explicit path at its converged step (Richardson over 2.5 / 5 us; 6x the old path's cost).
+   Printed: the wall times and old / new, the largest relative deviation of vx, fx, efficiency and
+   cot_m of old and of new from the reference (and where), and Table 3 (our guidelines) of each.
 
     python scripts/bench_stokes.py [--workers 2] [--skip-filament] [--skip-study] [--filament-all] [--keep DIR]
                                    [--stride N] [--table RESULTS.csv]
@@ -36,10 +38,14 @@ sys.path.insert(0, os.path.join(REPO_DIR, "tests"))
 import test_wiggins_goldstein as wg  # noqa: E402  (the filament and its theory live with the test)
 
 STUDY = os.path.join(REPO_DIR, "models", "microswimmer_study.toml")
+#: the study before issue 18: explicit drag at 10 us, no extrapolation
 OLD = {"simulation.timestep": 1e-5, "fluid.implicit": False, "simulation.extrapolate": False}
-#: the implicit path at 20x the step with Richardson extrapolation over dt and 2 dt (4e-4 s is the
-#: longest step the 500 Hz compensator accepts)
-NEW = {"simulation.timestep": 2e-4, "fluid.implicit": True, "simulation.extrapolate": True}
+#: the study as shipped (models/microswimmer.toml's defaults)
+NEW = {}
+#: the explicit path at its converged step: Richardson over 2.5 and 5 us (against 1.25 / 2.5 us it
+#: moved vx by 0.03 % at the slowest-converging of three points checked; docs/microswimmer.md)
+REFERENCE = {"simulation.timestep": 2.5e-6, "fluid.implicit": False, "simulation.extrapolate": True}
+INDICES = ("vx", "fx", "efficiency", "cot_m")
 
 
 def filament(every: bool = False) -> None:
@@ -58,17 +64,36 @@ def filament(every: bool = False) -> None:
                   f"wall {el:7.2f} s", flush=True)
 
 
-def study(workers: int, keep: str | None, stride: int = 1) -> None:
+def _worst(rows, ref):
+    """{index: (max relative deviation of rows from ref, where)}."""
+    worst = {}
+    for a, b in zip(ref, rows):
+        for k in INDICES:
+            va, vb = a.get(k), b.get(k)
+            if va is None or vb is None or not (np.isfinite(va) and np.isfinite(vb)):
+                continue
+            dev = abs(vb - va) / max(abs(va), 1e-300)
+            if dev >= worst.get(k, (-1.0, None))[0]:
+                worst[k] = (dev, f"{a['swimmer.geometry']} {a['swimmer.frequency']:g} Hz {a['swimmer.distribution']}")
+    return worst
+
+
+def _table3(rows):
+    return [(g["geometry"], g["objective"], g["distribution"], g["mean_rank_distribution"])
+            for g in report.guidelines(rows)]
+
+
+def study(workers: int, keep: str | None, stride: int = 1, reference: bool = True) -> None:
     base = load_sweep(STUDY)
     if stride > 1:   # every stride-th point (stride 11: 14 points, every distribution, geometry, frequency)
         base = dataclasses.replace(base, design="points", points=tuple(design_points(base)[::stride]))
         print(f"  the study's every {stride}th point: {len(base.points)} points")
-    old = dataclasses.replace(base, fixed={**base.fixed, **OLD})
-    base = dataclasses.replace(base, fixed={**base.fixed, **NEW})
+    configs = [("new", NEW), ("old", OLD)] + ([("reference", REFERENCE)] if reference else [])
     tmp = keep or tempfile.mkdtemp(prefix="bench_stokes_")
     os.makedirs(tmp, exist_ok=True)
     times, rows = {}, {}
-    for name, sw in (("new", base), ("old", old)):
+    for name, over in configs:
+        sw = dataclasses.replace(base, fixed={**base.fixed, **over})
         out = os.path.join(tmp, f"{name}.csv")
         if os.path.exists(out):
             os.remove(out)
@@ -80,30 +105,26 @@ def study(workers: int, keep: str | None, stride: int = 1) -> None:
         print(f"  {name}: {len(rows[name])} points, {failed} failed, wall {times[name]:.1f} s on {workers} "
               f"workers", flush=True)
     print(f"  speed-up old / new: {times['old'] / times['new']:.1f}x")
-    worst = {}
-    for a, b in zip(rows["old"], rows["new"]):
-        for k in ("vx", "fx", "efficiency", "cot_m"):
-            va, vb = a.get(k), b.get(k)
-            if va is None or vb is None or not (np.isfinite(va) and np.isfinite(vb)):
-                continue
-            dev = abs(vb - va) / max(abs(va), 1e-300)
-            if dev > worst.get(k, (0.0, None))[0]:
-                worst[k] = (dev, f"{a['swimmer.geometry']} {a['swimmer.frequency']:g} Hz {a['swimmer.distribution']}")
-    for k, (dev, where) in worst.items():
-        print(f"  max |new - old| / |old| of {k}: {100 * dev:.3f} % ({where})")
+    ref_name = "reference" if reference else "old"
+    for name in ("old", "new"):
+        if name == ref_name:
+            continue
+        for k, (dev, where) in _worst(rows[name], rows[ref_name]).items():
+            print(f"  {name}: max |{name} - {ref_name}| / |{ref_name}| of {k}: {100 * dev:.3f} % ({where})")
     if stride > 1:
         print(f"  (results in {tmp})")
         return
-    g_old, g_new = report.guidelines(rows["old"]), report.guidelines(rows["new"])
-    same = 0
-    print("  Table 3 (ours): geometry, objective: old pick | new pick")
-    for a, b in zip(g_old, g_new):
-        ok = (a["distribution"], a["mean_rank_distribution"]) == (b["distribution"], b["mean_rank_distribution"])
-        same += ok
-        print(f"    {a['geometry']:<20} {a['objective']:<19} {a['distribution']!s:<24} "
-              f"(mean rank {a['mean_rank_distribution']!s}) | {b['distribution']!s:<24} "
-              f"(mean rank {b['mean_rank_distribution']!s}){'' if ok else '   DIFFERS'}")
-    print(f"  Table 3 rows unchanged: {same} / {len(g_old)}  (results in {tmp})")
+    tables = {name: _table3(rows[name]) for name in rows}
+    print(f"  Table 3 (ours): geometry, objective: " + " | ".join(f"{n} pick (mean rank)" for n in tables))
+    for i, row in enumerate(tables["old"]):
+        picks = [tables[n][i] for n in tables]
+        flag = "" if len({p[2:] for p in picks}) == 1 else "   DIFFERS"
+        print(f"    {row[0]:<20} {row[1]:<19} " + " | ".join(f"{p[2]!s} ({p[3]!s})" for p in picks) + flag)
+    for n in tables:
+        if n != ref_name:
+            same = sum(a[2:] == b[2:] for a, b in zip(tables[n], tables[ref_name]))
+            print(f"  Table 3 rows of {n} equal to {ref_name}'s: {same} / {len(tables[n])}")
+    print(f"  (results in {tmp})")
 
 
 def table_margins(path: str) -> None:
@@ -127,6 +148,8 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", default=None, metavar="DIR", help="write the study CSVs here")
     ap.add_argument("--stride", type=int, default=1,
                     help="compare old and new on every N-th point of the study only (default 1: all 144)")
+    ap.add_argument("--no-reference", action="store_true",
+                    help="skip the converged explicit reference (6x the old path's cost); compare new with old")
     ap.add_argument("--table", default=None, metavar="CSV",
                     help="print Table 3 with each pick's margin from this results file")
     args = ap.parse_args(argv)
@@ -136,7 +159,7 @@ def main(argv=None) -> int:
     if not args.skip_filament:
         filament(args.filament_all)
     if not args.skip_study:
-        study(args.workers, args.keep, args.stride)
+        study(args.workers, args.keep, args.stride, not args.no_reference)
     if args.table:
         table_margins(args.table)
     print(f"load average {os.getloadavg()[0]:.2f} at the end")

@@ -21,6 +21,8 @@ from prb_swim.cli.main import main
 from prb_swim.cli import microswimmer as cli_ms
 
 FAST = {"swimmer.frequency": 90.0, "simulation.cycles": 5, "simulation.settle_cycles": 3}
+#: the explicit path at the step the study used before the implicit default (issue 18)
+EXPLICIT = {"simulation.timestep": 1e-5, "fluid.implicit": False, "simulation.extrapolate": False}
 
 
 def swimmer(**kw):
@@ -155,8 +157,10 @@ def test_compensator_meets_its_margin_and_tracks_in_the_run():
 def test_motor_power_balance_in_a_run():
     """Electrical = mechanical + copper (+ rotor friction) over whole cycles (the hook's bookkeeping);
     the mechanical power is the work MuJoCo's joint receives (torque x the angle increments); and,
-    independently, that work is what the fluid and the joint dampers dissipate, to first order in dt."""
-    sw = swimmer()
+    independently, that work is what the fluid and the joint dampers dissipate, to first order in dt
+    (checked on the explicit path at 10 us; the default implicit step at 50 us has a 22 % gap, the
+    first-order error that the default's Richardson extrapolation cancels)."""
+    sw = swimmer(**EXPLICIT)
     run = ms.run_point(sw, "clamped")
     lg, (t0, t1) = run.log, run.window
     sel = (lg["t"] >= t0 - 1e-12) & (lg["t"] < t1 - 1e-12)
@@ -175,7 +179,7 @@ def test_motor_power_balance_in_a_run():
     assert work_p == pytest.approx(work_q, rel=1e-9)
     # Energy balance on MuJoCo's side, independent of the motor's bookkeeping: see below.
     gap1 = _shaft_minus_dissipation(sw, run)
-    gap2 = _shaft_minus_dissipation(swimmer(**{"simulation.timestep": sw.timestep / 2}))
+    gap2 = _shaft_minus_dissipation(swimmer(**{**EXPLICIT, "simulation.timestep": sw.timestep / 2}))
     assert 0 < gap1 < 0.035                         # 2.9 % at 90 Hz and dt = 10 us ...
     assert gap2 / gap1 == pytest.approx(0.5, abs=0.03)   # ... first order in dt: it is the integrator's
 
@@ -491,3 +495,35 @@ def test_profile_thrust_against_the_exact_uniform_solution():
     assert t["exponential a=3"] > t["uniform"] > t["ascending linear"]
     with pytest.raises(ValueError):
         theory.profile_thrust(2.0, np.ones(4))
+
+
+# --- the step: cycle grid, implicit drag and Richardson extrapolation (issue 18) ------------------
+@pytest.mark.parametrize("f", [30.0, 50.0, 70.0, 90.0])
+@pytest.mark.parametrize("dt", [1.25e-6, 1e-5, 5e-5, 1e-4])
+def test_cycle_grid_keeps_whole_steps_and_samples_for_both_runs(f, dt):
+    sw = ms.on_cycle_grid(swimmer(**{"swimmer.frequency": f, "simulation.timestep": dt}))
+    for s in (sw, ms._coarse(sw)):
+        n = 1 / (s.frequency * s.timestep)
+        assert n == pytest.approx(round(n), abs=1e-6)                    # whole steps a cycle
+        k = round(n) / s.samples_per_cycle
+        assert k == pytest.approx(round(k), abs=1e-9) and round(k) >= 1   # samples whole steps apart
+    assert ms._coarse(sw).timestep == 2 * sw.timestep
+    assert abs(sw.timestep / dt - 1) < 0.2
+
+
+def test_default_step_matches_the_converged_explicit_path():
+    """The default (implicit drag at 50 us, Richardson over 50 / 100 us) against the explicit path at
+    its converged step (Richardson over 2.5 / 5 us; that pair and 1.25 / 2.5 us agree to 0.03 %):
+    within 1 % on every index the study ranks, where the raw 50 us run is ~25 % off. On the study's
+    window (cycles 4-10): on a 2-cycle window the powers differ by 2.3 % (0.18 % on 6 cycles)."""
+    study = {"simulation.cycles": 10, "simulation.settle_cycles": 4}
+    sw = swimmer(**study)
+    assert sw.implicit_drag and sw.extrapolate and sw.timestep == 5e-5
+    new = ms.evaluate(sw)
+    raw = ms.evaluate(swimmer(**study, **{"simulation.extrapolate": False}))
+    ref = ms.evaluate(swimmer(**study, **{"simulation.timestep": 2.5e-6, "fluid.implicit": False}))
+    for k in ("vx", "fx", "efficiency", "cot_m"):
+        assert new[k] == pytest.approx(ref[k], rel=0.01), k
+    assert abs(raw["vx"] / ref["vx"] - 1) > 0.1                         # the extrapolation is doing the work
+    assert new["efficiency"] == pytest.approx(new["p_mech"] / new["p_elec"], rel=1e-12)
+    assert new["cot_m"] == pytest.approx(new["p_elec"] / new["vx"], rel=1e-12)

@@ -102,8 +102,7 @@ def run(args) -> int:
     common.say(args, f"{sw.geometry} tail, {tg.length * 1e3:.3g} mm, {sw.tail_mass * 1e6:.4g} mg, {sw.distribution} k "
                      f"({k.min():.3g}..{k.max():.3g} N m/rad), {sw.drag} drag, {sw.frequency:g} Hz, "
                      f"A = {sw.amplitude_deg:g} deg")
-    clamped, slide = swimmer.run_point(sw, "clamped"), swimmer.run_point(sw, "slider")
-    idx = swimmer.indices(sw, clamped, slide)
+    idx, clamped, slide, sw = swimmer.evaluate_runs(sw)   # on the cycle grid, extrapolated if asked
     if args.plot:
         microswimmer_plots.plot_point(sw, clamped, slide, idx, args.plot)
         common.say(args, f"  wrote {args.plot}")

@@ -91,7 +91,8 @@ from prb_swim.engine.spec import Table, apply_overrides, overrides_for, read_tom
 __all__ = [
     "GEOMETRIES", "DISTRIBUTIONS", "SEGMENT_BREAKS", "METRICS", "SwimmerSpec", "load_swimmer",
     "parse_swimmer", "tail_geometry", "segment_of_joints", "segment_factors", "joint_stiffness",
-    "rod_spec", "Run", "run_point", "indices", "evaluate", "evaluate_point", "build_model",
+    "rod_spec", "Run", "run_point", "indices", "evaluate", "evaluate_runs", "on_cycle_grid", "EXTRAPOLATED",
+    "evaluate_point", "build_model",
     "is_swimmer_spec", "STUDY", "STUDY_STOKES", "STUDY_BW90", "UL", "UM", "UF", "UT",
 ]
 
@@ -156,14 +157,14 @@ class SwimmerSpec:
     viscosity: float = 0.0964                # [Pa s]
     fluid_density: float = 864.0             # [kg/m^3]
     added_mass: bool = True
-    implicit_drag: bool = False              # [fluid] implicit: the engine's implicit linear-drag step
-                                             # (engine.implicit); off: at the 1e-5 s the motor and its
-                                             # compensator need, the explicit path is stable (to ~8e-5 s)
-                                             # and cheaper per step (docs/performance.md)
+    implicit_drag: bool = True               # [fluid] implicit: the engine's implicit linear-drag step
+                                             # (engine.implicit), stable at any step (the explicit path
+                                             # needs dt < 1.7e-5 s for the conical tail); off: explicit
     cycles: int = 10                         # simulated drive cycles
     settle_cycles: int = 4                   # of which the first are the transient
-    timestep: float = 1e-5                   # [s]
-    extrapolate: bool = False                # Richardson: indices 2 I(dt) - I(2 dt) (evaluate)
+    timestep: float = 5e-5                   # [s] with extrapolate: within 0.6 % of the converged explicit
+                                             # path on vx, fx, efficiency and cot_m (docs/microswimmer.md)
+    extrapolate: bool = True                 # Richardson: indices 2 I(dt) - I(2 dt) (evaluate)
     samples_per_cycle: int = 100
     motor: dict = field(default_factory=lambda: dict(MOTOR_DEFAULTS))  # DCMotor fields (SI)
     compensator: dict = field(default_factory=lambda: dict(COMPENSATOR_DEFAULTS))  # design targets
@@ -590,19 +591,68 @@ def indices(sw: SwimmerSpec, clamped: Run | None, slide: Run | None) -> dict:
     return out
 
 
+#: indices Richardson extrapolation acts on: the quantities each run measures. The ratios
+#: (efficiency = p_mech / p_elec, cot_m = p_elec / vx) are formed from the extrapolated ones: a ratio
+#: of two quantities with first-order errors is not first order itself (extrapolated directly, cot_m
+#: was off by up to 4.5 % where vx and p_elec were within 0.6 %; issue 18's step study).
+EXTRAPOLATED = ("vx", "fx", "p_elec", "p_mech", "p_copper", "p_elec_clamped", "tracking_ratio", "tip_amplitude")
+
+
+def on_cycle_grid(sw: SwimmerSpec) -> SwimmerSpec:
+    """``sw`` with its step set to a whole number of steps per drive cycle and its samples to a whole
+    number of steps apart, both even so that the ``2 dt`` run of the extrapolation keeps the grid.
+
+    The step is the nearest ``1 / (f n)`` to ``timestep`` with n a multiple of twice the steps per
+    sample (``~ n / samples_per_cycle``); the samples per cycle become ``n / (steps per sample)``.
+    On that grid the averaging window's ends are steps and samples, so no index interpolates between
+    samples across the head's within-cycle oscillation (off the grid, vx moved by up to 3 % between
+    steps of 1.25 and 2.5 us, a sampling artefact, not the dynamics)."""
+    f = sw.frequency
+    n = max(2, round(1.0 / (f * sw.timestep)))
+    k = max(1, round(n / sw.samples_per_cycle))
+    n = max(2 * k, 2 * k * round(n / (2 * k)))
+    return dataclasses.replace(sw, timestep=1.0 / (f * n), samples_per_cycle=n // k)
+
+
+def _coarse(sw: SwimmerSpec) -> SwimmerSpec:
+    """The ``2 dt`` run of a spec on the grid of :func:`on_cycle_grid` (same grid, steps doubled)."""
+    n = round(1.0 / (sw.frequency * sw.timestep))
+    k = n // sw.samples_per_cycle
+    spc = sw.samples_per_cycle if k % 2 == 0 else sw.samples_per_cycle // 2
+    return dataclasses.replace(sw, timestep=2 * sw.timestep, samples_per_cycle=spc)
+
+
 def evaluate(sw: SwimmerSpec, runs=("clamped", "slider")) -> dict:
     """Run the design point ``sw`` (both rigs by default) and return its indices.
 
-    With ``sw.extrapolate`` (``[simulation] extrapolate``) each index is Richardson-extrapolated from
-    runs at ``timestep`` and twice it, ``2 I(dt) - I(2 dt)``: the step's first-order error (the
-    implicit step's, :mod:`prb_swim.engine.implicit`, and the compensator's sampling) cancels, for
-    1.5x the cost of the ``dt`` run (``vx_drift`` and non-finite indices are the ``dt`` run's)."""
-    fine = _evaluate_once(sw, runs)
+    With ``sw.extrapolate`` (``[simulation] extrapolate``) the measured indices
+    (:data:`EXTRAPOLATED`) are Richardson-extrapolated from runs at ``timestep`` and twice it,
+    ``2 I(dt) - I(2 dt)``: the step's first-order error (the implicit step's,
+    :mod:`prb_swim.engine.implicit`, and the compensator's sampling) cancels, for 1.5x the cost of
+    the ``dt`` run. ``efficiency`` and ``cot_m`` are then formed from the extrapolated powers and
+    speed; ``vx_drift`` and non-finite indices are the ``dt`` run's. The step is first moved onto
+    the drive cycle's grid (:func:`on_cycle_grid`)."""
+    return evaluate_runs(sw, runs)[0]
+
+
+def evaluate_runs(sw: SwimmerSpec, runs=("clamped", "slider")):
+    """:func:`evaluate`, returning also the ``dt`` runs and the spec on the cycle grid:
+    (indices, clamped :class:`Run` or None, slide :class:`Run` or None, spec)."""
+    sw = on_cycle_grid(sw)
+    clamped = run_point(sw, "clamped") if "clamped" in runs else None
+    slide = run_point(sw, "slider") if "slider" in runs else None
+    fine = indices(sw, clamped, slide)
     if not sw.extrapolate:
-        return fine
-    coarse = _evaluate_once(dataclasses.replace(sw, timestep=2 * sw.timestep), runs)
-    return {k: (2 * v - coarse[k] if k != "vx_drift" and math.isfinite(v) and math.isfinite(coarse[k]) else v)
-            for k, v in fine.items()}
+        return fine, clamped, slide, sw
+    coarse = _evaluate_once(_coarse(sw), runs)
+    out = dict(fine)
+    for k in EXTRAPOLATED:
+        if k in fine and math.isfinite(fine[k]) and math.isfinite(coarse.get(k, math.nan)):
+            out[k] = 2 * fine[k] - coarse[k]
+    if "p_elec" in out and "p_mech" in out:
+        out["efficiency"] = out["p_mech"] / out["p_elec"] if out["p_elec"] > 0 else 0.0
+        out["cot_m"] = out["p_elec"] / out["vx"] if out["vx"] > 0 else math.inf
+    return out, clamped, slide, sw
 
 
 def _evaluate_once(sw: SwimmerSpec, runs) -> dict:
