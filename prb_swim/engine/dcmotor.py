@@ -41,7 +41,7 @@ from prb_swim.core.errors import InputError
 __all__ = [
     "DCMotor", "plant", "plant_tf", "rigid_tail_load", "TailLoad", "LoopMargins", "loop_margins",
     "Compensator", "design_compensator", "MotorController", "StepPower", "mujoco_external",
-    "default_design", "report_lines", "DRIVE_FREQUENCIES",
+    "default_design", "report_lines", "DRIVE_FREQUENCIES", "MotorHook",
 ]
 
 #: 002's drive frequencies [Hz] (Sec. 4.1, item 2).
@@ -680,7 +680,7 @@ class MotorController:
 
 
 # --------------------------------------------------------------------------------------------------
-class _ExternalHook:
+class MotorHook:
     """``external(model, data)`` for :func:`prb_swim.engine.simulate.simulate`; see :func:`mujoco_external`."""
 
     def __init__(self, controller: MotorController, reference, joint: str, actuator: str,
@@ -780,6 +780,52 @@ class _ExternalHook:
         i, tau = self.controller.settle_quasi_static(v, omega_next)
         self._record(t, ref, theta, omega_next, v, i, tau)
 
+    # ---- the native path (prb_swim.engine.native runs this hook's implicit mode in compiled code)
+    def native_parameters(self, m) -> dict | None:
+        """The compensator and motor constants (SI; ``C``/``B``/``A`` the discrete compensator) and the
+        joint/actuator ids, validated against ``m`` as the first call would; None unless implicit."""
+        if self.back_emf != "implicit":
+            return None
+        if self._ids is None:
+            self._resolve(m)
+        c = self.controller
+        qa, va, aid = self._ids
+        return dict(D=c._D, vmax=c._vmax, ktau=c._ktau, keps=c._keps, r=c._r,
+                    bf=c._bf, dt=c.dt, torque_scale=self.torque_scale, anti_windup=float(c.anti_windup),
+                    observer_aw=float(c._observer_aw), C=list(c._C), B=list(c._B), A=[list(row) for row in c._A],
+                    qadr=qa, dofadr=va, actuator=aid)
+
+    _POWERS = ("electrical", "copper", "conversion", "friction", "mechanical")
+
+    def native_state(self) -> dict:
+        """The hook's and controller's running state (see :meth:`native_restore`)."""
+        c = self.controller
+        pend = self._pending if self._pending is not None else (0.0, 0.0, 0.0, 0.0)
+        out = dict(has_t_last=float(self._t_last is not None), t_last=self._t_last or 0.0, torque=self._torque,
+                   pending=float(self._pending is not None), p_t=pend[0], p_ref=pend[1], p_theta=pend[2],
+                   p_v=pend[3], current=c.current, steps=float(c.steps), x=list(c._x))
+        out.update({"en_" + k: c.energy[k] for k in self._POWERS})
+        out.update({"last_" + k: getattr(c.last, k) for k in self._POWERS})
+        return out
+
+    def native_restore(self, state: dict, log: dict) -> None:
+        """Take back the running state after a native run (``state`` as :meth:`native_state`) and
+        append its per-step ``log`` (column -> (S,) array) to this hook's log."""
+        c = self.controller
+        self._t_last = float(state["t_last"]) if state["has_t_last"] else None
+        self._torque = float(state["torque"])
+        pend = tuple(float(state[k]) for k in ("p_t", "p_ref", "p_theta", "p_v"))
+        self._pending = pend if state["pending"] else None
+        c.current, c.steps, c._x = float(state["current"]), int(state["steps"]), [float(v) for v in state["x"]]
+        for k in self._POWERS:
+            c.energy[k] = float(state["en_" + k])
+            if c.steps > 0:
+                setattr(c.last, k, float(state["last_" + k]))
+        if c.steps > 0:
+            c.last.magnetic, c.last.load = 0.0, math.nan
+        for k, col in log.items():
+            self.log[k].extend(np.asarray(col, float).tolist())
+
     def arrays(self) -> dict:
         """The per-step log as (S,) arrays: t [s], theta_ref/theta [rad], omega [rad/s], voltage [V],
         current [A] (step mean), torque [N m], electrical/copper/mechanical [W] (step means)."""
@@ -788,7 +834,7 @@ class _ExternalHook:
 
 def mujoco_external(controller: MotorController, reference, *, joint: str = "motor",
                     actuator: str = "motor", torque_scale: float = 1.0,
-                    back_emf: str = "explicit") -> _ExternalHook:
+                    back_emf: str = "explicit") -> MotorHook:
     """An ``external(model, data)`` callable for :func:`prb_swim.engine.simulate.simulate` that runs
     ``controller`` once per MuJoCo step.
 
@@ -808,10 +854,11 @@ def mujoco_external(controller: MotorController, reference, *, joint: str = "mot
     where the explicit back-EMF is unstable or off by O(dt). In this mode the log's ``omega`` is the
     speed at the end of each step (the one MuJoCo advanced the angle with) and every step's
     electrical = copper + mechanical + friction exactly.
+    Implicit with a :class:`prb_swim.engine.native.Sinusoid` reference, ``simulate`` runs it natively.
     """
     if not callable(reference):
         raise InputError("reference: must be a callable t -> theta_ref [rad]")
-    return _ExternalHook(controller, reference, joint, actuator, torque_scale, back_emf)
+    return MotorHook(controller, reference, joint, actuator, torque_scale, back_emf)
 
 
 # --------------------------------------------------------------------------------------------------

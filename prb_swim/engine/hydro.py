@@ -402,6 +402,8 @@ if numba is not None:
 
         return types.voidptr(addr), codegen
 
+    address_as_pointer = _address_as_pointer
+
     @numba.njit(cache=True)
     def _packed_arguments(nb, nv, ne, nc, static_addresses, xpos, xmat, cvel, subtree_com, cdof,
                           gravity, qfrc):
@@ -444,6 +446,7 @@ if numba is not None:
 else:  # pragma: no cover
     kernel = kernel_py
     kernel_packed = None
+    address_as_pointer = None
 
 _default_kernel = kernel   # apply()'s ``kernel`` argument shadows the module-level name
 
@@ -624,6 +627,24 @@ class FluidForces:
             return None
         return _packed_arguments(nb, nv, ne, nc, cached[1], args[0], args[1], args[2], args[3], args[4],
                                  args[9], args[19])
+
+    def packed_for(self, d: mujoco.MjData) -> np.ndarray | None:
+        """The packed argument of :func:`kernel_packed` for ``d`` (int64 addresses, valid while this
+        object and ``d`` live; ``d`` becomes the bound MjData of the hot path), or None when the
+        path cannot be packed: no numba, the axial added-mass correction on (it runs in Python), or
+        arrays of unusual layout. :mod:`prb_swim.engine.native` runs the kernel from it natively."""
+        if kernel_packed is None or self.axial is not None or not isinstance(d, mujoco.MjData):
+            return None
+        if d is not self._bound_data:
+            self._gravity = np.array(self.model.opt.gravity, float)
+            self._bound_args = self._bind(d, None)
+            self._bound_data = d
+            self._packed = None
+            self._pack_tried = False
+        if self._packed is None and not self._pack_tried:
+            self._pack_tried = True
+            self._packed = self._pack(d, self._bound_args)
+        return self._packed
 
     def apply(self, d: mujoco.MjData, qfrc: np.ndarray | None = None, kernel=None) -> None:
         self._apply(d, qfrc, kernel)

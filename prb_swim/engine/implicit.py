@@ -204,6 +204,9 @@ if numba is not None:
 else:  # pragma: no cover
     _damping_matrix, _solve, _update = _damping_matrix_py, _solve_py, _update_py
 
+#: The compiled update after ``mj_forward`` (assemble C, solve for qacc), for native loops.
+update_kernel = _update
+
 
 class ImplicitDrag:
     """The implicit step of one model (see the module doc); :meth:`step` replaces ``mj_step``.

@@ -17,9 +17,13 @@ import numpy as np
 
 from prb_swim.core.errors import SimulationDiverged
 from prb_swim.core.tables import read_table, write_table
-from prb_swim.engine import hydro, implicit, limits
+from prb_swim.engine import hydro, implicit, limits, native
 from prb_swim.engine.build import RodModel, bend_angles, build, retimed
 from prb_swim.engine.stepping import guarded
+
+#: Step between samples in one call where no Python runs per step (see :func:`simulate`); False
+#: forces the per-step loop (the tests compare the two).
+CHUNKED = True
 
 @dataclass
 class Trajectory:
@@ -284,14 +288,47 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
             ctrl[:] = ctrl_at(d.time)
 
     k = 0
-    with hydro.installed(forces), guarded(m, d) as guard:
+    with native.installed(forces, d, motor=external, capacity=n_steps + 2, model=m) as nat, \
+            guarded(m, d) as guard:
+        if nat.motor:
+            external = None                     # the motor runs in the native callback
+            if targets is not None and nat.motor_ctrl == 0 and m.nu == 1:
+                targets = None                  # the spec's target would be overwritten every step
         check = guard.check
         check(0.0)
-        for step in range(n_steps):
+        # Chunked: no Python work between samples, so MuJoCo (or the native implicit loop) takes
+        # the steps up to the next sampled one, and that one, at once; identical to the per-step loop.
+        chunked = CHUNKED and nat.active and external is None and ctrl_at is None and targets is None
+        loop = native.ImplicitLoop(stepper, m, d) if chunked and stepper is not None else None
+        step = 0
+        while step < n_steps:
+            if chunked:
+                nxt = min(k * every, n_steps) if k < n_samples else n_steps   # the next sampled step
+                sampled = nxt < n_steps
+                t_before = d.time
+                if loop is not None:
+                    loop.run(nxt - step + sampled, sample_last=sampled)
+                    t_state, q_state, v_state = loop.saved_t, loop.saved_q, loop.saved_v
+                else:
+                    if nxt > step:
+                        mujoco.mj_step(m, d, nxt - step)
+                    if sampled:
+                        t_state = d.time
+                        saved_q[:] = qpos
+                        saved_v[:] = qvel
+                        q_state, v_state = saved_q, saved_v
+                        mujoco.mj_step(m, d)
+                guard.reset_seen(t_before, nxt - step + sampled)
+                if sampled:
+                    check(d.time)
+                    record(k, t_state, q_state, v_state)
+                    k += 1
+                step = nxt + sampled
+                continue
+            sample = step % every == 0 and k < n_samples
             command(step)
             if external is not None:
                 external(m, d)
-            sample = step % every == 0 and k < n_samples
             if sample:
                 t_state = d.time
                 saved_q[:] = qpos
@@ -310,6 +347,7 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
                 check(d.time)
                 record(k, t_state, saved_q, saved_v)
                 k += 1
+            step += 1
         if n_steps % every == 0 and k < n_samples:
             command(n_steps)
             if external is not None:

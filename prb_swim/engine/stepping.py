@@ -97,9 +97,12 @@ class Guard:
         if bad is not None:
             raise SimulationDiverged(self.data.time if t is None else t, bad, self.hint())
 
-    def reset_seen(self, t_before: float) -> None:
-        """Raise if MuJoCo reset the state during a step that started at ``t_before``."""
-        if self.data.time < t_before:
+    def reset_seen(self, t_before: float, steps: int = 1) -> None:
+        """Raise if MuJoCo reset the state during the ``steps`` steps that started at ``t_before``
+        (its time then restarted at 0: it ends below ``t_before``, or for several steps below
+        ``t_before + (steps - 1/2) dt``)."""
+        limit = t_before if steps <= 1 else t_before + (steps - 0.5) * self.model.opt.timestep
+        if self.data.time < limit:
             self.check(t_before)
             raise SimulationDiverged(t_before, "MuJoCo reset the simulation", self.hint())
 

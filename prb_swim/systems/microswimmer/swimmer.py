@@ -81,7 +81,7 @@ import numpy as np
 
 from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
 from prb_swim.core.io import REPO_DIR
-from prb_swim.engine import dcmotor
+from prb_swim.engine import dcmotor, native
 from prb_swim.engine.build import build
 from prb_swim.engine.hydro import FluidForces
 from prb_swim.engine.metrics import cycle_mean
@@ -494,7 +494,7 @@ def run_point(sw: SwimmerSpec, mount: str = "slider") -> Run:
     except InputError as exc:
         raise SpecError("simulation.timestep", str(exc)) from None
     A, w = math.radians(sw.amplitude_deg), 2 * math.pi * sw.frequency
-    hook = dcmotor.mujoco_external(ctl, lambda t: A * math.sin(w * t), torque_scale=1.0 / UT, back_emf="implicit")
+    hook = dcmotor.mujoco_external(ctl, native.Sinusoid(A, w), torque_scale=1.0 / UT, back_emf="implicit")
     traj = simulate(rm, external=hook)
     log = hook.arrays()
     t0 = sw.settle_cycles / sw.frequency

@@ -1,0 +1,536 @@
+"""The native stepping path: the passive callback, the DC motor and the implicit step with no Python
+per step.
+
+A Python ``mjcb_passive`` costs MuJoCo a round trip into the interpreter on every step (~2-4 us with
+the packed kernel), and the DC-motor hook of :mod:`prb_swim.engine.dcmotor` another ~15 us of pure
+Python. This module moves both into one compiled C callback:
+
+- :func:`passive_callback`: a numba ``cfunc`` ``void(const mjModel*, mjData*)``, compiled once per
+  process (its only constant is the address of the slot table below) and installed with
+  ``mujoco.set_mjcb_passive(cfunc.ctypes)``. Called with an ``mjData``, it looks the data's address
+  up in the module's **slot table** (:data:`SLOTS` rows of int64: the mjData address, the address of
+  the fluid's packed kernel argument (:meth:`prb_swim.engine.hydro.FluidForces.packed_for`, 0 for
+  none), the address of a motor descriptor (:func:`motor_descriptor`, 0 for none)) and runs
+  :func:`prb_swim.engine.hydro.kernel_packed` and then :func:`motor_kernel` for it. **An mjData that
+  is not in the table gets nothing** (no fluid force, no motor): while the native callback is
+  installed, only the registered data are driven, and other callbacks are not chained.
+- :func:`motor_kernel`: :class:`prb_swim.engine.dcmotor.MotorController`'s compensator (discrete state
+  space, clipping, observer anti-windup) and quasi-static armature (``back_emf="implicit"``: the drive
+  torque ``N kt V / R`` into ``ctrl``, the back-EMF on the joint damping), with the hook's
+  bookkeeping (:meth:`~prb_swim.engine.dcmotor.MotorController.settle_quasi_static` at the next
+  call, with omega_(k+1)) and its per-step log written into preallocated arrays. It runs in
+  ``mj_forward`` after the passive forces and before actuation, so the ``ctrl`` it writes is used by
+  the same step, exactly as the Python hook called before ``mj_step``; the results are identical to
+  the hook's (same floating-point operations in the same order; ``tests/test_native.py``).
+- :func:`implicit_steps`: ``k`` steps of :class:`prb_swim.engine.implicit.ImplicitDrag` (``mj_checkPos``,
+  ``mj_checkVel``, ``mj_forward``, ``mj_fullM``, the compiled solve, ``mj_checkAcc``, ``mj_Euler``)
+  in one compiled loop that calls libmujoco's functions through their addresses (the library the
+  bindings loaded, :func:`libmujoco`).
+
+:func:`installed` registers one ``(MjData, fluid, motor)`` and installs the callback for a ``with``
+block, restoring the previous callback after it (as :func:`prb_swim.engine.hydro.installed`); it
+falls back to the Python callback where the fluid cannot be packed (the axial added-mass correction,
+no numba). ``USE_NATIVE = False`` (module flag) forces the Python path everywhere.
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import os
+import threading
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from prb_swim.engine import hydro, implicit
+
+try:
+    import numba
+    from llvmlite import ir
+    from numba.core import cgutils, types
+    from numba.extending import intrinsic
+except ImportError:  # pragma: no cover
+    numba = None
+
+__all__ = ["Sinusoid", "USE_NATIVE", "SLOTS", "available", "passive_callback", "installed", "Native", "motor_descriptor",
+           "motor_kernel", "time_offset", "libmujoco", "ImplicitLoop", "MOTOR_PARAMS", "MOTOR_STATE",
+           "LOG_COLUMNS"]
+
+#: Module switch: False forces the Python callback and hook paths (the tests compare the two).
+USE_NATIVE = True
+#: Rows of the slot table: MjData driven natively at the same time (nested runs, threads).
+SLOTS = 64
+_WIDTH = 4
+_TABLE = np.zeros((SLOTS, _WIDTH), np.int64)     # (data address, packed fluid, motor descriptor, unused)
+_LOCK = threading.Lock()
+_PACKED_LEN = 26                                  # hydro.kernel_packed's argument length
+
+#: The motor log's columns, in order (as :meth:`prb_swim.engine.dcmotor` hook's ``arrays()``).
+LOG_COLUMNS = ("t", "theta_ref", "theta", "omega", "voltage", "current", "torque", "electrical", "copper",
+               "mechanical")
+#: Motor parameter vector (float64): the reference offset + A sin(w t + phase), the compensator's
+#: D, the supply limit, N kt, N ke, R, N^2 b, dt, the torque scale, the anti-windup flags, then
+#: C (n), B (n) and A (n, n) row-major.
+MOTOR_PARAMS = ("amplitude", "omega", "phase", "offset", "D", "vmax", "ktau", "keps", "r", "bf", "dt",
+                "torque_scale", "anti_windup", "observer_aw")
+#: Motor state vector (float64): then x (n) and a scratch row (n).
+MOTOR_STATE = ("has_t_last", "t_last", "torque", "pending", "p_t", "p_ref", "p_theta", "p_v", "current",
+               "steps", "en_electrical", "en_copper", "en_conversion", "en_friction", "en_mechanical",
+               "last_electrical", "last_copper", "last_conversion", "last_friction", "last_mechanical")
+_NP, _NS = len(MOTOR_PARAMS), len(MOTOR_STATE)
+# The motor descriptor (int64): time byte offset in mjData, addresses of theta, omega, ctrl (elements),
+# params, state, log (cap, 10), the log capacity, the log count (written), the compensator order.
+_MD_LEN = 10
+
+
+@dataclass(frozen=True)
+class Sinusoid:
+    """The motor reference ``offset + amplitude sin(omega t + phase)`` [rad] at time t [s] (omega in
+    rad/s). A DC-motor hook whose reference is a Sinusoid runs natively, where a general callable
+    cannot; with phase and offset 0 it is exactly ``amplitude * math.sin(omega * t)``."""
+
+    amplitude: float
+    omega: float
+    phase: float = 0.0
+    offset: float = 0.0
+
+    def __call__(self, t: float) -> float:
+        return self.offset + self.amplitude * math.sin(self.omega * t + self.phase)
+
+
+def available() -> bool:
+    """Whether the native path can run here (numba present and :data:`USE_NATIVE` on)."""
+    return numba is not None and USE_NATIVE
+
+
+_TIME_OFFSET = None
+
+
+def time_offset() -> int:
+    """Byte offset of ``mjData.time`` in this libmujoco's mjData (found once, by writing two
+    distinct times and reading them back from the struct; the header's fields before ``time``
+    are fixed-size, so it is the same for every mjData)."""
+    global _TIME_OFFSET
+    if _TIME_OFFSET is not None:
+        return _TIME_OFFSET
+    m = mujoco.MjModel.from_xml_string("<mujoco/>")
+    d = mujoco.MjData(m)
+    base = d._address
+    chunk = 256                                        # doubles: a chunk stays inside the struct
+    probes = (1.2345678901234567e-7, -7.654321098765432e5)
+    for start in range(0, 1 << 20, chunk):
+        d.time = probes[0]
+        view = np.frombuffer((ctypes.c_double * chunk).from_address(base + 8 * start), np.float64)
+        hits = np.flatnonzero(view == probes[0])
+        for h in hits:
+            d.time = probes[1]
+            if view[h] == probes[1]:
+                _TIME_OFFSET = int(8 * (start + h))
+                return _TIME_OFFSET
+            d.time = probes[0]
+    raise RuntimeError("mjData.time not found in the struct")  # pragma: no cover
+
+
+_LIB = None
+
+
+def libmujoco() -> ctypes.CDLL:
+    """The libmujoco shared library the bindings use (the file in the mujoco package directory;
+    dlopen returns the already loaded image, so its globals are the bindings')."""
+    global _LIB
+    if _LIB is None:
+        folder = os.path.dirname(mujoco.__file__)
+        names = sorted(f for f in os.listdir(folder) if f.startswith("libmujoco.so"))
+        if not names:  # pragma: no cover
+            raise OSError(f"no libmujoco.so in {folder}")
+        _LIB = ctypes.CDLL(os.path.join(folder, names[0]))
+    return _LIB
+
+
+def _function_addresses() -> np.ndarray:
+    lib = libmujoco()
+    return np.array([ctypes.cast(getattr(lib, n), ctypes.c_void_p).value for n in
+                     ("mj_checkPos", "mj_checkVel", "mj_forward", "mj_fullM", "mj_checkAcc", "mj_Euler",
+                      "mj_rnePostConstraint", "mj_sensorAcc")], np.int64)
+
+
+# --------------------------------------------------------------------------------------------------
+# Compiled pieces
+
+def _reference(P, t):
+    return P[3] + P[0] * math.sin(P[1] * t + P[2])
+
+
+def _settle(P, S, L, md, n, omega):
+    """settle_quasi_static of the pending step with the speed omega [rad/s] it ended with, and its log row."""
+    v = S[7]
+    i = (v - P[7] * omega) / P[8]
+    tau = P[6] * i - P[9] * omega
+    el, cu = v * i, P[8] * i * i
+    conv, fr, mech = P[7] * omega * i, P[9] * omega * omega, tau * omega
+    dt = P[10]
+    S[10] += el * dt
+    S[11] += cu * dt
+    S[12] += conv * dt
+    S[13] += fr * dt
+    S[14] += mech * dt
+    S[15], S[16], S[17], S[18], S[19] = el, cu, conv, fr, mech
+    S[8] = i
+    S[9] += 1.0
+    S[3] = 0.0
+    k = md[8]
+    if k < md[7]:
+        L[k, 0], L[k, 1], L[k, 2], L[k, 3], L[k, 4] = S[4], S[5], S[6], omega, v
+        L[k, 5], L[k, 6], L[k, 7], L[k, 8], L[k, 9] = i, tau, el, cu, mech
+    md[8] = k + 1
+
+
+def _compensate(P, S, n, ref, theta):
+    """MotorController.compensate: the held voltage [V]; advances x (S[_NS:_NS+n])."""
+    e = ref - theta
+    cx = 0.0
+    for k in range(n):
+        cx += P[_NP + k] * S[_NS + k]
+    D = P[4]
+    u = cx + D * e
+    v = u
+    vmax = P[5]
+    if v > vmax:
+        v = vmax
+    elif v < -vmax:
+        v = -vmax
+    if v != u and P[12] != 0.0:
+        if P[13] != 0.0:
+            e = (v - cx) / D
+        else:
+            e = 0.0
+    for r in range(n):
+        acc = P[_NP + n + r] * e
+        for k in range(n):
+            acc += P[_NP + 2 * n + r * n + k] * S[_NS + k]
+        S[_NS + n + r] = acc
+    for r in range(n):
+        S[_NS + r] = S[_NS + n + r]
+    return v
+
+
+def _motor_step(P, S, L, md, n, t, theta, omega):
+    """One call of the hook's implicit mode at time t: returns the ctrl value (model units)."""
+    if S[0] != 0.0 and t == S[1]:              # again without a step (the final sample)
+        if S[3] != 0.0:
+            _settle(P, S, L, md, n, omega)
+        return S[2] * P[11]
+    ref = _reference(P, t)
+    if S[3] != 0.0:
+        _settle(P, S, L, md, n, omega)
+    v = _compensate(P, S, n, ref, theta)
+    drive = P[6] * v / P[8]
+    S[0], S[1], S[2] = 1.0, t, drive
+    S[3], S[4], S[5], S[6], S[7] = 1.0, t, ref, theta, v
+    return drive * P[11]
+
+
+if numba is not None:
+    _ptr = hydro.address_as_pointer
+    _reference = numba.njit(cache=True, inline="always")(_reference)
+    _settle = numba.njit(cache=True)(_settle)
+    _compensate = numba.njit(cache=True)(_compensate)
+    _motor_step = numba.njit(cache=True)(_motor_step)
+
+    @intrinsic
+    def _pointer_as_address(typingctx, ptr):
+        """A raw pointer -> its int64 address."""
+        if not isinstance(ptr, (types.CPointer, types.RawPointer)):
+            return None
+
+        def codegen(context, builder, signature, args):
+            return builder.ptrtoint(args[0], ir.IntType(64))
+
+        return types.int64(ptr), codegen
+
+    @intrinsic
+    def _call2(typingctx, fn, a, b):
+        """Call ``void f(void*, void*)`` at the int64 address ``fn`` with the addresses a, b."""
+        def codegen(context, builder, signature, args):
+            fnty = ir.FunctionType(ir.VoidType(), [cgutils.voidptr_t, cgutils.voidptr_t])
+            f = builder.inttoptr(args[0], fnty.as_pointer())
+            builder.call(f, [builder.inttoptr(args[1], cgutils.voidptr_t),
+                             builder.inttoptr(args[2], cgutils.voidptr_t)])
+            return context.get_dummy_value()
+
+        return types.void(types.int64, types.int64, types.int64), codegen
+
+    @intrinsic
+    def _call3(typingctx, fn, a, b, c):
+        """Call ``void f(void*, void*, void*)`` at the int64 address ``fn``."""
+        def codegen(context, builder, signature, args):
+            vp = cgutils.voidptr_t
+            fnty = ir.FunctionType(ir.VoidType(), [vp, vp, vp])
+            f = builder.inttoptr(args[0], fnty.as_pointer())
+            builder.call(f, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
+                             builder.inttoptr(args[3], vp)])
+            return context.get_dummy_value()
+
+        return types.void(types.int64, types.int64, types.int64, types.int64), codegen
+
+    @numba.njit(cache=True)
+    def motor_kernel(md, d_addr):
+        """Run the motor of descriptor ``md`` (int64, see the module's layout) on the mjData at
+        ``d_addr``: read time, angle and speed, write ctrl."""
+        f8 = np.float64
+        n = md[9]
+        t = numba.carray(_ptr(d_addr + md[0]), (1,), f8)[0]
+        theta = numba.carray(_ptr(md[1]), (1,), f8)[0]
+        omega = numba.carray(_ptr(md[2]), (1,), f8)[0]
+        ctrl = numba.carray(_ptr(md[3]), (1,), f8)
+        P = numba.carray(_ptr(md[4]), (_NP + 2 * n + n * n,), f8)
+        S = numba.carray(_ptr(md[5]), (_NS + 2 * n,), f8)
+        L = numba.carray(_ptr(md[6]), (max(md[7], 1), 10), f8)
+        ctrl[0] = _motor_step(P, S, L, md, n, t, theta, omega)
+
+    @numba.njit(cache=True)
+    def _dispatch(table_addr, nslots, d_addr):
+        table = numba.carray(_ptr(table_addr), (nslots, _WIDTH), np.int64)
+        for s in range(nslots):
+            if table[s, 0] == d_addr:
+                if table[s, 1] != 0:
+                    hydro.kernel_packed(numba.carray(_ptr(table[s, 1]), (_PACKED_LEN,), np.int64))
+                if table[s, 2] != 0:
+                    motor_kernel(numba.carray(_ptr(table[s, 2]), (_MD_LEN,), np.int64), d_addr)
+                return
+
+    @numba.njit(cache=True)
+    def _implicit_loop(fn, p, n, sample_last):
+        """n steps of ImplicitDrag.step on the arrays packed in p (see ImplicitLoop); with
+        sample_last the last one is its step_sampled, after saving the state it starts from."""
+        f8, i8 = np.float64, np.int64
+        m_addr, d_addr = p[0], p[1]
+        nb, nv, nq, ne = p[2], p[3], p[4], p[5]
+        xpos = numba.carray(_ptr(p[6]), (nb, 3), f8)
+        xmat = numba.carray(_ptr(p[7]), (nb, 9), f8)
+        subtree_com = numba.carray(_ptr(p[8]), (nb, 3), f8)
+        cdof = numba.carray(_ptr(p[9]), (nv, 6), f8)
+        qvel = numba.carray(_ptr(p[10]), (nv,), f8)
+        qfrc_smooth = numba.carray(_ptr(p[11]), (nv,), f8)
+        qfrc_constraint = numba.carray(_ptr(p[12]), (nv,), f8)
+        qacc = numba.carray(_ptr(p[13]), (nv,), f8)
+        qpos = numba.carray(_ptr(p[14]), (nq,), f8)
+        rootid = numba.carray(_ptr(p[15]), (nb,), i8)
+        parentid = numba.carray(_ptr(p[16]), (nb,), i8)
+        dof_bodyid = numba.carray(_ptr(p[17]), (nv,), i8)
+        dof_parentid = numba.carray(_ptr(p[18]), (nv,), i8)
+        e_body = numba.carray(_ptr(p[19]), (ne,), i8)
+        e_pos = numba.carray(_ptr(p[20]), (ne, 3), f8)
+        e_lin = numba.carray(_ptr(p[21]), (ne, 3), f8)
+        e_rlin = numba.carray(_ptr(p[22]), (ne, 3), f8)
+        body6 = numba.carray(_ptr(p[23]), (nb, 6, 6), f8)
+        work = numba.carray(_ptr(p[24]), (5, 3, 6), f8)
+        C = numba.carray(_ptr(p[25]), (nv, nv), f8)
+        M = numba.carray(_ptr(p[26]), (nv, nv), f8)
+        damp = numba.carray(_ptr(p[27]), (nv,), f8)
+        stiff = numba.carray(_ptr(p[28]), (nv,), f8)
+        rhs = numba.carray(_ptr(p[29]), (nv,), f8)
+        qacc_out = numba.carray(_ptr(p[30]), (nv,), f8)
+        saved_q = numba.carray(_ptr(p[31]), (nq,), f8)
+        saved_v = numba.carray(_ptr(p[32]), (nv,), f8)
+        saved_t = numba.carray(_ptr(p[33]), (1,), f8)
+        time = numba.carray(_ptr(d_addr + p[34]), (1,), f8)
+        dt = numba.carray(_ptr(p[35]), (1,), f8)[0]
+        acc_sensors = p[36]
+        for s in range(n):
+            sampled = sample_last and s == n - 1
+            if sampled:
+                saved_t[0] = time[0]
+                for i in range(nq):
+                    saved_q[i] = qpos[i]
+                for i in range(nv):
+                    saved_v[i] = qvel[i]
+            _call2(fn[0], m_addr, d_addr)                   # mj_checkPos
+            _call2(fn[1], m_addr, d_addr)                   # mj_checkVel
+            _call2(fn[2], m_addr, d_addr)                   # mj_forward
+            _call3(fn[3], m_addr, d_addr, p[26])            # mj_fullM(m, d, M)
+            ok = implicit.update_kernel(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid,
+                                        dof_parentid, e_body, e_pos, e_lin, e_rlin, body6, work, C, M, dt,
+                                        damp, stiff, qvel, qfrc_smooth, qfrc_constraint, rhs, qacc_out)
+            for i in range(nv):
+                qacc[i] = qacc_out[i] if ok else np.nan
+            _call2(fn[4], m_addr, d_addr)                   # mj_checkAcc
+            if sampled and acc_sensors:
+                _call2(fn[6], m_addr, d_addr)               # mj_rnePostConstraint
+                _call2(fn[7], m_addr, d_addr)               # mj_sensorAcc
+            _call2(fn[5], m_addr, d_addr)                   # mj_Euler
+else:  # pragma: no cover
+    motor_kernel = None
+
+
+_CFUNC = None
+
+
+def passive_callback():
+    """The native passive callback (a numba cfunc; compiled on first use, once per process)."""
+    global _CFUNC
+    if _CFUNC is None:
+        table_addr, nslots = int(_TABLE.ctypes.data), SLOTS
+
+        @numba.cfunc(types.void(types.CPointer(types.uint8), types.CPointer(types.uint8)))
+        def passive(m, d):
+            _dispatch(table_addr, nslots, _pointer_as_address(d))
+
+        _CFUNC = passive
+    return _CFUNC
+
+
+# --------------------------------------------------------------------------------------------------
+# The motor descriptor and the slot table
+
+def motor_descriptor(hook, m: mujoco.MjModel, d: mujoco.MjData, capacity: int):
+    """(descriptor (int64), arrays it addresses) of the motor hook ``hook`` (a
+    :class:`prb_swim.engine.dcmotor.MotorHook`) on ``d``, with room for ``capacity`` log rows; None when
+    the hook cannot run natively (explicit back-EMF, a reference other than :class:`Sinusoid`, see its
+    ``native_parameters``) or the integrator is RK4 (which calls
+    the callback four times a step; the hook runs once)."""
+    if motor_kernel is None or not hasattr(hook, "native_parameters"):
+        return None
+    if int(m.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_RK4):
+        return None
+    ref = getattr(hook, "reference", None)
+    prm = hook.native_parameters(m) if isinstance(ref, Sinusoid) else None
+    if prm is None:
+        return None
+    prm.update(amplitude=float(ref.amplitude), omega=float(ref.omega), phase=float(ref.phase),
+               offset=float(ref.offset))
+    n = len(prm["B"])
+    P = np.array([prm[k] for k in MOTOR_PARAMS] + list(prm["C"]) + list(prm["B"])
+                 + [v for row in prm["A"] for v in row], np.float64)
+    st = hook.native_state()
+    S = np.array([st[k] for k in MOTOR_STATE] + list(st["x"]) + [0.0] * n, np.float64)
+    cap = max(int(capacity), 1)
+    L = np.zeros((cap, len(LOG_COLUMNS)), np.float64)
+    md = np.zeros(_MD_LEN, np.int64)
+    md[0] = time_offset()
+    md[1] = d.qpos.ctypes.data + 8 * prm["qadr"]
+    md[2] = d.qvel.ctypes.data + 8 * prm["dofadr"]
+    md[3] = d.ctrl.ctypes.data + 8 * prm["actuator"]
+    md[4], md[5], md[6] = P.ctypes.data, S.ctypes.data, L.ctypes.data
+    md[7], md[8], md[9] = cap, 0, n
+    return md, (P, S, L, d), prm["actuator"]
+
+
+def _motor_restore(hook, md, keep) -> None:
+    P, S, L, _d = keep
+    n = int(md[9])
+    state = {k: float(S[i]) for i, k in enumerate(MOTOR_STATE)}
+    state["x"] = [float(v) for v in S[_NS:_NS + n]]
+    count = int(md[8])
+    if count > md[7]:
+        raise RuntimeError(f"native motor log overflow: {count} rows for a capacity of {int(md[7])}")
+    hook.native_restore(state, {k: L[:count, j].copy() for j, k in enumerate(LOG_COLUMNS)})
+
+
+class Native:
+    """What :func:`installed` set up: ``active`` (the native callback is installed for the data),
+    ``fluid`` (the fluid runs natively), ``motor`` (the motor hook runs natively: do not call it per
+    step), ``motor_ctrl`` (the ctrl index the native motor writes, -1 for none)."""
+
+    def __init__(self):
+        self.active = self.fluid = self.motor = False
+        self.motor_ctrl = -1
+
+
+def _claim(row) -> int:
+    with _LOCK:
+        free = np.flatnonzero(_TABLE[:, 0] == 0)
+        if not free.size:
+            return -1
+        s = int(free[0])
+        _TABLE[s, 1:] = row[1:]
+        _TABLE[s, 0] = row[0]
+        return s
+
+
+def _release(s: int) -> None:
+    with _LOCK:
+        _TABLE[s, :] = 0
+
+
+@contextlib.contextmanager
+def installed(forces, d: mujoco.MjData, *, motor=None, capacity: int = 0, model=None):
+    """Drive ``d`` natively in the block: the fluid of ``forces`` (a
+    :class:`~prb_swim.engine.hydro.FluidForces`, or None) and, when given and possible, the motor hook
+    ``motor`` (log room ``capacity`` rows; ``model`` the MjModel stepped). Yields a :class:`Native`.
+
+    The previous passive callback is restored after the block, even when it raises, and a native
+    motor's state and log are handed back to its hook. Where the fluid cannot be packed (no numba,
+    :data:`USE_NATIVE` off, the axial added-mass correction), or a ``motor`` is given that cannot run
+    natively (any other Python hook), the Python callback of :func:`prb_swim.engine.hydro.installed`
+    runs instead and the motor stays with its hook."""
+    nat = Native()
+    packed = forces.packed_for(d) if (forces is not None and available()) else None
+    desc = None
+    if available() and motor is not None:
+        desc = motor_descriptor(motor, d.model if model is None else model, d, capacity)
+    if not available() or (forces is not None and packed is None) or (motor is not None and desc is None):
+        # the Python callback; also under a Python per-step hook, which may step other data or
+        # models and expects them forced or chained to the previous callback as before
+        with hydro.installed(forces):
+            yield nat
+        return
+    if packed is None and desc is None:        # nothing to drive: no callback at all
+        nat.active = True
+        yield nat
+        return
+    row = (d._address, 0 if packed is None else packed.ctypes.data, 0 if desc is None else desc[0].ctypes.data, 0)
+    slot = _claim(row)
+    if slot < 0:                                # table full: the Python path
+        with hydro.installed(forces):
+            yield nat
+        return
+    nat.active, nat.fluid, nat.motor = True, packed is not None, desc is not None
+    nat.motor_ctrl = -1 if desc is None else int(desc[2])
+    keep = (forces, packed, d, desc)
+    previous = mujoco.get_mjcb_passive()
+    mujoco.set_mjcb_passive(passive_callback().ctypes)
+    try:
+        yield nat
+    finally:
+        mujoco.set_mjcb_passive(previous)
+        _release(slot)
+        if desc is not None:
+            _motor_restore(motor, desc[0], desc[1])
+        del keep
+
+
+class ImplicitLoop:
+    """Steps of ``stepper`` (an :class:`~prb_swim.engine.implicit.ImplicitDrag`) on ``d`` in one compiled
+    loop: :meth:`run` ``(n)`` is ``n`` calls of ``stepper.step``, :meth:`run` ``(n, sample_last=True)``
+    the same with the last one ``stepper.step_sampled``, the state it starts from saved in
+    :attr:`saved_q`, :attr:`saved_v`, :attr:`saved_t` first. Identical results (same functions, same
+    order). The passive callback must be the native one for ``d`` (or none): the loop holds no
+    Python callback's interpreter state."""
+
+    def __init__(self, stepper, m: mujoco.MjModel, d: mujoco.MjData):
+        s = stepper
+        self.saved_q, self.saved_v, self._t = np.zeros(m.nq), np.zeros(m.nv), np.zeros(1)
+        self._dt = np.array([m.opt.timestep], float)
+        arrays = (d.xpos, d.xmat, d.subtree_com, d.cdof, d.qvel, d.qfrc_smooth, d.qfrc_constraint, d.qacc,
+                  d.qpos, s.rootid, s.parentid, s.dof_bodyid, s.dof_parentid, s.e_body, s.e_pos, s.e_lin,
+                  s.e_rlin, s.body6, s.work, s.C, s.M, s.damp, s.stiff, s.rhs, s.qacc, self.saved_q,
+                  self.saved_v, self._t)
+        for a in arrays:
+            if not (isinstance(a, np.ndarray) and a.flags.c_contiguous and a.dtype in (np.float64, np.int64)):
+                raise ValueError("ImplicitLoop: arrays must be C-contiguous float64/int64")
+        self._keep = (stepper, m, d, arrays)
+        self._p = np.array([m._address, d._address, m.nbody, m.nv, m.nq, len(s.e_body)]
+                           + [a.ctypes.data for a in arrays]
+                           + [time_offset(), self._dt.ctypes.data, int(s.has_acc_sensors)], np.int64)
+        self._fn = _function_addresses()
+
+    @property
+    def saved_t(self) -> float:
+        return float(self._t[0])
+
+    def run(self, n: int, sample_last: bool = False) -> None:
+        if n > 0:
+            _implicit_loop(self._fn, self._p, int(n), bool(sample_last))

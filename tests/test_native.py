@@ -1,0 +1,168 @@
+"""The native stepping path (prb_swim.engine.native) against the Python path it replaces.
+
+The reference is the Python path itself (the per-step loop, the Python passive callback and the
+Python DC-motor hook), run with ``native.USE_NATIVE = False`` / ``simulate.CHUNKED = False``: the
+native path performs the same floating-point operations in the same order, so the results must be
+identical, not merely close."""
+from __future__ import annotations
+
+import ctypes
+import importlib
+
+import mujoco
+import numpy as np
+import pytest
+
+from prb_swim.engine import dcmotor, hydro, native
+from prb_swim.engine.build import build
+from prb_swim.systems.microswimmer import swimmer as sw_
+
+sim = importlib.import_module("prb_swim.engine.simulate")   # the module (the package exports the function)
+pytestmark = pytest.mark.skipif(not native.available(), reason="needs numba")
+
+SHORT = ["swimmer.frequency=90", "simulation.cycles=3", "simulation.settle_cycles=1"]
+
+
+@pytest.fixture(autouse=True)
+def _modes():
+    before = (native.USE_NATIVE, sim.CHUNKED, mujoco.get_mjcb_passive())
+    yield
+    native.USE_NATIVE, sim.CHUNKED = before[0], before[1]
+    mujoco.set_mjcb_passive(before[2])
+
+
+def _runs(sw, use_native: bool, chunked: bool = True):
+    native.USE_NATIVE, sim.CHUNKED = use_native, chunked
+    runs = {m: sw_.run_point(sw, m) for m in ("clamped", "slider")}
+    return runs, sw_.indices(sw, runs["clamped"], runs["slider"])
+
+
+def _assert_identical(a, b):
+    (ra, ia), (rb, ib) = a, b
+    assert ia.keys() == ib.keys()
+    for k in ia:
+        assert ia[k] == pytest.approx(ib[k], rel=1e-12, abs=0.0), k
+    for mount in ra:
+        la, lb = ra[mount].log, rb[mount].log
+        for k in lb:
+            assert la[k].shape == lb[k].shape, (mount, k)
+            np.testing.assert_allclose(la[k], lb[k], rtol=1e-12, atol=0.0, err_msg=f"{mount} log {k}")
+        ta, tb = ra[mount].traj, rb[mount].traj
+        for k in ("t", "qpos", "qvel", "base_force", "base_torque", "motor_torque", "head_pos"):
+            np.testing.assert_allclose(getattr(ta, k), getattr(tb, k), rtol=1e-12, atol=1e-300,
+                                       err_msg=f"{mount} {k}")
+
+
+@pytest.mark.parametrize("extra", [[], ["fluid.implicit=true", "simulation.timestep=2e-5"]],
+                         ids=["explicit", "implicit"])
+def test_microswimmer_native_equals_python(extra):
+    """vx, fx, the powers, the motor log and the trajectories of both rigs: native (fluid + motor
+    in the C callback, chunked stepping, and for the implicit step the compiled loop) = Python."""
+    sw = sw_.load_swimmer("models/microswimmer.toml", SHORT + extra)
+    ref = _runs(sw, use_native=False)
+    assert ref[1]["vx"] > 0 and ref[1]["fx"] > 0 and ref[1]["p_elec"] > 0
+    _assert_identical(_runs(sw, use_native=True), ref)
+    _assert_identical(_runs(sw, use_native=True, chunked=False), ref)
+
+
+def test_motor_state_handed_back():
+    """After a native run the hook and controller hold the state the Python hook would: the pending
+    step, the compensator state, current and energy integrals."""
+    sw = sw_.load_swimmer("models/microswimmer.toml", SHORT)
+    hooks = {}
+    for use in (False, True):
+        native.USE_NATIVE = use
+        rm = build(sw_.rod_spec(sw, "clamped"))
+        motor, _tail, comp = sw_.design(sw)
+        ctl = dcmotor.MotorController(motor, comp, sw.timestep)
+        hook = dcmotor.mujoco_external(ctl, native.Sinusoid(0.3, 2 * np.pi * 90), torque_scale=1.0 / sw_.UT,
+                                       back_emf="implicit")
+        sim.simulate(rm, 0.005, external=hook)
+        hooks[use] = hook
+    a, b = hooks[True], hooks[False]
+    assert a.native_state() == b.native_state()
+    assert a.controller.energy == b.controller.energy and a.controller.last == b.controller.last
+    assert a.controller.steps == b.controller.steps > 400
+
+
+def test_chunked_quadratic_drag_equals_per_step():
+    """A released strip in water (quadratic drag, no motor): chunked native stepping = the Python
+    per-step loop, sample for sample."""
+    over = ["environment.fluid.model=drag", "rod.links=6", "simulation.initial_curvature=3",
+            "simulation.sample_rate=700"]
+    out = {}
+    for use, chunk in ((False, False), (True, True)):
+        native.USE_NATIVE, sim.CHUNKED = use, chunk
+        out[use] = sim.simulate("models/cantilever_strip.toml", 0.02, overrides=over)
+    a, b = out[True], out[False]
+    assert len(a.t) == len(b.t) > 10
+    for k in ("t", "qpos", "qvel", "tip_pos", "base_force", "base_torque"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    assert np.ptp(b.tip_pos[:, 2]) > 0
+
+
+def test_position_servo_native_fluid_equals_python():
+    """The flapping strip (position servo targets stay per-step Python, fluid native) = Python path."""
+    out = {}
+    for use in (False, True):
+        native.USE_NATIVE = use
+        out[use] = sim.simulate("models/flapping_strip.toml", 0.03, overrides=["rod.links=5"])
+    for k in ("qpos", "qvel", "base_force", "motor_torque"):
+        np.testing.assert_array_equal(getattr(out[True], k), getattr(out[False], k), err_msg=k)
+
+
+def _strip(links=4):
+    return build("models/cantilever_strip.toml", ["environment.fluid.model=drag", f"rod.links={links}"])
+
+
+def test_installed_slots_and_restore():
+    """Only the registered MjData gets the fluid; others get nothing; the previous callback is back
+    after the block, and libmujoco's global is the cfunc inside it (the same library image)."""
+    rm = _strip()
+    ff = hydro.FluidForces(rm)
+    m = rm.model
+    d1, d2 = mujoco.MjData(m), mujoco.MjData(m)
+    for d in (d1, d2):
+        d.qvel[:] = 0.3
+    ref = mujoco.MjData(m)
+    ref.qvel[:] = 0.3
+    with hydro.installed(ff):
+        mujoco.mj_forward(m, ref)
+    none = mujoco.MjData(m)
+    none.qvel[:] = 0.3
+    mujoco.mj_forward(m, none)
+    assert not np.allclose(ref.qfrc_passive, none.qfrc_passive)
+
+    def sentinel(m_, d_):
+        pass
+
+    mujoco.set_mjcb_passive(sentinel)
+    with native.installed(hydro.FluidForces(rm), d1) as nat:
+        assert nat.active and nat.fluid and not nat.motor
+        lib = native.libmujoco()
+        assert ctypes.c_void_p.in_dll(lib, "mjcb_passive").value == native.passive_callback().address
+        mujoco.mj_forward(m, d1)
+        mujoco.mj_forward(m, d2)
+    assert mujoco.get_mjcb_passive() is sentinel
+    np.testing.assert_array_equal(d1.qfrc_passive, ref.qfrc_passive)
+    np.testing.assert_array_equal(d2.qfrc_passive, none.qfrc_passive)
+    assert not np.any(native._TABLE)                 # the slot was released
+
+
+def test_fallback_for_axial_correction():
+    """A fluid with the axial added-mass correction cannot be packed: the Python callback runs."""
+    rm = build("models/flagellum_abs.toml")
+    ff = hydro.FluidForces(rm)
+    assert ff.axial is not None and ff.packed_for(mujoco.MjData(rm.model)) is None
+    d = mujoco.MjData(rm.model)
+    with native.installed(ff, d) as nat:
+        assert not nat.active
+        assert mujoco.get_mjcb_passive() is not None
+
+
+def test_time_offset():
+    m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/><geom size='1'/></body>"
+                                       "</worldbody></mujoco>")
+    d = mujoco.MjData(m)
+    d.time = 0.123456789
+    assert ctypes.c_double.from_address(d._address + native.time_offset()).value == 0.123456789
