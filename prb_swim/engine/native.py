@@ -275,6 +275,17 @@ if numba is not None:
 
         return types.void(types.int64, types.int64, types.int64, types.int64), codegen
 
+    @intrinsic
+    def _call_i3(typingctx, fn, a, b, c):
+        """Call ``void f(int64, int64, int64)`` at the int64 address ``fn``."""
+        def codegen(context, builder, signature, args):
+            i64 = ir.IntType(64)
+            f = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [i64, i64, i64]).as_pointer())
+            builder.call(f, [args[1], args[2], args[3]])
+            return context.get_dummy_value()
+
+        return types.void(types.int64, types.int64, types.int64, types.int64), codegen
+
     @numba.njit(cache=True)
     def motor_kernel(md, d_addr):
         """Run the motor of descriptor ``md`` (int64, see the module's layout) on the mjData at
@@ -290,7 +301,7 @@ if numba is not None:
         L = numba.carray(_ptr(md[6]), (max(md[7], 1), 10), f8)
         ctrl[0] = _motor_step(P, S, L, md, n, t, theta, omega)
 
-    @numba.njit(cache=True)
+    @numba.cfunc(types.void(types.int64, types.int64, types.int64), cache=True)
     def _dispatch(table_addr, nslots, d_addr):
         table = numba.carray(_ptr(table_addr), (nslots, _WIDTH), np.int64)
         for s in range(nslots):
@@ -374,9 +385,12 @@ def passive_callback():
     if _CFUNC is None:
         table_addr, nslots = int(_TABLE.ctypes.data), SLOTS
 
+        dispatch = int(_dispatch.address)
+
         @numba.cfunc(types.void(types.CPointer(types.uint8), types.CPointer(types.uint8)))
         def passive(m, d):
-            _dispatch(table_addr, nslots, _pointer_as_address(d))
+            # through the cached dispatcher's address: this wrapper then compiles in ~0.1 s
+            _call_i3(dispatch, table_addr, nslots, _pointer_as_address(d))
 
         _CFUNC = passive
     return _CFUNC
