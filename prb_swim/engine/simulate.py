@@ -156,14 +156,21 @@ class _Probe(RodIds):
         self.rm, self.m, self.forces = rm, m, forces
         self.gc = m.body_gravcomp[self.subtree] * m.body_mass[self.subtree]
         self.any_gc = bool(np.any(self.gc))
+        s0 = int(self.subtree[0])
+        contiguous = np.array_equal(self.subtree, np.arange(s0, s0 + len(self.subtree)))
+        self._sub = slice(s0, s0 + len(self.subtree)) if contiguous else self.subtree
+        self._bound = None
 
     def wrench(self, d):
         """(force, torque about site_base) the rod exerts on its holder, world frame."""
-        R = d.site_xmat[self.site].reshape(3, 3)
-        ps = d.site_xpos[self.site]
-        sd = d.sensordata
-        f_int = R @ sd[self.fadr:self.fadr + 3]
-        t_int = R @ sd[self.tadr:self.tadr + 3]
+        if d is not self._bound:            # views of d's fixed buffers, taken once per MjData
+            self._bound = d
+            self._views = (d.site_xmat[self.site].reshape(3, 3), d.site_xpos[self.site],
+                           d.sensordata[self.fadr:self.fadr + 3], d.sensordata[self.tadr:self.tadr + 3],
+                           d.subtree_com[self.root])
+        R, ps, sf, st, c = self._views
+        f_int = R @ sf
+        t_int = R @ st
         # MuJoCo's sensor balances the subtree without forces applied through qfrc_passive
         # (gravity compensation, our fluid callback); take them out to get the true interaction.
         hf = np.zeros(3)
@@ -173,8 +180,7 @@ class _Probe(RodIds):
             hf += fb.sum(axis=0)
             ht += np.cross(d.xipos[self.subtree] - ps, fb).sum(axis=0)
         if self.forces is not None:
-            w = self.forces.wrench[self.subtree].sum(axis=0)
-            c = d.subtree_com[self.root]
+            w = self.forces.wrench[self._sub].sum(axis=0)
             hf += w[3:]
             ht += w[:3] + _cross(c - ps, w[3:])
         # Sensor = force on the rod from its parent + hidden forces; report the reaction on the parent.
@@ -236,12 +242,12 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
             raise ValueError(f"initial_joint_angles needs {len(qadr)} values")
         d.qpos[qadr] = ini
     probe = _Probe(rm, forces)
-    B = len(probe.bodies)
-    out = {k: np.zeros(s) for k, s in dict(
-        t=(n_samples,), ja=(n_samples, len(qadr)), lp=(n_samples, B, 3), lq=(n_samples, B, 4),
-        tip=(n_samples, 3), base=(n_samples, 3), hp=(n_samples, 3), hq=(n_samples, 4),
-        bf=(n_samples, 3), bt=(n_samples, 3), ma=(n_samples,), ms=(n_samples,), mt=(n_samples,),
-        mp=(n_samples,), qpos=(n_samples, m.nq), qvel=(n_samples, m.nv)).items()}
+    # per sample: whole kinematics buffers (one copy each); the trajectory's columns are cut from
+    # them after the run
+    rec = {k: np.zeros(s) for k, s in dict(
+        t=(n_samples,), xpos=(n_samples, m.nbody, 3), xquat=(n_samples, m.nbody, 4),
+        site=(n_samples, m.nsite, 3), bf=(n_samples, 3), bt=(n_samples, 3), mt=(n_samples,),
+        qpos=(n_samples, m.nq), qvel=(n_samples, m.nv)).items()}
 
     if control is not None:
         ctrl_at = control
@@ -254,32 +260,22 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     # Views of MjData's fixed buffers, taken once (attribute access costs more than the copy).
     qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
     xpos, xquat, site_xpos, act_force = d.xpos, d.xquat, d.site_xpos, d.actuator_force
-    b0, b1 = int(probe.bodies[0]), int(probe.bodies[-1]) + 1
-    contiguous = np.array_equal(probe.bodies, np.arange(b0, b1))
     saved_q, saved_v = np.zeros(m.nq), np.zeros(m.nv)
+    r_t, r_xpos, r_xquat, r_site = rec["t"], rec["xpos"], rec["xquat"], rec["site"]
+    r_bf, r_bt, r_mt, r_q, r_v = rec["bf"], rec["bt"], rec["mt"], rec["qpos"], rec["qvel"]
+    has_motor = probe.has_motor
 
     def record(i, t_state, q, v):
         """Sample i: time, state and the kinematics/sensors MuJoCo computed for that state."""
-        out["t"][i] = t_state
-        out["ja"][i] = q[qadr]
-        if contiguous:
-            out["lp"][i] = xpos[b0:b1]
-            out["lq"][i] = xquat[b0:b1]
-        else:
-            out["lp"][i] = xpos[probe.bodies]
-            out["lq"][i] = xquat[probe.bodies]
-        out["tip"][i] = site_xpos[probe.tip]
-        out["base"][i] = site_xpos[probe.site]
-        out["hp"][i] = xpos[probe.carrier]
-        out["hq"][i] = xquat[probe.carrier]
-        out["bf"][i], out["bt"][i] = probe.wrench(d)
-        if probe.has_motor:
-            out["ma"][i] = q[probe.mq]
-            out["ms"][i] = v[probe.mv]
-            out["mt"][i] = act_force[0]
-            out["mp"][i] = act_force[0] * v[probe.mv]
-        out["qpos"][i] = q
-        out["qvel"][i] = v
+        r_t[i] = t_state
+        r_xpos[i] = xpos
+        r_xquat[i] = xquat
+        r_site[i] = site_xpos
+        r_bf[i], r_bt[i] = probe.wrench(d)
+        if has_motor:
+            r_mt[i] = act_force[0]
+        r_q[i] = q
+        r_v[i] = v
 
     def command(step):
         if targets is not None:
@@ -356,10 +352,29 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
             check(d.time)
             record(k, d.time, qpos, qvel)
             k += 1
-    return Trajectory(t=out["t"][:k], joint_names=list(rm.joint_names), joint_angles=out["ja"][:k],
-                      body_names=list(rm.body_names), link_pos=out["lp"][:k], link_quat=out["lq"][:k],
-                      tip_pos=out["tip"][:k], base_pos=out["base"][:k], head_pos=out["hp"][:k],
-                      head_quat=out["hq"][:k], base_force=out["bf"][:k], base_torque=out["bt"][:k],
-                      motor_angle=out["ma"][:k], motor_speed=out["ms"][:k], motor_torque=out["mt"][:k],
-                      motor_power=out["mp"][:k], qpos=out["qpos"][:k], qvel=out["qvel"][:k], timestep=dt,
+    return _trajectory(rm, probe, rec, k, dt)
+
+
+def _trajectory(rm: RodModel, probe: _Probe, rec: dict, k: int, dt: float) -> Trajectory:
+    """The :class:`Trajectory` of the first ``k`` samples recorded in ``rec`` (see :func:`simulate`)."""
+    spec = rm.spec
+    qp, qv, xp, xq, site = rec["qpos"][:k], rec["qvel"][:k], rec["xpos"][:k], rec["xquat"][:k], rec["site"][:k]
+    bodies = probe.bodies
+    b0, b1 = int(bodies[0]), int(bodies[-1]) + 1
+    if np.array_equal(bodies, np.arange(b0, b1)):
+        lp, lq = xp[:, b0:b1].copy(), xq[:, b0:b1].copy()
+    else:
+        lp, lq = xp[:, bodies], xq[:, bodies]
+    if probe.has_motor:
+        ma, ms, mt = qp[:, probe.mq].copy(), qv[:, probe.mv].copy(), rec["mt"][:k]
+        mp = mt * ms
+    else:
+        ma, ms, mt, mp = (np.zeros(k) for _ in range(4))
+    return Trajectory(t=rec["t"][:k], joint_names=list(rm.joint_names), joint_angles=qp[:, probe.qadr],
+                      body_names=list(rm.body_names), link_pos=lp, link_quat=lq,
+                      tip_pos=site[:, probe.tip].copy(), base_pos=site[:, probe.site].copy(),
+                      head_pos=xp[:, probe.carrier].copy(), head_quat=xq[:, probe.carrier].copy(),
+                      base_force=rec["bf"][:k], base_torque=rec["bt"][:k],
+                      motor_angle=ma, motor_speed=ms, motor_torque=mt,
+                      motor_power=mp, qpos=qp, qvel=qv, timestep=dt,
                       meta={"spec": spec.name, "links": spec.n_links, "fluid": spec.fluid.model})

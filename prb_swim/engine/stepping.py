@@ -66,15 +66,19 @@ class Guard:
         self.messages: list[str] = []
         self.counts0 = [int(data.warning[w].number) for w in _WARN_IDX]
         self._hint_model = model if hint_model is None else hint_model
+        # live views of the data's fixed buffers, taken once (each attribute access costs ~0.5 us)
+        self._numbers = data.warning.number
+        self._qpos, self._qvel = data.qpos, data.qvel
+        self._watch = list(zip(_WARN_IDX, self.counts0))
 
     def hint(self) -> str:
         return hint(self.model.opt.timestep, self._hint_model)
 
     def warning(self) -> str | None:
         """The first MuJoCo warning raised since the guard started, with its text, or None."""
-        d = self.data
-        for w, n0 in zip(_WARN_IDX, self.counts0):
-            if d.warning[w].number > n0:
+        numbers = self._numbers
+        for w, n0 in self._watch:
+            if numbers[w] > n0:
                 text = self.messages[-1].split(". The simulation")[0].strip() if self.messages else ""
                 return f"{mujoco.mjtWarning(w).name}: {text}".rstrip(": ")
         return None
@@ -84,10 +88,11 @@ class Guard:
         bad = self.warning()
         if bad is not None:
             return bad
-        d = self.data
-        if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
+        qvel = self._qvel
+        if not math.isfinite(float(self._qpos.sum()) + float(qvel.sum())):
             return "NaN in the state"
-        if self.model.nv and float(np.abs(d.qvel).max()) > MAX_SPEED:
+        # |v| <= MAX_SPEED bounds every speed; only above it is the exact max needed
+        if self.model.nv and float(qvel @ qvel) > MAX_SPEED * MAX_SPEED and float(np.abs(qvel).max()) > MAX_SPEED:
             return f"speed above {MAX_SPEED:g} (energy blow-up)"
         return None
 
