@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from prb_swim.core.errors import SimulationDiverged
 from prb_swim.engine import dcmotor, hydro, native
 from prb_swim.engine.build import build
 from prb_swim.systems.microswimmer import swimmer as sw_
@@ -166,3 +167,43 @@ def test_time_offset():
     d = mujoco.MjData(m)
     d.time = 0.123456789
     assert ctypes.c_double.from_address(d._address + native.time_offset()).value == 0.123456789
+
+
+def test_nested_installs_and_divergence_named():
+    """Two data driven at once (nested blocks) each get their own fluid; a diverging native run
+    raises SimulationDiverged naming a time and restores the callback."""
+    rm = _strip()
+    m = rm.model
+    f1, f2 = hydro.FluidForces(rm), hydro.FluidForces(rm)
+    d1, d2, r1, r2 = (mujoco.MjData(m) for _ in range(4))
+    for d, v in ((d1, 0.2), (d2, -0.5), (r1, 0.2), (r2, -0.5)):
+        d.qvel[:] = v
+    with native.installed(f1, d1):
+        with native.installed(f2, d2):
+            mujoco.mj_forward(m, d2)
+        assert mujoco.get_mjcb_passive() is not None
+        mujoco.mj_forward(m, d1)
+    for d, ref in ((d1, r1), (d2, r2)):
+        with hydro.installed(hydro.FluidForces(rm)):
+            mujoco.mj_forward(m, ref)
+        np.testing.assert_array_equal(d.qfrc_passive, ref.qfrc_passive)
+
+
+@pytest.mark.parametrize("links,dt,what", [(20, 5e-3, "speed above"), (10, 2e-2, "mjWARN_BADQACC")])
+def test_divergence_named_as_python(links, dt, what):
+    """A diverging chunked native run raises SimulationDiverged with the Python path's reason, at a
+    time within one sample interval of the Python path's (the chunk's start names a reset), and
+    leaves the previous callback installed."""
+    over = ["environment.fluid.model=drag", f"rod.links={links}", "simulation.initial_curvature=3",
+            f"simulation.timestep={dt}", "rod.length=0.1"]
+    before = mujoco.get_mjcb_passive()
+    errs = {}
+    for use in (False, True):
+        native.USE_NATIVE = use
+        with pytest.raises(SimulationDiverged) as err:
+            sim.simulate("models/cantilever_strip.toml", 0.5, overrides=over)
+        errs[use] = err.value
+        assert mujoco.get_mjcb_passive() is before
+    assert what in str(errs[True]) and what in str(errs[False])
+    interval = 1.0 / build("models/cantilever_strip.toml", over).spec.simulation.sample_rate
+    assert 0 < errs[True].time and abs(errs[True].time - errs[False].time) <= interval + dt

@@ -5,6 +5,13 @@ none), drives the motor from the spec's waveform, checks every step for divergen
 :class:`Trajectory` at ``sample_rate``. A ``stokes`` fluid is stepped with the implicit linear drag of
 :mod:`prb_swim.engine.implicit` (``environment.fluid.implicit``, default true), any other with
 ``mj_step``.
+
+Where no Python has to run per step (no ``external`` hook other than a native DC motor, no
+``control``, no per-step spec targets), the fluid and the motor run in the native passive callback
+of :mod:`prb_swim.engine.native` and the steps between two samples are taken in one call
+(``mj_step(m, d, k)``, or the compiled loop of the implicit step): the same operations in the same
+order, so the same results as the per-step loop. ``CHUNKED = False`` forces the per-step loop and
+``native.USE_NATIVE = False`` the Python callback.
 """
 from __future__ import annotations
 
@@ -199,7 +206,9 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         sample_rate: trajectory samples per second [Hz] (default: the spec's); the first sample is t=0.
         initial_joint_angles: (N,) rod joint angles [rad] at t = 0 (default: the spec's, else rest).
         control: optional ``f(t) -> ctrl`` overriding the motor waveform (t in s).
-        external: optional ``f(model, data)`` called before every step (e.g. to set ``xfrc_applied``).
+        external: optional ``f(model, data)`` called before every step (e.g. to set ``xfrc_applied``);
+            a :class:`prb_swim.engine.dcmotor.MotorHook` in implicit mode with a
+            :class:`prb_swim.engine.native.Sinusoid` reference runs natively instead (same results).
 
     Raises:
         SimulationDiverged: on NaN, a MuJoCo warning, a reset or runaway speeds, naming the time.
