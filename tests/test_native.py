@@ -26,14 +26,14 @@ SHORT = ["swimmer.frequency=90", "simulation.cycles=3", "simulation.settle_cycle
 
 @pytest.fixture(autouse=True)
 def _modes():
-    before = (native.USE_NATIVE, sim.CHUNKED, mujoco.get_mjcb_passive())
+    before = (native.USE_NATIVE, sim.CHUNKED, sim.RECORD_NATIVE, mujoco.get_mjcb_passive())
     yield
-    native.USE_NATIVE, sim.CHUNKED = before[0], before[1]
-    mujoco.set_mjcb_passive(before[2])
+    native.USE_NATIVE, sim.CHUNKED, sim.RECORD_NATIVE = before[:3]
+    mujoco.set_mjcb_passive(before[3])
 
 
-def _runs(sw, use_native: bool, chunked: bool = True):
-    native.USE_NATIVE, sim.CHUNKED = use_native, chunked
+def _runs(sw, use_native: bool, chunked: bool = True, record_native: bool = True):
+    native.USE_NATIVE, sim.CHUNKED, sim.RECORD_NATIVE = use_native, chunked, record_native
     runs = {m: sw_.run_point(sw, m) for m in ("clamped", "slider")}
     return runs, sw_.indices(sw, runs["clamped"], runs["slider"])
 
@@ -64,6 +64,7 @@ def test_microswimmer_native_equals_python(extra):
     assert ref[1]["vx"] > 0 and ref[1]["fx"] > 0 and ref[1]["p_elec"] > 0
     _assert_identical(_runs(sw, use_native=True), ref)
     _assert_identical(_runs(sw, use_native=True, chunked=False), ref)
+    _assert_identical(_runs(sw, use_native=True, record_native=False), ref)
 
 
 def test_motor_state_handed_back():

@@ -56,7 +56,7 @@ except ImportError:  # pragma: no cover
 
 __all__ = ["Sinusoid", "USE_NATIVE", "SLOTS", "available", "passive_callback", "installed", "Native", "motor_descriptor",
            "motor_kernel", "time_offset", "libmujoco", "ImplicitLoop", "MOTOR_PARAMS", "MOTOR_STATE",
-           "LOG_COLUMNS"]
+           "LOG_COLUMNS", "SampledRun"]
 
 #: Module switch: False forces the Python callback and hook paths (the tests compare the two).
 USE_NATIVE = True
@@ -153,7 +153,7 @@ def _function_addresses() -> np.ndarray:
     lib = libmujoco()
     return np.array([ctypes.cast(getattr(lib, n), ctypes.c_void_p).value for n in
                      ("mj_checkPos", "mj_checkVel", "mj_forward", "mj_fullM", "mj_checkAcc", "mj_Euler",
-                      "mj_rnePostConstraint", "mj_sensorAcc")], np.int64)
+                      "mj_rnePostConstraint", "mj_sensorAcc", "mj_step")], np.int64)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -313,12 +313,12 @@ if numba is not None:
                 return
 
     @numba.njit(cache=True)
-    def _implicit_loop(fn, p, n, sample_last):
-        """n steps of ImplicitDrag.step on the arrays packed in p (see ImplicitLoop); with
-        sample_last the last one is its step_sampled, after saving the state it starts from."""
+    def _implicit_step(fn, p, refresh):
+        """One ImplicitDrag.step on the arrays packed in p (see ImplicitLoop); ``refresh``: its
+        step_sampled (the acceleration-stage sensors recomputed before the advance)."""
         f8, i8 = np.float64, np.int64
         m_addr, d_addr = p[0], p[1]
-        nb, nv, nq, ne = p[2], p[3], p[4], p[5]
+        nb, nv, ne = p[2], p[3], p[5]
         xpos = numba.carray(_ptr(p[6]), (nb, 3), f8)
         xmat = numba.carray(_ptr(p[7]), (nb, 9), f8)
         subtree_com = numba.carray(_ptr(p[8]), (nb, 3), f8)
@@ -327,7 +327,6 @@ if numba is not None:
         qfrc_smooth = numba.carray(_ptr(p[11]), (nv,), f8)
         qfrc_constraint = numba.carray(_ptr(p[12]), (nv,), f8)
         qacc = numba.carray(_ptr(p[13]), (nv,), f8)
-        qpos = numba.carray(_ptr(p[14]), (nq,), f8)
         rootid = numba.carray(_ptr(p[15]), (nb,), i8)
         parentid = numba.carray(_ptr(p[16]), (nb,), i8)
         dof_bodyid = numba.carray(_ptr(p[17]), (nv,), i8)
@@ -344,12 +343,34 @@ if numba is not None:
         stiff = numba.carray(_ptr(p[28]), (nv,), f8)
         rhs = numba.carray(_ptr(p[29]), (nv,), f8)
         qacc_out = numba.carray(_ptr(p[30]), (nv,), f8)
+        dt = numba.carray(_ptr(p[35]), (1,), f8)[0]
+        _call2(fn[0], m_addr, d_addr)                   # mj_checkPos
+        _call2(fn[1], m_addr, d_addr)                   # mj_checkVel
+        _call2(fn[2], m_addr, d_addr)                   # mj_forward
+        _call3(fn[3], m_addr, d_addr, p[26])            # mj_fullM(m, d, M)
+        ok = implicit.update_kernel(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid,
+                                    dof_parentid, e_body, e_pos, e_lin, e_rlin, body6, work, C, M, dt,
+                                    damp, stiff, qvel, qfrc_smooth, qfrc_constraint, rhs, qacc_out)
+        for i in range(nv):
+            qacc[i] = qacc_out[i] if ok else np.nan
+        _call2(fn[4], m_addr, d_addr)                   # mj_checkAcc
+        if refresh and p[36]:
+            _call2(fn[6], m_addr, d_addr)               # mj_rnePostConstraint
+            _call2(fn[7], m_addr, d_addr)               # mj_sensorAcc
+        _call2(fn[5], m_addr, d_addr)                   # mj_Euler
+
+    @numba.njit(cache=True)
+    def _implicit_loop(fn, p, n, sample_last):
+        """n steps of ImplicitDrag.step (see ImplicitLoop); with sample_last the last one is its
+        step_sampled, after saving the state it starts from."""
+        f8 = np.float64
+        nv, nq = p[3], p[4]
+        qvel = numba.carray(_ptr(p[10]), (nv,), f8)
+        qpos = numba.carray(_ptr(p[14]), (nq,), f8)
         saved_q = numba.carray(_ptr(p[31]), (nq,), f8)
         saved_v = numba.carray(_ptr(p[32]), (nv,), f8)
         saved_t = numba.carray(_ptr(p[33]), (1,), f8)
-        time = numba.carray(_ptr(d_addr + p[34]), (1,), f8)
-        dt = numba.carray(_ptr(p[35]), (1,), f8)[0]
-        acc_sensors = p[36]
+        time = numba.carray(_ptr(p[1] + p[34]), (1,), f8)
         for s in range(n):
             sampled = sample_last and s == n - 1
             if sampled:
@@ -358,20 +379,122 @@ if numba is not None:
                     saved_q[i] = qpos[i]
                 for i in range(nv):
                     saved_v[i] = qvel[i]
-            _call2(fn[0], m_addr, d_addr)                   # mj_checkPos
-            _call2(fn[1], m_addr, d_addr)                   # mj_checkVel
-            _call2(fn[2], m_addr, d_addr)                   # mj_forward
-            _call3(fn[3], m_addr, d_addr, p[26])            # mj_fullM(m, d, M)
-            ok = implicit.update_kernel(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid,
-                                        dof_parentid, e_body, e_pos, e_lin, e_rlin, body6, work, C, M, dt,
-                                        damp, stiff, qvel, qfrc_smooth, qfrc_constraint, rhs, qacc_out)
+            _implicit_step(fn, p, sampled)
+
+    @numba.njit(cache=True)
+    def _one_step(fn, p, ip, refresh):
+        if ip.shape[0] > 1:
+            _implicit_step(fn, ip, refresh)
+        else:
+            _call2(fn[8], p[0], p[1])                   # mj_step
+
+    @numba.njit(cache=True)
+    def _sampled_loop(fn, p, ip, f, st):
+        """The chunked loop of simulate with the samples recorded here (see SampledRun): from step
+        st[0] and sample st[1]; returns in st[2] 0 (done), 1 (the guard's rule failed after the
+        sampled step; st[1] the sample), 2 (MuJoCo reset the state in a step that started at f[2])."""
+        f8, i4 = np.float64, np.int32
+        d_addr = p[1]
+        nq, nv, nb, ns = p[3], p[4], p[5], p[6]
+        time = numba.carray(_ptr(d_addr + p[2]), (1,), f8)
+        qpos = numba.carray(_ptr(p[7]), (nq,), f8)
+        qvel = numba.carray(_ptr(p[8]), (nv,), f8)
+        xpos = numba.carray(_ptr(p[9]), (nb * 3,), f8)
+        xquat = numba.carray(_ptr(p[10]), (nb * 4,), f8)
+        site_xpos = numba.carray(_ptr(p[11]), (ns * 3,), f8)
+        site_xmat = numba.carray(_ptr(p[12]), (ns, 9), f8)
+        sensordata = numba.carray(_ptr(p[13]), (p[32],), f8)
+        subtree_com = numba.carray(_ptr(p[14]), (nb, 3), f8)
+        numbers = numba.carray(_ptr(p[16]), (2 * 16,), i4)
+        every, n_steps, n_samples = p[17], p[18], p[19]
+        cap = max(n_samples, 1)
+        r_t = numba.carray(_ptr(p[20]), (cap,), f8)
+        r_xpos = numba.carray(_ptr(p[21]), (cap, nb * 3), f8)
+        r_xquat = numba.carray(_ptr(p[22]), (cap, nb * 4), f8)
+        r_site = numba.carray(_ptr(p[23]), (cap, ns * 3), f8)
+        r_bf = numba.carray(_ptr(p[24]), (cap, 3), f8)
+        r_bt = numba.carray(_ptr(p[25]), (cap, 3), f8)
+        r_mt = numba.carray(_ptr(p[26]), (cap,), f8)
+        r_q = numba.carray(_ptr(p[27]), (cap, nq), f8)
+        r_v = numba.carray(_ptr(p[28]), (cap, nv), f8)
+        site, fadr, tadr, root = p[29], p[30], p[31], p[33]
+        has_motor, w_addr, sub0, subn = p[34], p[35], p[36], p[37]
+        counts0 = numba.carray(_ptr(p[38]), (p[40],), np.int64)
+        widx = numba.carray(_ptr(p[39]), (p[40],), np.int64)
+        max_speed = f[0]
+        step, k = st[0], st[1]
+        while step < n_steps:
+            nxt = min(k * every, n_steps) if k < n_samples else n_steps
+            for _ in range(step, nxt):
+                t_before = time[0]
+                _one_step(fn, p, ip, False)
+                if time[0] < t_before:
+                    f[2] = t_before
+                    st[0], st[1], st[2] = step, k, 2
+                    return
+            if nxt >= n_steps:
+                break
+            r_t[k] = time[0]
+            for i in range(nq):
+                r_q[k, i] = qpos[i]
             for i in range(nv):
-                qacc[i] = qacc_out[i] if ok else np.nan
-            _call2(fn[4], m_addr, d_addr)                   # mj_checkAcc
-            if sampled and acc_sensors:
-                _call2(fn[6], m_addr, d_addr)               # mj_rnePostConstraint
-                _call2(fn[7], m_addr, d_addr)               # mj_sensorAcc
-            _call2(fn[5], m_addr, d_addr)                   # mj_Euler
+                r_v[k, i] = qvel[i]
+            t_before = time[0]
+            _one_step(fn, p, ip, True)
+            if time[0] < t_before:
+                f[2] = t_before
+                st[0], st[1], st[2] = nxt, k, 2
+                return
+            bad = False
+            for j in range(widx.shape[0]):
+                if numbers[2 * widx[j]] > counts0[j]:
+                    bad = True
+            sq = 0.0
+            for i in range(nq):
+                sq += qpos[i]
+            sv = 0.0
+            vmax = 0.0
+            for i in range(nv):
+                sv += qvel[i]
+                vmax = max(vmax, abs(qvel[i]))
+            if not math.isfinite(sq + sv) or (nv > 0 and vmax > max_speed):
+                bad = True
+            if bad:
+                st[0], st[1], st[2] = nxt + 1, k, 1
+                return
+            for i in range(nb * 3):
+                r_xpos[k, i] = xpos[i]
+            for i in range(nb * 4):
+                r_xquat[k, i] = xquat[i]
+            for i in range(ns * 3):
+                r_site[k, i] = site_xpos[i]
+            # Probe.wrench: the sensor's force/torque rotated to world, the fluid wrench of the rod
+            # subtree added back (the sensor misses forces applied through qfrc_passive)
+            R = site_xmat[site]
+            hf0, hf1, hf2, ht0, ht1, ht2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            if w_addr != 0:
+                W = numba.carray(_ptr(w_addr), (nb, 6), f8)
+                w = np.zeros(6)
+                for b in range(sub0, sub0 + subn):
+                    for j in range(6):
+                        w[j] += W[b, j]
+                c0 = subtree_com[root, 0] - site_xpos[3 * site]
+                c1 = subtree_com[root, 1] - site_xpos[3 * site + 1]
+                c2 = subtree_com[root, 2] - site_xpos[3 * site + 2]
+                hf0, hf1, hf2 = hf0 + w[3], hf1 + w[4], hf2 + w[5]
+                ht0 += w[0] + (c1 * w[5] - c2 * w[4])
+                ht1 += w[1] + (c2 * w[3] - c0 * w[5])
+                ht2 += w[2] + (c0 * w[4] - c1 * w[3])
+            for i in range(3):
+                fi = R[3 * i] * sensordata[fadr] + R[3 * i + 1] * sensordata[fadr + 1] + R[3 * i + 2] * sensordata[fadr + 2]
+                ti = R[3 * i] * sensordata[tadr] + R[3 * i + 1] * sensordata[tadr + 1] + R[3 * i + 2] * sensordata[tadr + 2]
+                r_bf[k, i] = (hf0, hf1, hf2)[i] - fi
+                r_bt[k, i] = (ht0, ht1, ht2)[i] - ti
+            if has_motor:
+                r_mt[k] = numba.carray(_ptr(p[15]), (1,), f8)[0]
+            k += 1
+            step = nxt + 1
+        st[0], st[1], st[2] = n_steps, k, 0
 else:  # pragma: no cover
     motor_kernel = None
 
@@ -548,3 +671,48 @@ class ImplicitLoop:
     def run(self, n: int, sample_last: bool = False) -> None:
         if n > 0:
             _implicit_loop(self._fn, self._p, int(n), bool(sample_last))
+
+
+class SampledRun:
+    """:func:`prb_swim.engine.simulate.simulate`'s chunked loop with the samples recorded in compiled
+    code: the steps (``mj_step``, or ``loop``'s implicit step), the saved state, the kinematics
+    buffers, the base wrench (:class:`prb_swim.engine.simulate`'s probe, without gravcomp loads) and
+    the guard's rule (the warnings counted from ``counts0``, a non-finite state, a speed above
+    ``max_speed``, a reset) after every sampled step. ``rec``: simulate's record arrays; ``probe``:
+    ``(site, fadr, tadr, root, has_motor, fluid wrench array or None, subtree slice)``.
+
+    :meth:`run` returns ``(status, k, t_before)``: 0 done (k samples), 1 the rule failed after the
+    sampled step k (the caller's guard names it), 2 MuJoCo reset the state in the step that started at
+    ``t_before``. The wrench sums in another order than NumPy's (last-bit differences)."""
+
+    def __init__(self, m, d, loop, rec: dict, probe: tuple, counts0, warn_idx, max_speed: float,
+                 every: int, n_steps: int, n_samples: int):
+        site, fadr, tadr, root, has_motor, wrench, sub = probe
+        self._counts0 = np.array(counts0, np.int64)
+        self._widx = np.array(warn_idx, np.int64)
+        numbers = d.warning.number
+        if numbers.dtype != np.int32 or numbers.strides != (8,) or not isinstance(sub, slice):
+            raise ValueError("SampledRun: unexpected warning layout or a non-contiguous rod subtree")
+        arrays = [rec[k] for k in ("t", "xpos", "xquat", "site", "bf", "bt", "mt", "qpos", "qvel")]
+        for a in arrays + [d.qpos, d.qvel, d.xpos, d.xquat, d.site_xpos, d.site_xmat, d.sensordata, d.subtree_com]:
+            if not (a.flags.c_contiguous and a.dtype == np.float64):
+                raise ValueError("SampledRun: arrays must be C-contiguous float64")
+        act = d.actuator_force
+        self._keep = (m, d, loop, rec, wrench, arrays, numbers)
+        self._p = np.array([m._address, d._address, time_offset(), m.nq, m.nv, m.nbody, m.nsite,
+                            d.qpos.ctypes.data, d.qvel.ctypes.data, d.xpos.ctypes.data, d.xquat.ctypes.data,
+                            d.site_xpos.ctypes.data, d.site_xmat.ctypes.data, d.sensordata.ctypes.data,
+                            d.subtree_com.ctypes.data, act.ctypes.data if act.size else 0, numbers.ctypes.data,
+                            every, n_steps, n_samples] + [a.ctypes.data for a in arrays]
+                           + [site, fadr, tadr, d.sensordata.size, root, int(has_motor and act.size > 0),
+                              0 if wrench is None else wrench.ctypes.data, sub.start, sub.stop - sub.start,
+                              self._counts0.ctypes.data, self._widx.ctypes.data, len(self._widx)], np.int64)
+        self._ip = loop._p if loop is not None else np.zeros(1, np.int64)
+        self._f = np.array([max_speed, 0.0, 0.0])
+        self._st = np.zeros(3, np.int64)
+        self._fn = _function_addresses()
+
+    def run(self, step: int = 0, k: int = 0):
+        self._st[0], self._st[1] = step, k
+        _sampled_loop(self._fn, self._p, self._ip, self._f, self._st)
+        return int(self._st[2]), int(self._st[1]), float(self._f[2])

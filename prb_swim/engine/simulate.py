@@ -26,11 +26,15 @@ from prb_swim.core.errors import SimulationDiverged
 from prb_swim.core.tables import read_table, write_table
 from prb_swim.engine import hydro, implicit, limits, native
 from prb_swim.engine.build import RodModel, bend_angles, build, retimed
-from prb_swim.engine.stepping import guarded
+from prb_swim.engine.stepping import MAX_SPEED, WARNINGS, guarded
 
 #: Step between samples in one call where no Python runs per step (see :func:`simulate`); False
 #: forces the per-step loop (the tests compare the two).
 CHUNKED = True
+#: In chunked runs, record the samples and apply the divergence rule in compiled code
+#: (:class:`prb_swim.engine.native.SampledRun`); False keeps them in Python.
+RECORD_NATIVE = True
+WARN_INDEX = [int(getattr(mujoco.mjtWarning, w)) for w in WARNINGS]
 
 @dataclass
 class Trajectory:
@@ -165,7 +169,7 @@ class _Probe(RodIds):
         self.any_gc = bool(np.any(self.gc))
         s0 = int(self.subtree[0])
         contiguous = np.array_equal(self.subtree, np.arange(s0, s0 + len(self.subtree)))
-        self._sub = slice(s0, s0 + len(self.subtree)) if contiguous else self.subtree
+        self.sub = slice(s0, s0 + len(self.subtree)) if contiguous else self.subtree
         self._bound = None
 
     def wrench(self, d):
@@ -187,7 +191,7 @@ class _Probe(RodIds):
             hf += fb.sum(axis=0)
             ht += np.cross(d.xipos[self.subtree] - ps, fb).sum(axis=0)
         if self.forces is not None:
-            w = self.forces.wrench[self._sub].sum(axis=0)
+            w = self.forces.wrench[self.sub].sum(axis=0)
             hf += w[3:]
             ht += w[:3] + _cross(c - ps, w[3:])
         # Sensor = force on the rod from its parent + hidden forces; report the reaction on the parent.
@@ -306,6 +310,20 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         chunked = CHUNKED and nat.active and external is None and ctrl_at is None and targets is None
         loop = native.ImplicitLoop(stepper, m, d) if chunked and stepper is not None else None
         step = 0
+        if chunked and RECORD_NATIVE and not probe.any_gc and isinstance(probe.sub, slice):
+            # the whole loop, samples and the guard's rule included, in compiled code
+            run = native.SampledRun(m, d, loop, rec, (probe.site, probe.fadr, probe.tadr, probe.root,
+                                                      probe.has_motor, None if forces is None else forces.wrench,
+                                                      probe.sub),
+                                    guard.counts0, WARN_INDEX, MAX_SPEED, every, n_steps, n_samples)
+            status, k, t_before = run.run()
+            if status == 1:
+                check(d.time)
+            elif status == 2:
+                guard.reset_seen(t_before)
+            if status:  # pragma: no cover - the compiled rule is the guard's
+                raise SimulationDiverged(d.time, "the native guard stopped the run", guard.hint())
+            step = n_steps
         while step < n_steps:
             if chunked:
                 nxt = min(k * every, n_steps) if k < n_samples else n_steps   # the next sampled step
