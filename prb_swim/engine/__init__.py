@@ -8,7 +8,9 @@
 * :mod:`~prb_swim.engine.simulate`: a run sampled as a :class:`Trajectory` (:func:`simulate`), its CSV;
 * :mod:`~prb_swim.engine.stepping`: the one stepping loop's divergence guard;
 * :mod:`~prb_swim.engine.metrics`: speed, cycle means, power; :mod:`~prb_swim.engine.stability`: stable timesteps;
-* :mod:`~prb_swim.engine.batch`: many designs stepped together; :mod:`~prb_swim.engine.dcmotor`: the DC motor.
+* :mod:`~prb_swim.engine.batch`: many designs stepped together; :mod:`~prb_swim.engine.dcmotor`: the DC motor;
+* :mod:`~prb_swim.engine.native`: the passive callback, the DC motor, the implicit step and the sampled
+  loop in compiled code (no Python per step).
 
 The engine imports only core.
 """

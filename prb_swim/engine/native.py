@@ -22,15 +22,24 @@ Python. This module moves both into one compiled C callback:
   ``mj_forward`` after the passive forces and before actuation, so the ``ctrl`` it writes is used by
   the same step, exactly as the Python hook called before ``mj_step``; the results are identical to
   the hook's (same floating-point operations in the same order; ``tests/test_native.py``).
-- :func:`implicit_steps`: ``k`` steps of :class:`prb_swim.engine.implicit.ImplicitDrag` (``mj_checkPos``,
+- :class:`ImplicitLoop`: ``k`` steps of :class:`prb_swim.engine.implicit.ImplicitDrag` (``mj_checkPos``,
   ``mj_checkVel``, ``mj_forward``, ``mj_fullM``, the compiled solve, ``mj_checkAcc``, ``mj_Euler``)
   in one compiled loop that calls libmujoco's functions through their addresses (the library the
   bindings loaded, :func:`libmujoco`).
+- :class:`SampledRun`: :func:`prb_swim.engine.simulate.simulate`'s whole chunked loop (steps, saved
+  states, kinematics buffers, the base wrench and the divergence rule at each sample) in one compiled
+  call; the caller's :class:`~prb_swim.engine.stepping.Guard` still raises, naming the time.
+
+Library functions are called by address through small numba intrinsics, and every array by its
+data address packed in an int64 vector (the pattern of :func:`prb_swim.engine.hydro.kernel_packed`),
+so all compiled pieces are cached on disk; only the callback's 3-line wrapper is compiled per
+process (~0.03 s), because the slot table's address is its constant.
 
 :func:`installed` registers one ``(MjData, fluid, motor)`` and installs the callback for a ``with``
 block, restoring the previous callback after it (as :func:`prb_swim.engine.hydro.installed`); it
 falls back to the Python callback where the fluid cannot be packed (the axial added-mass correction,
-no numba). ``USE_NATIVE = False`` (module flag) forces the Python path everywhere.
+no numba) and under a Python per-step hook (which may step other data or models and expects today's
+chaining). ``USE_NATIVE = False`` (module flag) forces the Python path everywhere.
 """
 from __future__ import annotations
 
