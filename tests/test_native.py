@@ -67,21 +67,30 @@ def test_microswimmer_native_equals_python(extra):
     _assert_identical(_runs(sw, use_native=True, record_native=False), ref)
 
 
+def _hook(sw, reference, back_emf="implicit"):
+    motor, _tail, comp = sw_.design(sw)
+    ctl = dcmotor.MotorController(motor, comp, sw.timestep)
+    return dcmotor.mujoco_external(ctl, reference, torque_scale=1.0 / sw_.UT, back_emf=back_emf)
+
+
 def test_motor_state_handed_back():
     """After a native run the hook and controller hold the state the Python hook would: the pending
-    step, the compensator state, current and energy integrals."""
+    step, the compensator state, current and energy integrals; the log is the same, with a phase
+    and an offset on the reference; a second run continues from that state identically."""
     sw = sw_.load_swimmer("models/microswimmer.toml", SHORT)
+    ref = native.Sinusoid(0.3, 2 * np.pi * 90, phase=0.4, offset=0.05)
+    assert ref(0.01) == 0.05 + 0.3 * np.sin(2 * np.pi * 90 * 0.01 + 0.4)
     hooks = {}
     for use in (False, True):
         native.USE_NATIVE = use
         rm = build(sw_.rod_spec(sw, "clamped"))
-        motor, _tail, comp = sw_.design(sw)
-        ctl = dcmotor.MotorController(motor, comp, sw.timestep)
-        hook = dcmotor.mujoco_external(ctl, native.Sinusoid(0.3, 2 * np.pi * 90), torque_scale=1.0 / sw_.UT,
-                                       back_emf="implicit")
+        hook = _hook(sw, ref)
         sim.simulate(rm, 0.005, external=hook)
+        sim.simulate(rm, 0.003, external=hook)
         hooks[use] = hook
     a, b = hooks[True], hooks[False]
+    for k, col in b.arrays().items():
+        np.testing.assert_array_equal(a.arrays()[k], col, err_msg=k)
     assert a.native_state() == b.native_state()
     assert a.controller.energy == b.controller.energy and a.controller.last == b.controller.last
     assert a.controller.steps == b.controller.steps > 400
@@ -208,3 +217,18 @@ def test_divergence_named_as_python(links, dt, what):
     assert what in str(errs[True]) and what in str(errs[False])
     interval = 1.0 / build("models/cantilever_strip.toml", over).spec.simulation.sample_rate
     assert 0 < errs[True].time and abs(errs[True].time - errs[False].time) <= interval + dt
+
+
+def test_python_hooks_keep_the_python_path():
+    """A hook that cannot run natively (a general callable reference, the explicit back-EMF)
+    keeps the Python callback and hook."""
+    sw = sw_.load_swimmer("models/microswimmer.toml", SHORT)
+    rm = build(sw_.rod_spec(sw, "clamped"))
+    ff = hydro.FluidForces(rm)
+    for hook in (_hook(sw, lambda t: 0.3 * np.sin(t)), _hook(sw, native.Sinusoid(0.3, 500.0), "explicit")):
+        d = mujoco.MjData(rm.model)
+        with native.installed(ff, d, motor=hook, capacity=10, model=rm.model) as nat:
+            assert not nat.active and not nat.motor
+    d = mujoco.MjData(rm.model)
+    with native.installed(ff, d, motor=_hook(sw, native.Sinusoid(0.3, 500.0)), capacity=10, model=rm.model) as nat:
+        assert nat.active and nat.motor and nat.fluid
