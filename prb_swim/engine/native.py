@@ -65,10 +65,13 @@ except ImportError:  # pragma: no cover
 
 __all__ = ["Sinusoid", "USE_NATIVE", "SLOTS", "available", "passive_callback", "installed", "Native", "motor_descriptor",
            "motor_kernel", "time_offset", "libmujoco", "ImplicitLoop", "MOTOR_PARAMS", "MOTOR_STATE",
-           "LOG_COLUMNS", "SampledRun"]
+           "LOG_COLUMNS", "SampledRun", "SKIP_SENSORS", "flags_offset"]
 
 #: Module switch: False forces the Python callback and hook paths (the tests compare the two).
 USE_NATIVE = True
+#: Skip the sensors on the steps between samples in :class:`SampledRun` (False: every step).
+SKIP_SENSORS = True
+_SENSOR_BIT = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 #: Rows of the slot table: MjData driven natively at the same time (nested runs, threads).
 SLOTS = 64
 _WIDTH = 4
@@ -140,6 +143,31 @@ def time_offset() -> int:
                 return _TIME_OFFSET
             d.time = probes[0]
     raise RuntimeError("mjData.time not found in the struct")  # pragma: no cover
+
+
+_FLAGS_OFFSET = None
+
+
+def flags_offset() -> int:
+    """Byte offset of ``mjModel.opt.disableflags`` in this libmujoco's mjModel (found once, as
+    :func:`time_offset`, by writing two distinct values and reading them back)."""
+    global _FLAGS_OFFSET
+    if _FLAGS_OFFSET is not None:
+        return _FLAGS_OFFSET
+    m = mujoco.MjModel.from_xml_string("<mujoco/>")
+    base = m._address
+    chunk = 256                                        # int32: a chunk stays inside the struct
+    probes = (0x2A5C3E71, 0x13A7F0C5)
+    for start in range(0, 1 << 16, chunk):
+        m.opt.disableflags = probes[0]
+        view = np.frombuffer((ctypes.c_int32 * chunk).from_address(base + 4 * start), np.int32)
+        for h in np.flatnonzero(view == probes[0]):
+            m.opt.disableflags = probes[1]
+            if view[h] == probes[1]:
+                _FLAGS_OFFSET = int(4 * (start + h))
+                return _FLAGS_OFFSET
+            m.opt.disableflags = probes[0]
+    raise RuntimeError("mjModel.opt.disableflags not found in the struct")  # pragma: no cover
 
 
 _LIB = None
@@ -431,16 +459,23 @@ if numba is not None:
         counts0 = numba.carray(_ptr(p[38]), (p[40],), np.int64)
         widx = numba.carray(_ptr(p[39]), (p[40],), np.int64)
         max_speed = f[0]
+        # the sensors are computed on the sampled steps only (they do not act on the dynamics)
+        flags = numba.carray(_ptr(p[0] + p[41]), (1,), i4)
+        original = flags[0]
+        plain = original | p[42]
         step, k = st[0], st[1]
         while step < n_steps:
             nxt = min(k * every, n_steps) if k < n_samples else n_steps
+            flags[0] = plain
             for _ in range(step, nxt):
                 t_before = time[0]
                 _one_step(fn, p, ip, False)
                 if time[0] < t_before:
+                    flags[0] = original
                     f[2] = t_before
                     st[0], st[1], st[2] = step, k, 2
                     return
+            flags[0] = original
             if nxt >= n_steps:
                 break
             r_t[k] = time[0]
@@ -687,7 +722,8 @@ class SampledRun:
     code: the steps (``mj_step``, or ``loop``'s implicit step), the saved state, the kinematics
     buffers, the base wrench (:class:`prb_swim.engine.simulate`'s probe, without gravcomp loads) and
     the guard's rule (the warnings counted from ``counts0``, a non-finite state, a speed above
-    ``max_speed``, a reset) after every sampled step. ``rec``: simulate's record arrays; ``probe``:
+    ``max_speed``, a reset) after every sampled step. With :data:`SKIP_SENSORS` the model's sensors
+    are disabled (``mjDSBL_SENSOR``) on the steps between samples, where nothing reads them. ``rec``: simulate's record arrays; ``probe``:
     ``(site, fadr, tadr, root, has_motor, fluid wrench array or None, subtree slice)``.
 
     :meth:`run` returns ``(status, k, t_before)``: 0 done (k samples), 1 the rule failed after the
@@ -715,7 +751,8 @@ class SampledRun:
                             every, n_steps, n_samples] + [a.ctypes.data for a in arrays]
                            + [site, fadr, tadr, d.sensordata.size, root, int(has_motor and act.size > 0),
                               0 if wrench is None else wrench.ctypes.data, sub.start, sub.stop - sub.start,
-                              self._counts0.ctypes.data, self._widx.ctypes.data, len(self._widx)], np.int64)
+                              self._counts0.ctypes.data, self._widx.ctypes.data, len(self._widx),
+                              flags_offset(), _SENSOR_BIT if SKIP_SENSORS else 0], np.int64)
         self._ip = loop._p if loop is not None else np.zeros(1, np.int64)
         self._f = np.array([max_speed, 0.0, 0.0])
         self._st = np.zeros(3, np.int64)
