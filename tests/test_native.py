@@ -49,7 +49,7 @@ def _assert_identical(a, b):
             assert la[k].shape == lb[k].shape, (mount, k)
             np.testing.assert_allclose(la[k], lb[k], rtol=1e-12, atol=0.0, err_msg=f"{mount} log {k}")
         ta, tb = ra[mount].traj, rb[mount].traj
-        for k in ("t", "qpos", "qvel", "base_force", "base_torque", "motor_torque", "head_pos"):
+        for k in ("t", "qpos", "qvel", "base_force", "base_torque", "motor_torque", "head_pos", "fluid_force"):
             np.testing.assert_allclose(getattr(ta, k), getattr(tb, k), rtol=1e-12, atol=1e-300,
                                        err_msg=f"{mount} {k}")
 
@@ -232,3 +232,15 @@ def test_python_hooks_keep_the_python_path():
     d = mujoco.MjData(rm.model)
     with native.installed(ff, d, motor=_hook(sw, native.Sinusoid(0.3, 500.0)), capacity=10, model=rm.model) as nat:
         assert nat.active and nat.motor and nat.fluid
+
+
+def test_fluid_force_is_the_tail_force():
+    """The trajectory's fluid_force (the kernel's force on the rod at each sample, recorded in the
+    run) is the x force tail_fluid_force_x re-evaluates from the sampled states."""
+    sw = sw_.load_swimmer("models/microswimmer.toml", SHORT)
+    for use in (False, True):
+        native.USE_NATIVE = use
+        run = sw_.run_point(sw, "clamped")
+        again = sw_.tail_fluid_force_x(build(sw_.rod_spec(sw, "clamped")), run.traj)
+        assert np.ptp(again) > 0
+        np.testing.assert_allclose(run.fluid_x, again, rtol=1e-9, atol=1e-12 * np.max(np.abs(again)))

@@ -454,6 +454,7 @@ if numba is not None:
         r_mt = numba.carray(_ptr(p[26]), (cap,), f8)
         r_q = numba.carray(_ptr(p[27]), (cap, nq), f8)
         r_v = numba.carray(_ptr(p[28]), (cap, nv), f8)
+        r_ff = numba.carray(_ptr(p[43]), (cap, 3), f8)
         site, fadr, tadr, root = p[29], p[30], p[31], p[33]
         has_motor, w_addr, sub0, subn = p[34], p[35], p[36], p[37]
         counts0 = numba.carray(_ptr(p[38]), (p[40],), np.int64)
@@ -526,6 +527,7 @@ if numba is not None:
                 c1 = subtree_com[root, 1] - site_xpos[3 * site + 1]
                 c2 = subtree_com[root, 2] - site_xpos[3 * site + 2]
                 hf0, hf1, hf2 = hf0 + w[3], hf1 + w[4], hf2 + w[5]
+                r_ff[k, 0], r_ff[k, 1], r_ff[k, 2] = w[3], w[4], w[5]
                 ht0 += w[0] + (c1 * w[5] - c2 * w[4])
                 ht1 += w[1] + (c2 * w[3] - c0 * w[5])
                 ht2 += w[2] + (c0 * w[4] - c1 * w[3])
@@ -722,8 +724,9 @@ class SampledRun:
     code: the steps (``mj_step``, or ``loop``'s implicit step), the saved state, the kinematics
     buffers, the base wrench (:class:`prb_swim.engine.simulate`'s probe, without gravcomp loads) and
     the guard's rule (the warnings counted from ``counts0``, a non-finite state, a speed above
-    ``max_speed``, a reset) after every sampled step. With :data:`SKIP_SENSORS` the model's sensors
-    are disabled (``mjDSBL_SENSOR``) on the steps between samples, where nothing reads them. ``rec``: simulate's record arrays; ``probe``:
+    ``max_speed``, a reset) after every sampled step, and the rod's kernel force (``rec["ff"]``).
+    With :data:`SKIP_SENSORS` the model's sensors are disabled (``mjDSBL_SENSOR``) on the steps
+    between samples, where nothing reads them. ``rec``: simulate's record arrays; ``probe``:
     ``(site, fadr, tadr, root, has_motor, fluid wrench array or None, subtree slice)``.
 
     :meth:`run` returns ``(status, k, t_before)``: 0 done (k samples), 1 the rule failed after the
@@ -739,7 +742,7 @@ class SampledRun:
         if numbers.dtype != np.int32 or numbers.strides != (8,) or not isinstance(sub, slice):
             raise ValueError("SampledRun: unexpected warning layout or a non-contiguous rod subtree")
         arrays = [rec[k] for k in ("t", "xpos", "xquat", "site", "bf", "bt", "mt", "qpos", "qvel")]
-        for a in arrays + [d.qpos, d.qvel, d.xpos, d.xquat, d.site_xpos, d.site_xmat, d.sensordata, d.subtree_com]:
+        for a in arrays + [rec["ff"], d.qpos, d.qvel, d.xpos, d.xquat, d.site_xpos, d.site_xmat, d.sensordata, d.subtree_com]:
             if not (a.flags.c_contiguous and a.dtype == np.float64):
                 raise ValueError("SampledRun: arrays must be C-contiguous float64")
         act = d.actuator_force
@@ -752,7 +755,7 @@ class SampledRun:
                            + [site, fadr, tadr, d.sensordata.size, root, int(has_motor and act.size > 0),
                               0 if wrench is None else wrench.ctypes.data, sub.start, sub.stop - sub.start,
                               self._counts0.ctypes.data, self._widx.ctypes.data, len(self._widx),
-                              flags_offset(), _SENSOR_BIT if SKIP_SENSORS else 0], np.int64)
+                              flags_offset(), _SENSOR_BIT if SKIP_SENSORS else 0, rec["ff"].ctypes.data], np.int64)
         self._ip = loop._p if loop is not None else np.zeros(1, np.int64)
         self._f = np.array([max_speed, 0.0, 0.0])
         self._st = np.zeros(3, np.int64)

@@ -51,6 +51,9 @@ class Trajectory:
             rod are included in the balance (MuJoCo's own sensor would miss them);
         motor_angle (T,) [rad], motor_speed (T,) [rad/s], motor_torque (T,) [N m] (actuator force),
         motor_power (T,) [W] = torque * speed (zeros without a motor);
+        fluid_force (T, 3) [N]: the force our passive kernel applies to the rod (the subtree of
+            ``rod_base``: its fluid force, plus the buoyancy loads it carries when it took over
+            gravcomp), world frame, at the sampled state (zeros without a callback);
         qpos (T, nq), qvel (T, nv): the full state.
     """
 
@@ -74,6 +77,7 @@ class Trajectory:
     qvel: np.ndarray
     timestep: float = 0.0
     meta: dict = field(default_factory=dict)
+    fluid_force: np.ndarray | None = None
 
     def columns(self) -> dict:
         """The CSV columns, in order: name -> (T,) array."""
@@ -192,6 +196,7 @@ class _Probe(RodIds):
             ht += np.cross(d.xipos[self.subtree] - ps, fb).sum(axis=0)
         if self.forces is not None:
             w = self.forces.wrench[self.sub].sum(axis=0)
+            self.fluid = w[3:]
             hf += w[3:]
             ht += w[:3] + _cross(c - ps, w[3:])
         # Sensor = force on the rod from its parent + hidden forces; report the reaction on the parent.
@@ -259,7 +264,7 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     # them after the run
     rec = {k: np.zeros(s) for k, s in dict(
         t=(n_samples,), xpos=(n_samples, m.nbody, 3), xquat=(n_samples, m.nbody, 4),
-        site=(n_samples, m.nsite, 3), bf=(n_samples, 3), bt=(n_samples, 3), mt=(n_samples,),
+        site=(n_samples, m.nsite, 3), bf=(n_samples, 3), bt=(n_samples, 3), mt=(n_samples,), ff=(n_samples, 3),
         qpos=(n_samples, m.nq), qvel=(n_samples, m.nv)).items()}
 
     if control is not None:
@@ -275,7 +280,7 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     xpos, xquat, site_xpos, act_force = d.xpos, d.xquat, d.site_xpos, d.actuator_force
     saved_q, saved_v = np.zeros(m.nq), np.zeros(m.nv)
     r_t, r_xpos, r_xquat, r_site = rec["t"], rec["xpos"], rec["xquat"], rec["site"]
-    r_bf, r_bt, r_mt, r_q, r_v = rec["bf"], rec["bt"], rec["mt"], rec["qpos"], rec["qvel"]
+    r_bf, r_bt, r_mt, r_q, r_v, r_ff = rec["bf"], rec["bt"], rec["mt"], rec["qpos"], rec["qvel"], rec["ff"]
     has_motor = probe.has_motor
 
     def record(i, t_state, q, v):
@@ -285,6 +290,8 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         r_xquat[i] = xquat
         r_site[i] = site_xpos
         r_bf[i], r_bt[i] = probe.wrench(d)
+        if forces is not None:
+            r_ff[i] = probe.fluid
         if has_motor:
             r_mt[i] = act_force[0]
         r_q[i] = q
@@ -401,7 +408,7 @@ def _trajectory(rm: RodModel, probe: _Probe, rec: dict, k: int, dt: float) -> Tr
                       body_names=list(rm.body_names), link_pos=lp, link_quat=lq,
                       tip_pos=site[:, probe.tip].copy(), base_pos=site[:, probe.site].copy(),
                       head_pos=xp[:, probe.carrier].copy(), head_quat=xq[:, probe.carrier].copy(),
-                      base_force=rec["bf"][:k], base_torque=rec["bt"][:k],
+                      base_force=rec["bf"][:k], base_torque=rec["bt"][:k], fluid_force=rec["ff"][:k],
                       motor_angle=ma, motor_speed=ms, motor_torque=mt,
                       motor_power=mp, qpos=qp, qvel=qv, timestep=dt,
                       meta={"spec": spec.name, "links": spec.n_links, "fluid": spec.fluid.model})

@@ -499,7 +499,9 @@ def run_point(sw: SwimmerSpec, mount: str = "slider") -> Run:
     log = hook.arrays()
     t0 = sw.settle_cycles / sw.frequency
     t1 = sw.cycles / sw.frequency
-    fluid_x = tail_fluid_force_x(rm, traj) if mount == "clamped" else None   # the thrust's source
+    # the thrust's source: the kernel's x force on the tail, recorded in the run at each sample
+    # (= tail_fluid_force_x(rm, traj) to rounding, without re-evaluating the sampled states)
+    fluid_x = traj.fluid_force[:, 0].copy() if mount == "clamped" else None
     return Run(mount=mount, traj=traj, log=log, window=(t0, t1), fluid_x=fluid_x)
 
 
