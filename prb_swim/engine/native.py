@@ -112,9 +112,22 @@ class Sinusoid:
         return self.offset + self.amplitude * math.sin(self.omega * t + self.phase)
 
 
+_LOADABLE = None
+
+
 def available() -> bool:
-    """Whether the native path can run here (numba present and :data:`USE_NATIVE` on)."""
-    return numba is not None and USE_NATIVE
+    """Whether the native path can run here (numba present, libmujoco found next to the bindings and
+    :data:`USE_NATIVE` on)."""
+    global _LOADABLE
+    if numba is None or not USE_NATIVE:
+        return False
+    if _LOADABLE is None:
+        try:
+            libmujoco()
+            _LOADABLE = True
+        except OSError:  # pragma: no cover
+            _LOADABLE = False
+    return _LOADABLE
 
 
 _TIME_OFFSET = None
@@ -179,7 +192,9 @@ def libmujoco() -> ctypes.CDLL:
     global _LIB
     if _LIB is None:
         folder = os.path.dirname(mujoco.__file__)
-        names = sorted(f for f in os.listdir(folder) if f.startswith("libmujoco.so"))
+        names = sorted(f for f in os.listdir(folder)
+                       if f.startswith("libmujoco.so") or (f.startswith("libmujoco") and f.endswith(".dylib"))
+                       or f == "mujoco.dll")
         if not names:  # pragma: no cover
             raise OSError(f"no libmujoco.so in {folder}")
         _LIB = ctypes.CDLL(os.path.join(folder, names[0]))
