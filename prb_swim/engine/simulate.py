@@ -5,6 +5,13 @@ none), drives the motor from the spec's waveform, checks every step for divergen
 :class:`Trajectory` at ``sample_rate``. A ``stokes`` fluid is stepped with the implicit linear drag of
 :mod:`prb_swim.engine.implicit` (``environment.fluid.implicit``, default true), any other with
 ``mj_step``.
+
+Where no Python has to run per step (no ``external`` hook other than a native DC motor, no
+``control``, no per-step spec targets), the fluid and the motor run in the native passive callback
+of :mod:`prb_swim.engine.native` and the steps between two samples are taken in one call
+(``mj_step(m, d, k)``, or the compiled loop of the implicit step): the same operations in the same
+order, so the same results as the per-step loop. ``CHUNKED = False`` forces the per-step loop and
+``native.USE_NATIVE = False`` the Python callback.
 """
 from __future__ import annotations
 
@@ -17,9 +24,17 @@ import numpy as np
 
 from prb_swim.core.errors import SimulationDiverged
 from prb_swim.core.tables import read_table, write_table
-from prb_swim.engine import hydro, implicit, limits
+from prb_swim.engine import hydro, implicit, limits, native
 from prb_swim.engine.build import RodModel, bend_angles, build, retimed
-from prb_swim.engine.stepping import guarded
+from prb_swim.engine.stepping import MAX_SPEED, WARNINGS, guarded
+
+#: Step between samples in one call where no Python runs per step (see :func:`simulate`); False
+#: forces the per-step loop (the tests compare the two).
+CHUNKED = True
+#: In chunked runs, record the samples and apply the divergence rule in compiled code
+#: (:class:`prb_swim.engine.native.SampledRun`); False keeps them in Python.
+RECORD_NATIVE = True
+WARN_INDEX = [int(getattr(mujoco.mjtWarning, w)) for w in WARNINGS]
 
 @dataclass
 class Trajectory:
@@ -36,6 +51,9 @@ class Trajectory:
             rod are included in the balance (MuJoCo's own sensor would miss them);
         motor_angle (T,) [rad], motor_speed (T,) [rad/s], motor_torque (T,) [N m] (actuator force),
         motor_power (T,) [W] = torque * speed (zeros without a motor);
+        fluid_force (T, 3) [N]: the force our passive kernel applies to the rod (the subtree of
+            ``rod_base``: its fluid force, plus the buoyancy loads it carries when it took over
+            gravcomp), world frame, at the sampled state (zeros without a callback);
         qpos (T, nq), qvel (T, nv): the full state.
     """
 
@@ -59,6 +77,7 @@ class Trajectory:
     qvel: np.ndarray
     timestep: float = 0.0
     meta: dict = field(default_factory=dict)
+    fluid_force: np.ndarray | None = None
 
     def columns(self) -> dict:
         """The CSV columns, in order: name -> (T,) array."""
@@ -152,14 +171,21 @@ class _Probe(RodIds):
         self.rm, self.m, self.forces = rm, m, forces
         self.gc = m.body_gravcomp[self.subtree] * m.body_mass[self.subtree]
         self.any_gc = bool(np.any(self.gc))
+        s0 = int(self.subtree[0])
+        contiguous = np.array_equal(self.subtree, np.arange(s0, s0 + len(self.subtree)))
+        self.sub = slice(s0, s0 + len(self.subtree)) if contiguous else self.subtree
+        self._bound = None
 
     def wrench(self, d):
         """(force, torque about site_base) the rod exerts on its holder, world frame."""
-        R = d.site_xmat[self.site].reshape(3, 3)
-        ps = d.site_xpos[self.site]
-        sd = d.sensordata
-        f_int = R @ sd[self.fadr:self.fadr + 3]
-        t_int = R @ sd[self.tadr:self.tadr + 3]
+        if d is not self._bound:            # views of d's fixed buffers, taken once per MjData
+            self._bound = d
+            self._views = (d.site_xmat[self.site].reshape(3, 3), d.site_xpos[self.site],
+                           d.sensordata[self.fadr:self.fadr + 3], d.sensordata[self.tadr:self.tadr + 3],
+                           d.subtree_com[self.root])
+        R, ps, sf, st, c = self._views
+        f_int = R @ sf
+        t_int = R @ st
         # MuJoCo's sensor balances the subtree without forces applied through qfrc_passive
         # (gravity compensation, our fluid callback); take them out to get the true interaction.
         hf = np.zeros(3)
@@ -169,8 +195,8 @@ class _Probe(RodIds):
             hf += fb.sum(axis=0)
             ht += np.cross(d.xipos[self.subtree] - ps, fb).sum(axis=0)
         if self.forces is not None:
-            w = self.forces.wrench[self.subtree].sum(axis=0)
-            c = d.subtree_com[self.root]
+            w = self.forces.wrench[self.sub].sum(axis=0)
+            self.fluid = w[3:]
             hf += w[3:]
             ht += w[:3] + _cross(c - ps, w[3:])
         # Sensor = force on the rod from its parent + hidden forces; report the reaction on the parent.
@@ -189,7 +215,9 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         sample_rate: trajectory samples per second [Hz] (default: the spec's); the first sample is t=0.
         initial_joint_angles: (N,) rod joint angles [rad] at t = 0 (default: the spec's, else rest).
         control: optional ``f(t) -> ctrl`` overriding the motor waveform (t in s).
-        external: optional ``f(model, data)`` called before every step (e.g. to set ``xfrc_applied``).
+        external: optional ``f(model, data)`` called before every step (e.g. to set ``xfrc_applied``);
+            a :class:`prb_swim.engine.dcmotor.MotorHook` in implicit mode with a
+            :class:`prb_swim.engine.native.Sinusoid` reference runs natively instead (same results).
 
     Raises:
         SimulationDiverged: on NaN, a MuJoCo warning, a reset or runaway speeds, naming the time.
@@ -232,12 +260,12 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
             raise ValueError(f"initial_joint_angles needs {len(qadr)} values")
         d.qpos[qadr] = ini
     probe = _Probe(rm, forces)
-    B = len(probe.bodies)
-    out = {k: np.zeros(s) for k, s in dict(
-        t=(n_samples,), ja=(n_samples, len(qadr)), lp=(n_samples, B, 3), lq=(n_samples, B, 4),
-        tip=(n_samples, 3), base=(n_samples, 3), hp=(n_samples, 3), hq=(n_samples, 4),
-        bf=(n_samples, 3), bt=(n_samples, 3), ma=(n_samples,), ms=(n_samples,), mt=(n_samples,),
-        mp=(n_samples,), qpos=(n_samples, m.nq), qvel=(n_samples, m.nv)).items()}
+    # per sample: whole kinematics buffers (one copy each); the trajectory's columns are cut from
+    # them after the run
+    rec = {k: np.zeros(s) for k, s in dict(
+        t=(n_samples,), xpos=(n_samples, m.nbody, 3), xquat=(n_samples, m.nbody, 4),
+        site=(n_samples, m.nsite, 3), bf=(n_samples, 3), bt=(n_samples, 3), mt=(n_samples,), ff=(n_samples, 3),
+        qpos=(n_samples, m.nq), qvel=(n_samples, m.nv)).items()}
 
     if control is not None:
         ctrl_at = control
@@ -250,32 +278,24 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     # Views of MjData's fixed buffers, taken once (attribute access costs more than the copy).
     qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
     xpos, xquat, site_xpos, act_force = d.xpos, d.xquat, d.site_xpos, d.actuator_force
-    b0, b1 = int(probe.bodies[0]), int(probe.bodies[-1]) + 1
-    contiguous = np.array_equal(probe.bodies, np.arange(b0, b1))
     saved_q, saved_v = np.zeros(m.nq), np.zeros(m.nv)
+    r_t, r_xpos, r_xquat, r_site = rec["t"], rec["xpos"], rec["xquat"], rec["site"]
+    r_bf, r_bt, r_mt, r_q, r_v, r_ff = rec["bf"], rec["bt"], rec["mt"], rec["qpos"], rec["qvel"], rec["ff"]
+    has_motor = probe.has_motor
 
     def record(i, t_state, q, v):
         """Sample i: time, state and the kinematics/sensors MuJoCo computed for that state."""
-        out["t"][i] = t_state
-        out["ja"][i] = q[qadr]
-        if contiguous:
-            out["lp"][i] = xpos[b0:b1]
-            out["lq"][i] = xquat[b0:b1]
-        else:
-            out["lp"][i] = xpos[probe.bodies]
-            out["lq"][i] = xquat[probe.bodies]
-        out["tip"][i] = site_xpos[probe.tip]
-        out["base"][i] = site_xpos[probe.site]
-        out["hp"][i] = xpos[probe.carrier]
-        out["hq"][i] = xquat[probe.carrier]
-        out["bf"][i], out["bt"][i] = probe.wrench(d)
-        if probe.has_motor:
-            out["ma"][i] = q[probe.mq]
-            out["ms"][i] = v[probe.mv]
-            out["mt"][i] = act_force[0]
-            out["mp"][i] = act_force[0] * v[probe.mv]
-        out["qpos"][i] = q
-        out["qvel"][i] = v
+        r_t[i] = t_state
+        r_xpos[i] = xpos
+        r_xquat[i] = xquat
+        r_site[i] = site_xpos
+        r_bf[i], r_bt[i] = probe.wrench(d)
+        if forces is not None:
+            r_ff[i] = probe.fluid
+        if has_motor:
+            r_mt[i] = act_force[0]
+        r_q[i] = q
+        r_v[i] = v
 
     def command(step):
         if targets is not None:
@@ -284,14 +304,61 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
             ctrl[:] = ctrl_at(d.time)
 
     k = 0
-    with hydro.installed(forces), guarded(m, d) as guard:
+    with native.installed(forces, d, motor=external, capacity=n_steps + 2, model=m) as nat, \
+            guarded(m, d) as guard:
+        if nat.motor:
+            external = None                     # the motor runs in the native callback
+            if targets is not None and nat.motor_ctrl == 0 and m.nu == 1:
+                targets = None                  # the spec's target would be overwritten every step
         check = guard.check
         check(0.0)
-        for step in range(n_steps):
+        # Chunked: no Python work between samples, so MuJoCo (or the native implicit loop) takes
+        # the steps up to the next sampled one, and that one, at once; identical to the per-step loop.
+        chunked = CHUNKED and nat.active and external is None and ctrl_at is None and targets is None
+        loop = native.ImplicitLoop(stepper, m, d) if chunked and stepper is not None else None
+        step = 0
+        if chunked and RECORD_NATIVE and not probe.any_gc and isinstance(probe.sub, slice):
+            # the whole loop, samples and the guard's rule included, in compiled code
+            run = native.SampledRun(m, d, loop, rec, (probe.site, probe.fadr, probe.tadr, probe.root,
+                                                      probe.has_motor, None if forces is None else forces.wrench,
+                                                      probe.sub),
+                                    guard.counts0, WARN_INDEX, MAX_SPEED, every, n_steps, n_samples)
+            status, k, t_before = run.run()
+            if status == 1:
+                check(d.time)
+            elif status == 2:
+                guard.reset_seen(t_before)
+            if status:  # pragma: no cover - the compiled rule is the guard's
+                raise SimulationDiverged(d.time, "the native guard stopped the run", guard.hint())
+            step = n_steps
+        while step < n_steps:
+            if chunked:
+                nxt = min(k * every, n_steps) if k < n_samples else n_steps   # the next sampled step
+                sampled = nxt < n_steps
+                t_before = d.time
+                if loop is not None:
+                    loop.run(nxt - step + sampled, sample_last=sampled)
+                    t_state, q_state, v_state = loop.saved_t, loop.saved_q, loop.saved_v
+                else:
+                    if nxt > step:
+                        mujoco.mj_step(m, d, nxt - step)
+                    if sampled:
+                        t_state = d.time
+                        saved_q[:] = qpos
+                        saved_v[:] = qvel
+                        q_state, v_state = saved_q, saved_v
+                        mujoco.mj_step(m, d)
+                guard.reset_seen(t_before, nxt - step + sampled)
+                if sampled:
+                    check(d.time)
+                    record(k, t_state, q_state, v_state)
+                    k += 1
+                step = nxt + sampled
+                continue
+            sample = step % every == 0 and k < n_samples
             command(step)
             if external is not None:
                 external(m, d)
-            sample = step % every == 0 and k < n_samples
             if sample:
                 t_state = d.time
                 saved_q[:] = qpos
@@ -310,6 +377,7 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
                 check(d.time)
                 record(k, t_state, saved_q, saved_v)
                 k += 1
+            step += 1
         if n_steps % every == 0 and k < n_samples:
             command(n_steps)
             if external is not None:
@@ -318,10 +386,29 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
             check(d.time)
             record(k, d.time, qpos, qvel)
             k += 1
-    return Trajectory(t=out["t"][:k], joint_names=list(rm.joint_names), joint_angles=out["ja"][:k],
-                      body_names=list(rm.body_names), link_pos=out["lp"][:k], link_quat=out["lq"][:k],
-                      tip_pos=out["tip"][:k], base_pos=out["base"][:k], head_pos=out["hp"][:k],
-                      head_quat=out["hq"][:k], base_force=out["bf"][:k], base_torque=out["bt"][:k],
-                      motor_angle=out["ma"][:k], motor_speed=out["ms"][:k], motor_torque=out["mt"][:k],
-                      motor_power=out["mp"][:k], qpos=out["qpos"][:k], qvel=out["qvel"][:k], timestep=dt,
+    return _trajectory(rm, probe, rec, k, dt)
+
+
+def _trajectory(rm: RodModel, probe: _Probe, rec: dict, k: int, dt: float) -> Trajectory:
+    """The :class:`Trajectory` of the first ``k`` samples recorded in ``rec`` (see :func:`simulate`)."""
+    spec = rm.spec
+    qp, qv, xp, xq, site = rec["qpos"][:k], rec["qvel"][:k], rec["xpos"][:k], rec["xquat"][:k], rec["site"][:k]
+    bodies = probe.bodies
+    b0, b1 = int(bodies[0]), int(bodies[-1]) + 1
+    if np.array_equal(bodies, np.arange(b0, b1)):
+        lp, lq = xp[:, b0:b1].copy(), xq[:, b0:b1].copy()
+    else:
+        lp, lq = xp[:, bodies], xq[:, bodies]
+    if probe.has_motor:
+        ma, ms, mt = qp[:, probe.mq].copy(), qv[:, probe.mv].copy(), rec["mt"][:k]
+        mp = mt * ms
+    else:
+        ma, ms, mt, mp = (np.zeros(k) for _ in range(4))
+    return Trajectory(t=rec["t"][:k], joint_names=list(rm.joint_names), joint_angles=qp[:, probe.qadr],
+                      body_names=list(rm.body_names), link_pos=lp, link_quat=lq,
+                      tip_pos=site[:, probe.tip].copy(), base_pos=site[:, probe.site].copy(),
+                      head_pos=xp[:, probe.carrier].copy(), head_quat=xq[:, probe.carrier].copy(),
+                      base_force=rec["bf"][:k], base_torque=rec["bt"][:k], fluid_force=rec["ff"][:k],
+                      motor_angle=ma, motor_speed=ms, motor_torque=mt,
+                      motor_power=mp, qpos=qp, qvel=qv, timestep=dt,
                       meta={"spec": spec.name, "links": spec.n_links, "fluid": spec.fluid.model})

@@ -66,15 +66,19 @@ class Guard:
         self.messages: list[str] = []
         self.counts0 = [int(data.warning[w].number) for w in _WARN_IDX]
         self._hint_model = model if hint_model is None else hint_model
+        # live views of the data's fixed buffers, taken once (each attribute access costs ~0.5 us)
+        self._numbers = data.warning.number
+        self._qpos, self._qvel = data.qpos, data.qvel
+        self._watch = list(zip(_WARN_IDX, self.counts0))
 
     def hint(self) -> str:
         return hint(self.model.opt.timestep, self._hint_model)
 
     def warning(self) -> str | None:
         """The first MuJoCo warning raised since the guard started, with its text, or None."""
-        d = self.data
-        for w, n0 in zip(_WARN_IDX, self.counts0):
-            if d.warning[w].number > n0:
+        numbers = self._numbers
+        for w, n0 in self._watch:
+            if numbers[w] > n0:
                 text = self.messages[-1].split(". The simulation")[0].strip() if self.messages else ""
                 return f"{mujoco.mjtWarning(w).name}: {text}".rstrip(": ")
         return None
@@ -84,10 +88,11 @@ class Guard:
         bad = self.warning()
         if bad is not None:
             return bad
-        d = self.data
-        if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
+        qvel = self._qvel
+        if not math.isfinite(float(self._qpos.sum()) + float(qvel.sum())):
             return "NaN in the state"
-        if self.model.nv and float(np.abs(d.qvel).max()) > MAX_SPEED:
+        # |v| <= MAX_SPEED bounds every speed; only above it is the exact max needed
+        if self.model.nv and float(qvel @ qvel) > MAX_SPEED * MAX_SPEED and float(np.abs(qvel).max()) > MAX_SPEED:
             return f"speed above {MAX_SPEED:g} (energy blow-up)"
         return None
 
@@ -97,9 +102,12 @@ class Guard:
         if bad is not None:
             raise SimulationDiverged(self.data.time if t is None else t, bad, self.hint())
 
-    def reset_seen(self, t_before: float) -> None:
-        """Raise if MuJoCo reset the state during a step that started at ``t_before``."""
-        if self.data.time < t_before:
+    def reset_seen(self, t_before: float, steps: int = 1) -> None:
+        """Raise if MuJoCo reset the state during the ``steps`` steps that started at ``t_before``
+        (its time then restarted at 0: it ends below ``t_before``, or for several steps below
+        ``t_before + (steps - 1/2) dt``)."""
+        limit = t_before if steps <= 1 else t_before + (steps - 0.5) * self.model.opt.timestep
+        if self.data.time < limit:
             self.check(t_before)
             raise SimulationDiverged(t_before, "MuJoCo reset the simulation", self.hint())
 

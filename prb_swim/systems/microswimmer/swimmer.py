@@ -81,7 +81,7 @@ import numpy as np
 
 from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
 from prb_swim.core.io import REPO_DIR
-from prb_swim.engine import dcmotor
+from prb_swim.engine import dcmotor, native
 from prb_swim.engine.build import build
 from prb_swim.engine.hydro import FluidForces
 from prb_swim.engine.metrics import cycle_mean
@@ -495,12 +495,14 @@ def run_point(sw: SwimmerSpec, mount: str = "slider") -> Run:
     except InputError as exc:
         raise SpecError("simulation.timestep", str(exc)) from None
     A, w = math.radians(sw.amplitude_deg), 2 * math.pi * sw.frequency
-    hook = dcmotor.mujoco_external(ctl, lambda t: A * math.sin(w * t), torque_scale=1.0 / UT, back_emf="implicit")
+    hook = dcmotor.mujoco_external(ctl, native.Sinusoid(A, w), torque_scale=1.0 / UT, back_emf="implicit")
     traj = simulate(rm, external=hook)
     log = hook.arrays()
     t0 = sw.settle_cycles / sw.frequency
     t1 = sw.cycles / sw.frequency
-    fluid_x = tail_fluid_force_x(rm, traj) if mount == "clamped" else None   # the thrust's source
+    # the thrust's source: the kernel's x force on the tail, recorded in the run at each sample
+    # (= tail_fluid_force_x(rm, traj) to rounding, without re-evaluating the sampled states)
+    fluid_x = traj.fluid_force[:, 0].copy() if mount == "clamped" else None
     return Run(mount=mount, traj=traj, log=log, window=(t0, t1), fluid_x=fluid_x)
 
 
