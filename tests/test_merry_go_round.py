@@ -62,8 +62,9 @@ def _towed(cd, damping, torque, **kw):
                         arm_torque=torque, **kw)
 
 
+@pytest.mark.parametrize("mode", mg.CANISTER_DRAG_MODES)
 @pytest.mark.parametrize("cd,damping,torque", [(0.9, 0.0, 0.005), (0.0, 0.1, 0.005), (0.9, 0.05, -0.005)])
-def test_towed_rig_reaches_the_closed_form_terminal_speed(cd, damping, torque):
+def test_towed_rig_reaches_the_closed_form_terminal_speed(cd, damping, torque, mode):
     s = load_spec(SPEC)
     R, rho = s.mount.radius, s.fluid.density
     area = math.pi * (s.head.diameter / 2) ** 2
@@ -72,10 +73,45 @@ def test_towed_rig_reaches_the_closed_form_terminal_speed(cd, damping, torque):
     v = math.copysign(v, torque)
     # Started at the answer, the arm stays there only if it is the equilibrium: any imbalance would
     # accelerate it (the rig's time constant, ~2 s, is shorter than the run).
-    r = _towed(cd, damping, torque, initial_speed=v, duration=4.0, settle=1.0)
+    r = _towed(cd, damping, torque, initial_speed=v, duration=4.0, settle=1.0, canister_drag=mode)
     assert r.speed == pytest.approx(v, rel=3e-3)
     assert r.steady and r.warning == ""
     assert r.arm_speed == pytest.approx(r.speed / R, rel=1e-12)
+
+
+def _mean_abs_square(w0, a):
+    """Closed form of the period mean of |w0 + a cos t| (w0 + a cos t) (a > 0): the quadratic law's
+    rectified mean under a sinusoidal swing (w0^2 + a^2 / 2 when the speed never reverses)."""
+    if a <= abs(w0):
+        return math.copysign(w0 * w0 + a * a / 2, w0)
+
+    def prim(t):          # an antiderivative of (w0 + a cos t)^2
+        return w0 * w0 * t + 2 * w0 * a * math.sin(t) + a * a * (t / 2 + math.sin(2 * t) / 4)
+
+    t0 = math.acos(-w0 / a)                     # where the speed changes sign in (0, pi)
+    return ((prim(t0) - prim(0.0)) - (prim(math.pi) - prim(t0))) / math.pi
+
+
+@pytest.mark.parametrize("w0,a", [(0.06, 0.08), (-0.05, 0.02), (0.0, 0.1)])
+def test_turn_mean_drag_follows_the_mean_rate_not_the_swing(w0, a):
+    """TurnMeanDrag against closed forms: under an arm rate w0 + a cos(2 pi t / T) sampled n times a
+    turn, the boxcar over the last turn gives exactly -k |w0| w0 once a turn has passed (the swing
+    averages out), while the instantaneous quadratic law's turn mean is the rectified closed form,
+    larger than |w0| w0 whenever the rate reverses (the extra drag the swing would add)."""
+    k, n = 0.37, 400
+    drag = mg.TurnMeanDrag(k, n, initial=0.0)
+    ph = 2 * math.pi * np.arange(3 * n) / n
+    w = w0 + a * np.cos(ph)
+    tau = np.array([drag(float(x)) for x in w])
+    assert tau[n - 1:] == pytest.approx(-k * abs(w0) * w0, abs=1e-12)
+    inst = -k * np.mean(np.abs(w[:n]) * w[:n])
+    assert inst == pytest.approx(-k * _mean_abs_square(w0, a), rel=1e-6, abs=1e-12)
+    if a > abs(w0) and w0 != 0:
+        assert abs(inst) > abs(k * w0 * w0) * 1.2
+    assert mg.canister_drag_constant(load_spec(SPEC)) == pytest.approx(
+        0.5 ** 3 * 0.5 * 1000.0 * 2.5 * math.pi * 0.035 ** 2, rel=1e-9)
+    with pytest.raises(InputError):
+        mg.arm_speed(SPEC, "Dragon Skin 30", 1.0, links=2, duration=2.0, canister_drag="wake")
 
 
 def test_a_run_still_spinning_up_is_flagged():
@@ -171,7 +207,7 @@ def test_cli_rejects_bad_input_before_simulating(tmp_path, capsys):
 def test_reproduce_cli_parses_spec_first_and_defaults():
     p = parser()
     a = p.parse_args(["reproduce", "table-iv"])
-    assert a.workers == 1 and spec_of(a) == mg.default_spec()
+    assert a.workers == 1 and spec_of(a) == mg.default_spec() and a.canister_drag == "turn-mean"
     a = p.parse_args(["reproduce", "table-iv", SPEC, "--workers", "2"])
     assert a.workers == 2 and spec_of(a) == SPEC
     a = p.parse_args(["fit", "speeds", TABLE_IV, "--fit", "rig", "--out", "x.json"])

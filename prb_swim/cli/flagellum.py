@@ -270,6 +270,11 @@ def add_reproduce_arguments(parser) -> None:
     common.add_out(parser, "write the table (CSV)")
     common.add_plot(parser, "PNG of the speeds against motor speed and the arms' spin-up")
     common.add_workers(parser, "parallel simulations (default 1: serial)")
+    parser.add_argument("--canister-drag", choices=merry_go_round.CANISTER_DRAG_MODES,
+                        default=merry_go_round.CANISTER_DRAG,
+                        help="the canister's along-track drag from its turn-averaged speed (turn-mean, default: "
+                             "its wake cannot follow the arm's within-turn swing) or its instantaneous one "
+                             "(the authors' form)")
     parser.add_argument("--cross-validate", action="store_true",
                         help="calibrate the rig unknowns on two materials and predict the other two, for every "
                              "split (response surface; the held-out speeds verified by simulation)")
@@ -302,7 +307,8 @@ def table_iv_lines(res) -> list:
     """The printed form of a :class:`~prb_swim.systems.flagellum.merry_go_round.TableIV`."""
     st = res.setting
     out = [f"001 Table IV, merry-go-round speeds [m/s] (R_a {st['radius_m']:g} m, arm inertia "
-           f"{st['arm_inertia_kg_m2']:g} kg m^2, canister cd {st['canister_cd'][0]:g}, arm damping "
+           f"{st['arm_inertia_kg_m2']:g} kg m^2, canister cd {st['canister_cd'][0]:g} "
+           f"({st.get('canister_drag', merry_go_round.CANISTER_DRAG)}), arm damping "
            f"{st['arm_damping_N_m_s_rad']:g} N m s/rad; Table II C_D, C_L)",
            f"  {'material':<15} {'omega':>5} {'links':>5} {'ours':>8} {'exp.':>7} {'model':>7} "
            f"{'ours-exp':>9} {'[%]':>7}  steady"]
@@ -331,6 +337,9 @@ def run_table_iv(args) -> int:
     spec = common.spec_of(args)
     merry_go_round.load_rig_spec(spec, list(args.set))       # a bad spec fails before any simulation
     if args.cross_validate:
+        if args.canister_drag != merry_go_round.CANISTER_DRAG:
+            raise InputError(f"--canister-drag: --cross-validate runs the rig's default "
+                             f"({merry_go_round.CANISTER_DRAG}) only")
         data = merry_go_round.read_speeds(os.path.join(DATA_DIR, "flagellum_merry_go_round_speeds.csv"),
                                           "speed_exp_m_s")
         with common.Progress(args, "table-iv design", unit="run") as progress, \
@@ -344,7 +353,8 @@ def run_table_iv(args) -> int:
     with common.Progress(args, "table-iv", unit="case") as progress:
         res = merry_go_round.reproduce_table_iv(spec, workers=args.workers, links=args.links,
                                                 duration=args.duration, overrides=list(args.set),
-                                                rigid_links=args.rigid_links, progress=progress)
+                                                rigid_links=args.rigid_links, progress=progress,
+                                                canister_drag=args.canister_drag)
     common.say(args, *table_iv_lines(res))
     if args.out:
         common.write_output(args.out, merry_go_round.table_iv_columns(res))

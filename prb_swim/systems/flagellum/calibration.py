@@ -13,8 +13,10 @@ this module simulates each case once per point of a small design instead and fit
 - the speed at any inertia interpolates the ``g_i`` quadratically in ln I;
 - a canister coefficient C other than the design's C_0 and a bearing friction tau_f act on the arm
   as the extra resisting torque ``tau(u) = tau_f + R_a 0.5 rho (C - C_0) A_fr u^2`` at the speed u,
-  so the case's speed solves ``u = g(tau(u))`` (one root: g falls with the load). The swing of the
-  arm within a turn is left out of that equivalence (it changes the canister's mean |v| v).
+  so the case's speed solves ``u = g(tau(u))`` (one root: g falls with the load). The equivalence
+  is exact under the rig's default canister drag, which acts on the turn-averaged speed
+  (:class:`prb_swim.systems.flagellum.merry_go_round.TurnMeanDrag`); under the authors'
+  instantaneous form the arm's within-turn swing would change the canister's mean |v| v.
 
 The surrogate's fit (:func:`prb_swim.fitting.fitter.fit`: multistart bounded least squares, intervals
 from its Jacobian) is then checked by simulating every case at the optimum: the errors reported as
@@ -137,7 +139,8 @@ def design_key(data: mg.SpeedData, spec, inertias, loads, run: dict) -> str:
     """A hash of everything a design's runs depend on (the spec as validated, the cases, the design
     and the run settings)."""
     blob = json.dumps({"spec": repr(spec), "cases": [list(data.material), list(data.fraction), list(data.speed)],
-                       "inertias": list(inertias), "loads": list(loads), "run": run}, sort_keys=True, default=str)
+                       "inertias": list(inertias), "loads": list(loads), "run": run,
+                       "canister_drag": mg.CANISTER_DRAG}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 

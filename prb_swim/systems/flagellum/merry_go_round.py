@@ -42,6 +42,7 @@ from prb_swim.fitting.fitter import fit as lsq
 from prb_swim.systems.flagellum import module as flagellum
 
 __all__ = ["SPEC_PATH", "PACKAGE_SPEC", "RIGID_LINKS", "STEADY_TOLERANCE", "STEADY_FLOOR", "KIND_RIG",
+           "CANISTER_DRAG", "CANISTER_DRAG_MODES", "TurnMeanDrag", "canister_drag_constant",
            "KIND_COEFFICIENTS", "SPEED_COLUMNS", "default_spec", "load_rig_spec", "ArmResult", "soft_sign",
            "case_overrides", "arm_speed", "run_case", "CasePool", "run_cases", "TableIVRow", "TableIV",
            "table_iv_cases", "reproduce_table_iv", "rig_setting", "table_iv_columns", "SpeedData",
@@ -60,6 +61,11 @@ RIGID_LINKS = 4
 STEADY_TOLERANCE = 0.05
 #: ... or by at most this much [m/s] (speeds near zero)
 STEADY_FLOOR = 5e-4
+#: how the canister's along-track drag sees the arm's within-turn swing (:class:`TurnMeanDrag`):
+#: "turn-mean" (default) from the canister's speed averaged over the last motor turn; "instantaneous"
+#: on its instantaneous velocity, as the authors' block does (001 eq. 22, F = -D |v| eta)
+CANISTER_DRAG_MODES = ("turn-mean", "instantaneous")
+CANISTER_DRAG = "turn-mean"
 KIND_RIG = "merry_go_round_rig"
 KIND_COEFFICIENTS = "merry_go_round_coefficients"
 SPEED_COLUMNS = ("material", "omega_fraction", "speed_m_s")
@@ -81,6 +87,56 @@ def load_rig_spec(spec, overrides=()):
         raise InputError("head: the merry-go-round needs the canister as the spec's [head]")
     return s
 
+
+
+class TurnMeanDrag:
+    """The canister's along-track drag as a torque on the arm, from the arm rate averaged over the
+    last motor turn (a boxcar of ``samples`` steps): ``tau = -k |w_m| w_m``, ``w_m`` the mean of the
+    last ``samples`` arm rates [rad/s] (``initial`` before the run has that many), ``k`` [N m s^2]
+    from :func:`canister_drag_constant`.
+
+    Why: on the merry-go-round the rigid module's lateral torque swings the arm once per motor turn;
+    at omega_max on the 0.22 kg m^2 arm the canister's along-track speed swings by ~0.03 m/s RMS about
+    a mean of ~0.03 m/s, reversing within every turn. A quadratic law on the instantaneous velocity
+    rectifies that swing into extra mean drag (its mean of |v| v exceeds |v_m| v_m by ~1.8x there).
+    That needs a wake that follows the swing, which this one cannot: the swing's displacement is
+    ~7.5 mm on the 70 mm canister (Keulegan-Carpenter number 2 pi a / D ~ 0.7) and the reduced
+    velocity v_m / (f D) ~ 0.5 (the wake's convection time D / v_m ~ 2.5 s against a 1.2 s turn), far
+    below the quasi-steady range (reduced velocity >~ 10). So, as in the "independent flow fields"
+    form used for structures oscillating in a current at low reduced velocity, the form drag follows
+    the mean flow and the oscillation meets the fluid's inertia (the canister's added mass, in the
+    model); the oscillation's own viscous damping in still water at that KC is small and left out.
+    One turn is the window because the swing is periodic with the turn (a boxcar over a period
+    removes it and its harmonics exactly). No figure is chosen: C, A_fr, rho and R_a are the spec's.
+    """
+
+    def __init__(self, k: float, samples: int, initial: float = 0.0):
+        if not (k >= 0 and math.isfinite(k)):
+            raise InputError(f"canister drag constant: must be finite and >= 0, got {k}")
+        self.k = float(k)
+        self.n = max(int(samples), 1)
+        self.buf = np.full(self.n, float(initial))
+        self.sum = float(initial) * self.n
+        self.i = 0
+
+    def __call__(self, w: float) -> float:
+        """Record the arm rate ``w`` [rad/s] of this step; the drag torque [N m] about the stand."""
+        self.sum += w - self.buf[self.i]
+        self.buf[self.i] = w
+        self.i += 1
+        if self.i == self.n:            # wrap: re-add exactly, so rounding cannot accumulate
+            self.i = 0
+            self.sum = float(np.sum(self.buf))
+        wm = self.sum / self.n
+        return -self.k * abs(wm) * wm
+
+
+def canister_drag_constant(spec) -> float:
+    """``k = R_a^3 0.5 rho C A_fr`` [N m s^2] of the canister's along-track drag on the arm (``spec``:
+    a rig Spec): the torque at arm rate w is ``-k |w| w`` (the canister's axial entry of the authors'
+    block, ``0.5 rho C A_fr |u| u`` at ``u = R_a w``, times the lever R_a)."""
+    h = spec.head
+    return float(spec.mount.radius ** 3 * 0.5 * spec.fluid.density * h.cd[0] * h.frontal_areas[0])
 
 
 @dataclass
@@ -169,7 +225,8 @@ def case_overrides(spec, material, fraction, direction=1, links=None, coefficien
 def arm_speed(spec=None, material=None, fraction=None, direction=1, links=None, coefficients_from="table-ii",
               duration=None, overrides=(), *, initial_speed: float = 0.0, settle: float | None = None,
               tolerance: float = STEADY_TOLERANCE, sample_rate: float = 200.0,
-              arm_torque: float = 0.0, rigid_links: int | None = RIGID_LINKS) -> ArmResult:
+              arm_torque: float = 0.0, rigid_links: int | None = RIGID_LINKS,
+              canister_drag: str = CANISTER_DRAG) -> ArmResult:
     """Run the merry-go-round with one module and return its steady speed.
 
     Args:
@@ -188,13 +245,23 @@ def arm_speed(spec=None, material=None, fraction=None, direction=1, links=None, 
         arm_torque: a constant torque [N m] on the arm, signed like the speed (a known load, e.g.
             to tow the rig; 0 in 001's test). With the motor still (``"motor.speed=0"`` in
             ``overrides``) the window is cut into 1 s "turns".
+        canister_drag: "turn-mean" (default): the canister's along-track drag (its axial entry,
+            ``head.cd.0`` on A_fr) from its speed averaged over the last motor turn, applied as a
+            torque on the arm (:class:`TurnMeanDrag`; the engine's block then runs with
+            ``head.cd.0 = 0``); "instantaneous": the authors' form, the engine's block as it stands.
 
     Returns:
         :class:`ArmResult`. Raises SimulationDiverged if the run blows up, InputError on a bad case.
     """
     t_wall = time.perf_counter()
+    if canister_drag not in CANISTER_DRAG_MODES:
+        raise InputError(f"canister_drag: one of {', '.join(CANISTER_DRAG_MODES)}, got {canister_drag!r}")
     s = load_rig_spec(spec)
     ov = case_overrides(s, material, fraction, direction, links, coefficients_from, overrides, rigid_links)
+    k_drag = 0.0
+    if canister_drag == "turn-mean":
+        k_drag = canister_drag_constant(load_spec(s, ov))
+        ov = ov + ["head.cd.0=0.0"]          # the block's axial entry comes back as the arm torque
     rm = flagellum.prepare(s, ov)
     sp = rm.spec
     duration = sp.simulation.duration if duration is None else float(duration)
@@ -210,21 +277,25 @@ def arm_speed(spec=None, material=None, fraction=None, direction=1, links=None, 
         raise InputError(f"arm_torque: must be finite, got {arm_torque}")
     omega0 = sign * initial_speed / radius
     started = [False]
+    freq = abs(sp.motor.speed) / (2 * math.pi) or 1.0
+    drag = (TurnMeanDrag(k_drag, round(1.0 / (freq * rm.model.opt.timestep)), omega0)
+            if canister_drag == "turn-mean" else None)
 
     def external(m, d):
         if not started[0]:          # the guess: the arm (and the rod with it) starts turning
             d.qvel[dof] = omega0
             started[0] = True
-        if arm_torque:
-            d.qfrc_applied[dof] = sign * arm_torque
+        tau = sign * arm_torque
+        if drag is not None:
+            tau += drag(float(d.qvel[dof]))
+        d.qfrc_applied[dof] = tau
 
-    freq = abs(sp.motor.speed) / (2 * math.pi) or 1.0
     start = duration / 3.0 if settle is None else float(settle)
     if not 0 <= start < duration or (duration - start) * freq < 1.0 - 1e-9:
         raise InputError(f"duration: {duration:g} s leaves no whole motor turn ({1 / freq:.3g} s) after the "
                          f"{start:g} s spin-up (settle)")
     tr = simulate(rm, duration, sample_rate=sample_rate,
-                  external=external if (omega0 != 0.0 or arm_torque) else None)
+                  external=external if (omega0 != 0.0 or arm_torque or drag is not None) else None)
     x = sign * radius * tr.qpos[:, qadr]          # arc length run by the canister [m]
     t0, t1, n = metrics.cycle_window(tr.t, freq, start)
     # Stroboscopic samples, one per motor turn at the same phase: the arm's within-turn ripple
@@ -338,22 +409,25 @@ class TableIV:
     setting: dict
 
 
-def table_iv_cases(spec=None, links=None, duration=None, overrides=(), direction=1, rigid_links=RIGID_LINKS) -> list:
+def table_iv_cases(spec=None, links=None, duration=None, overrides=(), direction=1, rigid_links=RIGID_LINKS,
+                   canister_drag=CANISTER_DRAG) -> list:
     """The 16 cases of Table IV (its order) as :func:`arm_speed` keyword dicts."""
     s = load_rig_spec(spec, overrides)
     return [dict(spec=s, material=mat, fraction=fr, direction=direction, links=links, duration=duration,
-                 rigid_links=rigid_links) for mat, fr, _, _ in flagellum.table_iv()]
+                 rigid_links=rigid_links, canister_drag=canister_drag) for mat, fr, _, _ in flagellum.table_iv()]
 
 
 def reproduce_table_iv(spec=None, workers: int = 2, links=None, duration=None, overrides=(),
-                       direction: int = 1, rigid_links=RIGID_LINKS, progress=None) -> TableIV:
+                       direction: int = 1, rigid_links=RIGID_LINKS, progress=None,
+                       canister_drag=CANISTER_DRAG) -> TableIV:
     """Run the 16 Table IV cases (Table II coefficients, the rig of ``spec``) and compare.
     ``links``/``rigid_links``: filament links of the soft/rigid modules (:func:`case_overrides`);
-    ``progress(done, total, note)``: told of every finished case (optional)."""
+    ``canister_drag``: as :func:`arm_speed`; ``progress(done, total, note)``: told of every finished
+    case (optional)."""
     t0 = time.perf_counter()
     paper = flagellum.table_iv()
-    results = run_cases(table_iv_cases(spec, links, duration, overrides, direction, rigid_links), workers,
-                        progress)
+    results = run_cases(table_iv_cases(spec, links, duration, overrides, direction, rigid_links, canister_drag),
+                        workers, progress)
     rows = []
     for (mat, fr, exp, model), r in zip(paper, results):
         err = r.speed - exp
@@ -365,13 +439,14 @@ def reproduce_table_iv(spec=None, workers: int = 2, links=None, duration=None, o
                    mean_abs_error_pct=float(np.mean([abs(x.error_pct) for x in rows])),
                    paper_model_mean_abs_error=float(np.mean([abs(x.paper_model - x.paper_exp) for x in rows])),
                    signs_match=all(np.sign(x.speed) == np.sign(x.paper_exp) for x in rows), workers=workers,
-                   wall_time=time.perf_counter() - t0, setting=rig_setting(s))
+                   wall_time=time.perf_counter() - t0, setting=rig_setting(s, canister_drag))
 
 
-def rig_setting(spec) -> dict:
+def rig_setting(spec, canister_drag=CANISTER_DRAG) -> dict:
     """The rig figures a result depends on (for printing and records)."""
     s = load_rig_spec(spec)
     return {"spec": s.name, "radius_m": s.mount.radius, "arm_inertia_kg_m2": s.mount.inertia,
+            "canister_drag": canister_drag,
             "arm_damping_N_m_s_rad": s.mount.damping, "arm_frictionloss_N_m": s.mount.frictionloss,
             "canister_cd": list(s.head.cd), "canister_mass_kg": s.head.mass, "canister_cr": s.head.cr,
             "filament_links": s.segments[flagellum.filament_index(s)].links,
