@@ -8,6 +8,11 @@
         The rig's unknowns that decide the rigid module's sign: the ABS (and a Dragon Skin) speed
         at omega_max against the arm radius R_a and the arm inertia, and both motor directions.
 
+    python scripts/merry_go_round_runs.py candidates [--links 6] [--duration 8] [--workers 2]
+        The candidate causes of the Table IV prediction's error, each with its figure stated in
+        CANDIDATES: the 16 cases under each against the shipped rig (docs/flagellum.md, "What the
+        remaining error is not").
+
 Run from the repository root (the default spec is models/flagellum_merry_go_round.toml).
 """
 from __future__ import annotations
@@ -81,6 +86,73 @@ def sensitivity(workers: int, links=None) -> None:
     print(f"  {len(cases)} simulations on {workers} workers, {time.perf_counter() - t0:.0f} s")
 
 
+#: the candidates: name -> (figure and its source, arm_speed keywords or a function of the case)
+CANDIDATES = {
+    "shipped": ("the rig as shipped", {}),
+    "instantaneous canister drag": ("the authors' form: the canister's drag on its instantaneous velocity",
+                                    {"canister_drag": "instantaneous"}),
+    "motor on its torque-speed line": (
+        "kv = T_stall / omega_nl = 2.3 N m / 5.34 rad/s = 0.43 N m s/rad (omega_max = 51 r/min at 11.1 V, "
+        "001; the MX-28's stall torque ~2.5 N m at 12 V, ~2.3 at 11.1 V, the maker's figure, not in 001)",
+        {"overrides": ("motor.kv=0.43",)}),
+    "material damping, loss factor 0.1": (
+        "each filament joint damped as c = eta k / omega (hysteretic damping of loss factor eta = 0.1, "
+        "the order of platinum silicones' tan delta near 1 Hz), instead of the uniform 0.0005 N m s/rad",
+        "damping"),
+    "skin friction ct = 0.02": (
+        "tangential drag ct = 2 C_f, C_f = 1.328 / sqrt(Re_L) = 0.009 (laminar, Re_L = 0.07 m/s x 0.3 m / "
+        "1e-6 m^2/s = 2.1e4); 001 neglects shear", {"overrides": ("environment.fluid.ct=0.02",)}),
+    "motor turning the other way": ("direction -1 (001 ran both senses and reports the mean)", {"direction": -1}),
+    "R_a 0.75 m": ("the arm 1.5x longer, its mass budget's inertia x 2.25 (0.495 kg m^2)",
+                   {"overrides": ("mount.radius=0.75", "mount.inertia=0.495")}),
+}
+LOSS_FACTOR = 0.1
+
+
+def _damping_overrides(material, fraction, links) -> tuple:
+    """The filament's per-joint damping c_i = LOSS_FACTOR k_i / omega (bending and twist) of a case."""
+    s = mg.load_rig_spec(None)
+    rm = flagellum.prepare(s, mg.case_overrides(s, material, fraction, 1, links))
+    m = rm.model
+    k = flagellum.filament_index(rm.spec)
+    n = rm.spec.segments[k].links
+    omega = abs(rm.spec.motor.speed)
+    width = len(str(n))
+    bend = [LOSS_FACTOR * m.joint(f"hinge_y_{i:0{width + (width < 2)}d}").stiffness[0] / omega
+            for i in range(1, n + 1)]
+    twist = [LOSS_FACTOR * m.joint(f"twist_{i:0{width + (width < 2)}d}").stiffness[0] / omega
+             for i in range(1, n + 1)]
+    fmt = ",".join
+    return (f"rod.segments.{k}.joint_damping=[{fmt(f'{c:.6g}' for c in bend)}]",
+            f"rod.segments.{k}.torsion_damping=[{fmt(f'{c:.6g}' for c in twist)}]")
+
+
+def candidates(workers: int, links: int, duration: float) -> None:
+    """The 16 Table IV cases under each of CANDIDATES; per-case errors and the mean."""
+    paper = flagellum.table_iv()
+    t0 = time.perf_counter()
+    print(f"Table IV cases, {links} filament links (ABS {mg.RIGID_LINKS}), {duration:g} s, errors vs the experiment [%]")
+    for name, (why, kw) in CANDIDATES.items():
+        cases = []
+        for mat, fr, exp, _ in paper:
+            c = dict(material=mat, fraction=fr, links=links, duration=duration, initial_speed=exp)
+            if kw == "damping":
+                if mat != "ABS":
+                    c["overrides"] = _damping_overrides(mat, fr, links)
+            else:
+                c.update(kw)
+            cases.append(c)
+        res = mg.run_cases(cases, workers)
+        err = [100 * (r.speed - exp) / abs(exp) for r, (_, _, exp, _) in zip(res, paper)]
+        print(f"{name}: {why}")
+        for j, mat in enumerate(flagellum.MATERIALS):
+            print(f"  {mat:<15} " + " ".join(f"{e:+6.1f}" for e in err[4 * j:4 * j + 4])
+                  + ("" if all(r.steady for r in res[4 * j:4 * j + 4]) else "  (not all steady)"))
+        print(f"  mean |error| {np.mean(np.abs(err)):.1f} %; silicones {np.mean(np.abs(err[:12])):.1f} %, "
+              f"ABS {np.mean(np.abs(err[12:])):.1f} %")
+    print(f"  {len(CANDIDATES) * len(paper)} simulations on {workers} workers, {time.perf_counter() - t0:.0f} s")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -93,9 +165,15 @@ def main(argv=None) -> int:
     v = sub.add_parser("sensitivity")
     v.add_argument("--workers", type=int, default=1)
     v.add_argument("--links", type=int, default=None)
+    c = sub.add_parser("candidates")
+    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--links", type=int, default=6)
+    c.add_argument("--duration", type=float, default=8.0)
     a = p.parse_args(argv)
     if a.cmd == "synthetic":
         synthetic(a.out, a.links, a.noise, a.seed, a.workers)
+    elif a.cmd == "candidates":
+        candidates(a.workers, a.links, a.duration)
     else:
         sensitivity(a.workers, a.links)
     return 0

@@ -300,16 +300,24 @@ def _simulate(design: Design, values: dict, rows, pool: mg.CasePool) -> list:
     return pool.map(cases)
 
 
-#: cross-validation's weak prior on the arm's inertia: the prediction's figure (the spec's), within a
-#: factor PRIOR_FACTOR, weighted as one residual of PRIOR_SPEED [m/s] (Table IV gives 1 mm/s)
-PRIOR_FACTOR = 2.0
-PRIOR_SPEED = 0.002
+#: cross-validation's prior on the arm's inertia, log-normal about the prediction's figure (the
+#: spec's mass budget, 0.22 kg m^2): its 1-sigma factor PRIOR_FACTOR from the budget's items (bars
+#: 0.042 +-50 %, clamp and holder 0.10 within 0.05-0.20, board and battery 0.075 from mid-arm to the
+#: end, 0.019-0.075: together 0.09-0.34 kg m^2, a factor ~1.9 either way taken as 2 sigma); a speed
+#: residual counts against it with the model's residual scale PRIOR_SPEED [m/s] (the calibrated
+#: rmse, 3.2 mm/s: the model's own error, not Table IV's 1 mm/s rounding), so the MAP residual is
+#: PRIOR_SPEED ln(I / I_spec) / ln(PRIOR_FACTOR). (Was 2.0 and 0.002, weighted as one 2 mm/s residual;
+#: changed after the cross-validation had shown splits without the rigid module running to the
+#: lightest arm: their silicones' weak trend is the model's error, which that weak a prior let stand
+#: in for information about the arm. docs/flagellum.md says so.)
+PRIOR_FACTOR = 1.4
+PRIOR_SPEED = 0.003
 
 
 def calibrate(design: Design, names=tuple(UNKNOWNS), rows=None, *, pool: mg.CasePool | None = None,
               starts: int = 4, seed: int = 0, prior: bool = False) -> Calibration:
     """Fit the rig unknowns ``names`` to ``design``'s measured speeds ``rows`` (default all) on the
-    surrogate; with ``pool``, simulate the cases at the optimum to verify. ``prior``: add the weak
+    surrogate; with ``pool``, simulate the cases at the optimum to verify. ``prior``: add the
     prior on the arm's inertia (``PRIOR_SPEED * ln(I / I_spec) / ln(PRIOR_FACTOR)`` as one more
     residual), which decides it only where the speeds do not (cases without the rigid module)."""
     rows = list(range(len(design.data))) if rows is None else list(rows)
@@ -348,7 +356,7 @@ class CrossValidation:
 def cross_validate(design: Design, names=tuple(UNKNOWNS), *, pool: mg.CasePool | None = None,
                    starts: int = 4, seed: int = 0, prior: bool = True) -> CrossValidation:
     """For each pair of materials: calibrate on its cases, predict the other two materials' cases
-    (surrogate, and with ``pool`` the full model at the calibrated values). ``prior``: the weak prior
+    (surrogate, and with ``pool`` the full model at the calibrated values). ``prior``: the prior
     on the arm's inertia (:func:`calibrate`): the soft modules barely feel the inertia, so a split
     trained on two silicones cannot determine it and keeps the prediction's figure."""
     d = design.data
