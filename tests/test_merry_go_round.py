@@ -260,7 +260,9 @@ def test_rig_recovery_canister_drag(tmp_path):
     truth = 2.0
     cases = [("Dragon Skin 30", 0.85), ("Dragon Skin 30", 1.0), ("Smooth-Sil 940", 1.0)]
     data = _synthetic(cases, [f"head.cd.0={truth}"], 0.01, 3, links=2, duration=9.0)
-    res = mg.fit_speeds(data, SPEC, fit="rig", parameters=["canister_cd"], links=2, duration=4.0, settle=1.0,
+    # 5 s runs, 2 s left out: the rod starts in its rest shape, and the turn-mean canister drag lags
+    # the spin-up by up to a turn, so a 4 s run with 1 s left out is still 3-4 % fast (measured)
+    res = mg.fit_speeds(data, SPEC, fit="rig", parameters=["canister_cd"], links=2, duration=5.0, settle=2.0,
                         starts=1, overrides=LIGHT)
     f = res.fits["rig"]
     lo, hi = f.ci95["canister_cd"]
@@ -322,9 +324,9 @@ def test_lift_recovery_one_material():
 
 # ------------------------------------------------------------------------ Table IV at low resolution
 #: tolerance of the fast Table IV check: the shipped rig's prediction misses these two cases by
-#: +18 % (Dragon Skin 30) and -21 % (ABS) at 4 links (measured; 16 links are ~+4 % faster on the
-#: soft module, the slide's convergence), so 30 % catches a broken chain (a sign, a factor of two
-#: in the canister block or the thrust) without tracking the reproduction's own error
+#: +20.3 % (Dragon Skin 30) and -12.5 % (ABS) at 4 links, 6 s (measured with the turn-mean canister
+#: drag; 16 links are ~+7 % faster on the soft module), so 30 % catches a broken chain (a sign, a
+#: factor of two in the canister block or the thrust) without tracking the reproduction's own error
 TABLE_IV_TOLERANCE = 0.30
 
 

@@ -305,7 +305,8 @@ def _simulate(design: Design, values: dict, rows, pool: mg.CasePool) -> list:
 #: 0.042 +-50 %, clamp and holder 0.10 within 0.05-0.20, board and battery 0.075 from mid-arm to the
 #: end, 0.019-0.075: together 0.09-0.34 kg m^2, a factor ~1.9 either way taken as 2 sigma); a speed
 #: residual counts against it with the model's residual scale PRIOR_SPEED [m/s] (the calibrated
-#: rmse, 3.2 mm/s: the model's own error, not Table IV's 1 mm/s rounding), so the MAP residual is
+#: rmse: 3.2 mm/s under the instantaneous canister drag, 3.9 under the turn-mean one; the model's own
+#: error, not Table IV's 1 mm/s rounding), so the MAP residual is
 #: PRIOR_SPEED ln(I / I_spec) / ln(PRIOR_FACTOR). (Was 2.0 and 0.002, weighted as one 2 mm/s residual;
 #: changed after the cross-validation had shown splits without the rigid module running to the
 #: lightest arm: their silicones' weak trend is the model's error, which that weak a prior let stand
