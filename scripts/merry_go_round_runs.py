@@ -13,6 +13,10 @@
         CANDIDATES: the 16 cases under each against the shipped rig (docs/flagellum.md, "What the
         remaining error is not").
 
+    python scripts/merry_go_round_runs.py towed [--links 6]
+        The module's net thrust on the slide (models/flagellum_slide.toml, canister drag off) held
+        by a stiff speed servo at 0, 3, 6 and 9 cm/s: how the thrust falls with forward speed.
+
 Run from the repository root (the default spec is models/flagellum_merry_go_round.toml).
 """
 from __future__ import annotations
@@ -26,6 +30,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from prb_swim.engine import metrics  # noqa: E402
+from prb_swim.engine.simulate import simulate  # noqa: E402
+from prb_swim.engine.spec import load_spec  # noqa: E402
 from prb_swim.systems.flagellum import module as flagellum  # noqa: E402
 from prb_swim.systems.flagellum import merry_go_round as mg  # noqa: E402
 
@@ -153,6 +160,47 @@ def candidates(workers: int, links: int, duration: float) -> None:
     print(f"  {len(CANDIDATES) * len(paper)} simulations on {workers} workers, {time.perf_counter() - t0:.0f} s")
 
 
+SLIDE = os.path.join("models", "flagellum_slide.toml")
+TOW_SPEEDS = (0.0, 0.03, 0.06, 0.09)
+TOW_CASES = (("Dragon Skin 30", 0.75), ("Dragon Skin 30", 0.85), ("Dragon Skin 30", 1.0), ("Mold Star 30", 0.75),
+             ("Mold Star 30", 1.0), ("Smooth-Sil 940", 0.75), ("Smooth-Sil 940", 0.85))
+
+
+def towed_thrust(material, fraction, speed, links, duration=8.0, settle=3.0, gain=200.0) -> float:
+    """The module's mean net force forward [N] with its canister held at ``speed`` [m/s] along the
+    slide by a servo (force -gain (v - speed) on the slide, N s/m; 1/e in ~3 ms): the thrust left
+    at that speed, the canister's own drag (and the shaft's, the disk's) switched off."""
+    s = load_spec(SLIDE)
+    ov = flagellum.module_overrides(s, material=material, fraction=fraction, links=links,
+                                    extra=["head.cd.0=0.0", "head.disk.cd=0.0", "head.shaft.cd=0.0", "head.cr=0.0"])
+    rm = flagellum.prepare(s, ov)
+    dof = int(rm.model.joint("slide").dofadr[0])
+    sign = 1.0 if -flagellum.module_axis(rm) @ np.asarray(rm.spec.mount.axis, float) > 0 else -1.0
+    samples = []
+
+    def servo(m, d):
+        f = -gain * (d.qvel[dof] - sign * speed)
+        d.qfrc_applied[dof] = f
+        samples.append((d.time, f))
+
+    simulate(rm, duration, external=servo)
+    t, f = np.array(samples).T
+    t0, t1, _ = metrics.cycle_window(t, abs(rm.spec.motor.speed) / (2 * np.pi), settle)
+    return float(-sign * f[(t >= t0) & (t < t1)].mean())
+
+
+def towed(links: int) -> None:
+    t0 = time.perf_counter()
+    print(f"net thrust [N] on the slide held at {', '.join(f'{v * 100:g}' for v in TOW_SPEEDS)} cm/s "
+          f"({links} links, 8 s; canister drag off), its share of the static thrust, and the slope")
+    for mat, fr in TOW_CASES:
+        th = np.array([towed_thrust(mat, fr, v, links) for v in TOW_SPEEDS])
+        slope = np.polyfit(TOW_SPEEDS, th, 1)[0]
+        print(f"  {mat:<15} {fr:.2f}  " + " ".join(f"{x:+.4f}" for x in th) + "   share "
+              + " ".join(f"{x / th[0]:+.2f}" for x in th[1:]) + f"   dT/dv {slope:+.3f} N s/m")
+    print(f"  {len(TOW_CASES) * len(TOW_SPEEDS)} simulations, {time.perf_counter() - t0:.0f} s")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -169,8 +217,12 @@ def main(argv=None) -> int:
     c.add_argument("--workers", type=int, default=2)
     c.add_argument("--links", type=int, default=6)
     c.add_argument("--duration", type=float, default=8.0)
+    w = sub.add_parser("towed")
+    w.add_argument("--links", type=int, default=6)
     a = p.parse_args(argv)
-    if a.cmd == "synthetic":
+    if a.cmd == "towed":
+        towed(a.links)
+    elif a.cmd == "synthetic":
         synthetic(a.out, a.links, a.noise, a.seed, a.workers)
     elif a.cmd == "candidates":
         candidates(a.workers, a.links, a.duration)
