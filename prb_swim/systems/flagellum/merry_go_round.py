@@ -11,6 +11,10 @@ every rig figure came from: the paper gives none).
   motor turns after the spin-up, signed + in the direction the soft modules push (canister first),
   with a steadiness check on the two halves of the window. The sign is never imposed: it is
   whatever direction the simulated thrust turns the arm.
+- :class:`TurnMeanDrag`: the canister's along-track drag from its speed averaged over the last motor
+  turn, as a torque on the arm (the default ``canister_drag="turn-mean"``; the arm's within-turn
+  swing is too small and fast for the canister's wake to follow); ``"instantaneous"`` is the
+  authors' form.
 - :func:`run_cases`: many cases on a :class:`prb_swim.core.pool.Pool` (results in the order asked).
 - :func:`reproduce_table_iv`: the 16 cases of Table IV against the paper's experiment and model.
 - :func:`fit_speeds`: calibrate the rig (canister drag, arm damping) or the filament's C_D, C_L on
