@@ -13,8 +13,10 @@ this module simulates each case once per point of a small design instead and fit
 - the speed at any inertia interpolates the ``g_i`` quadratically in ln I;
 - a canister coefficient C other than the design's C_0 and a bearing friction tau_f act on the arm
   as the extra resisting torque ``tau(u) = tau_f + R_a 0.5 rho (C - C_0) A_fr u^2`` at the speed u,
-  so the case's speed solves ``u = g(tau(u))`` (one root: g falls with the load). The swing of the
-  arm within a turn is left out of that equivalence (it changes the canister's mean |v| v).
+  so the case's speed solves ``u = g(tau(u))`` (one root: g falls with the load). The equivalence
+  is exact under the rig's default canister drag, which acts on the turn-averaged speed
+  (:class:`prb_swim.systems.flagellum.merry_go_round.TurnMeanDrag`); under the authors'
+  instantaneous form the arm's within-turn swing would change the canister's mean |v| v.
 
 The surrogate's fit (:func:`prb_swim.fitting.fitter.fit`: multistart bounded least squares, intervals
 from its Jacobian) is then checked by simulating every case at the optimum: the errors reported as
@@ -137,7 +139,8 @@ def design_key(data: mg.SpeedData, spec, inertias, loads, run: dict) -> str:
     """A hash of everything a design's runs depend on (the spec as validated, the cases, the design
     and the run settings)."""
     blob = json.dumps({"spec": repr(spec), "cases": [list(data.material), list(data.fraction), list(data.speed)],
-                       "inertias": list(inertias), "loads": list(loads), "run": run}, sort_keys=True, default=str)
+                       "inertias": list(inertias), "loads": list(loads), "run": run,
+                       "canister_drag": mg.CANISTER_DRAG}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
@@ -297,16 +300,25 @@ def _simulate(design: Design, values: dict, rows, pool: mg.CasePool) -> list:
     return pool.map(cases)
 
 
-#: cross-validation's weak prior on the arm's inertia: the prediction's figure (the spec's), within a
-#: factor PRIOR_FACTOR, weighted as one residual of PRIOR_SPEED [m/s] (Table IV gives 1 mm/s)
-PRIOR_FACTOR = 2.0
-PRIOR_SPEED = 0.002
+#: cross-validation's prior on the arm's inertia, log-normal about the prediction's figure (the
+#: spec's mass budget, 0.22 kg m^2): its 1-sigma factor PRIOR_FACTOR from the budget's items (bars
+#: 0.042 +-50 %, clamp and holder 0.10 within 0.05-0.20, board and battery 0.075 from mid-arm to the
+#: end, 0.019-0.075: together 0.09-0.34 kg m^2, a factor ~1.9 either way taken as 2 sigma); a speed
+#: residual counts against it with the model's residual scale PRIOR_SPEED [m/s] (the calibrated
+#: rmse: 3.2 mm/s under the instantaneous canister drag, 3.9 under the turn-mean one; the model's own
+#: error, not Table IV's 1 mm/s rounding), so the MAP residual is
+#: PRIOR_SPEED ln(I / I_spec) / ln(PRIOR_FACTOR). (Was 2.0 and 0.002, weighted as one 2 mm/s residual;
+#: changed after the cross-validation had shown splits without the rigid module running to the
+#: lightest arm: their silicones' weak trend is the model's error, which that weak a prior let stand
+#: in for information about the arm. docs/flagellum.md says so.)
+PRIOR_FACTOR = 1.4
+PRIOR_SPEED = 0.003
 
 
 def calibrate(design: Design, names=tuple(UNKNOWNS), rows=None, *, pool: mg.CasePool | None = None,
               starts: int = 4, seed: int = 0, prior: bool = False) -> Calibration:
     """Fit the rig unknowns ``names`` to ``design``'s measured speeds ``rows`` (default all) on the
-    surrogate; with ``pool``, simulate the cases at the optimum to verify. ``prior``: add the weak
+    surrogate; with ``pool``, simulate the cases at the optimum to verify. ``prior``: add the
     prior on the arm's inertia (``PRIOR_SPEED * ln(I / I_spec) / ln(PRIOR_FACTOR)`` as one more
     residual), which decides it only where the speeds do not (cases without the rigid module)."""
     rows = list(range(len(design.data))) if rows is None else list(rows)
@@ -345,7 +357,7 @@ class CrossValidation:
 def cross_validate(design: Design, names=tuple(UNKNOWNS), *, pool: mg.CasePool | None = None,
                    starts: int = 4, seed: int = 0, prior: bool = True) -> CrossValidation:
     """For each pair of materials: calibrate on its cases, predict the other two materials' cases
-    (surrogate, and with ``pool`` the full model at the calibrated values). ``prior``: the weak prior
+    (surrogate, and with ``pool`` the full model at the calibrated values). ``prior``: the prior
     on the arm's inertia (:func:`calibrate`): the soft modules barely feel the inertia, so a split
     trained on two silicones cannot determine it and keeps the prediction's figure."""
     d = design.data
