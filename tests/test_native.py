@@ -93,7 +93,7 @@ def test_motor_state_handed_back():
         np.testing.assert_array_equal(a.arrays()[k], col, err_msg=k)
     assert a.native_state() == b.native_state()
     assert a.controller.energy == b.controller.energy and a.controller.last == b.controller.last
-    assert a.controller.steps == b.controller.steps > 400
+    assert a.controller.steps == b.controller.steps == round(0.008 / sw.timestep) + 1
 
 
 def test_chunked_quadratic_drag_equals_per_step():
