@@ -72,6 +72,7 @@ import bisect
 import copy
 import dataclasses
 import functools
+import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -485,10 +486,25 @@ class Run:
     fluid_x: np.ndarray | None = None   # (T,) x force of the fluid on the tail [model units] (clamped runs)
 
 
+@functools.lru_cache(maxsize=4)
+def _built(key: str):
+    return build(json.loads(key))
+
+
+def _model(sw: SwimmerSpec, mount: str):
+    """The built model of ``sw`` on ``mount``, shared by runs that differ only in the step and the
+    sample rate (the ``dt`` and ``2 dt`` runs of the extrapolation): :func:`simulate` retimes it."""
+    spec = rod_spec(sw, mount)
+    sim = spec["simulation"]
+    sim.pop("timestep")
+    sim.pop("sample_rate")
+    return _built(json.dumps(spec, sort_keys=True))
+
+
 def run_point(sw: SwimmerSpec, mount: str = "slider") -> Run:
     """Simulate ``sw`` with the head clamped or on the slide; the DC motor and compensator track
     ``A sin(2 pi f t)`` at the motor hinge. Raises SimulationDiverged naming the time and a hint."""
-    rm = build(rod_spec(sw, mount))
+    rm = _model(sw, mount)
     motor, _tail, comp = design(sw)
     try:
         ctl = dcmotor.MotorController(motor, comp, sw.timestep)
@@ -496,7 +512,7 @@ def run_point(sw: SwimmerSpec, mount: str = "slider") -> Run:
         raise SpecError("simulation.timestep", str(exc)) from None
     A, w = math.radians(sw.amplitude_deg), 2 * math.pi * sw.frequency
     hook = dcmotor.mujoco_external(ctl, native.Sinusoid(A, w), torque_scale=1.0 / UT, back_emf="implicit")
-    traj = simulate(rm, external=hook)
+    traj = simulate(rm, external=hook, timestep=sw.timestep, sample_rate=sw.samples_per_cycle * sw.frequency)
     log = hook.arrays()
     t0 = sw.settle_cycles / sw.frequency
     t1 = sw.cycles / sw.frequency
