@@ -19,6 +19,7 @@ from prb_swim.engine.simulate import simulate
 from prb_swim.engine.hydro import FluidForces
 from prb_swim.cli.main import main
 from prb_swim.cli import microswimmer as cli_ms
+from prb_swim.scale.sweep import run_sweep
 
 FAST = {"swimmer.frequency": 90.0, "simulation.cycles": 5, "simulation.settle_cycles": 3}
 #: the explicit path at the step the study used before the implicit default (issue 18)
@@ -532,3 +533,29 @@ def test_default_step_matches_the_converged_explicit_path():
     assert abs(raw["vx"] / ref["vx"] - 1) > 0.1                         # the extrapolation is doing the work
     assert new["efficiency"] == pytest.approx(new["p_mech"] / new["p_elec"], rel=1e-12)
     assert new["cot_m"] == pytest.approx(new["p_elec"] / new["vx"], rel=1e-12)
+
+
+def test_batch_executor_says_why_the_microswimmer_runs_on_the_pool(tmp_path):
+    """`--executor batch` on a microswimmer sweep: the note names the reason (native stepping leaves
+    nothing per step to share) and the results equal the process executor's."""
+    import os
+
+    base = os.path.abspath("models/microswimmer.toml")
+    sweep_file = tmp_path / "small.toml"
+    sweep_file.write_text(f'''[sweep]
+system = "microswimmer"
+base = "{base}"
+metrics = ["vx", "fx"]
+[sweep.fixed]
+"swimmer.frequency" = 90.0
+"simulation.cycles" = 4
+"simulation.settle_cycles" = 2
+[sweep.axes]
+"swimmer.distribution" = ["uniform", "exponential a=3"]
+''')
+    notes = []
+    rows = run_sweep(str(sweep_file), str(tmp_path / "b.csv"), executor="batch",
+                     progress=lambda done, total, note="": notes.append(note))
+    ref = run_sweep(str(sweep_file), str(tmp_path / "p.csv"), progress=False)
+    assert any("compiled code" in n and "process pool" in n for n in notes)
+    assert [(r["vx"], r["fx"]) for r in rows] == [(r["vx"], r["fx"]) for r in ref]

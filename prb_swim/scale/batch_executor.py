@@ -115,8 +115,9 @@ def run_batch(sweep, base: str, points: list, todo: list, workers: int, done, no
     """The batch executor: the points of ``todo`` of one model structure in batches, the rest on the
     process executor. ``note(text)`` reports what runs where (a line for the user)."""
     if not evaluators.batchable(sweep.system):
-        note(f"sweep {sweep.name}: note: system {sweep.system!r} has no batched evaluator; running its "
-             "points on the process pool")
+        why = evaluators.unbatched_reason(sweep.system)
+        note(f"sweep {sweep.name}: note: system {sweep.system!r} has no batched evaluator"
+             + (f" ({why})" if why else "") + "; running its points on the process pool")
         return run_process(sweep, base, points, todo, workers, done)
     values = [point_values(sweep, points[i]) for i in todo]
     groups, errors, built = plan(base, values)

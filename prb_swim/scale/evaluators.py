@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from prb_swim.core.errors import PrbSwimError, SpecError, one_line
 from prb_swim.systems import registry
 
-__all__ = ["is_import_string", "import_evaluator", "resolve_system", "batchable", "run_point", "clock",
+__all__ = ["is_import_string", "import_evaluator", "resolve_system", "batchable", "unbatched_reason", "run_point", "clock",
            "system_names"]
 
 #: the clock timing each point's evaluation [s]: a module attribute, read at every call, so tests
@@ -71,6 +71,13 @@ def resolve_system(system: str):
 def batchable(system: str) -> bool:
     """Whether the batched executor may step ``system``'s points together (registered rod systems)."""
     return isinstance(system, str) and system in registry.names() and registry.get(system).batchable
+
+
+def unbatched_reason(system: str) -> str:
+    """Why the batched executor does not step ``system``'s points together ('' if it has no reason)."""
+    if isinstance(system, str) and system in registry.names():
+        return registry.get(system).unbatched
+    return ""
 
 
 def run_point(system: str, base: str, values: dict):

@@ -12,6 +12,8 @@ Each :class:`System` gives
   the spec path, ``values`` dotted overrides as Python values), or None if the system has none;
 * ``metrics``: the names ``evaluate`` returns;
 * ``batchable``: whether the batched executor may step its designs together (rod specs only);
+* ``unbatched``: for a system that is not, why (the batched executor says so when it runs the points
+  on the process pool instead);
 * ``units``: a note on model units when they are not SI (the microswimmer runs in mm, mg, s).
 
 Besides the built-in systems, an installed package may register systems under the entry-point group
@@ -50,6 +52,7 @@ class System:
     metrics: tuple = ()
     batchable: bool = False
     units: str = ""
+    unbatched: str = ""
 
 
 def _is_vehicle(data: dict) -> bool:
@@ -65,7 +68,10 @@ SYSTEMS: dict[str, System] = {s.name: s for s in (
     System("vehicle", "the four-flagella vehicle of 001 (a [shell] and [[modules]])", _is_vehicle,
            vehicle.build_vehicle),
     System("microswimmer", "the one-point-actuated microswimmer of 002 (a [swimmer] table)", _is_swimmer,
-           swimmer.build_model, evaluate=swimmer.evaluate_point, metrics=tuple(swimmer.METRICS), units="MuJoCo units are mm, mg and s"),
+           swimmer.build_model, evaluate=swimmer.evaluate_point, metrics=tuple(swimmer.METRICS), units="MuJoCo units are mm, mg and s",
+           unbatched="each design, its DC motor and compensator included, steps in compiled code "
+                     "(engine.native), where MuJoCo's own step is most of the cost: stepping designs "
+                     "together has nothing left to share (docs/performance.md)"),
     System("spine", "the bistable spine of 003 (a rod with a [length_constraint])",
            lambda data: "rod" in data and "length_constraint" in data, build_spine, evaluate=spine.evaluate_point,
            metrics=tuple(spine.METRICS)),
