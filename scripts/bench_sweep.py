@@ -79,7 +79,8 @@ def run(name: str, sweep: sw.Sweep, tmp: str):
                           dashboard_address=None, silence_logs=logging.ERROR,
                           scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"}) as cluster:
             t0 = time.perf_counter()
-            rows = sw.run_sweep(sweep, out, executor="dask", scheduler=cluster.scheduler_address)
+            rows = sw.run_sweep(sweep, out, executor="dask", scheduler=cluster.scheduler_address,
+                                allow_code=True)   # our own local cluster
             return time.perf_counter() - t0, rows
     kw = {"serial": dict(executor="process", workers=1), "process-2": dict(executor="process", workers=2),
           "batch": dict(executor="batch", workers=1), "batch-2": dict(executor="batch", workers=2),
@@ -167,10 +168,10 @@ def main(argv=None) -> int:
     print(f"sweep: {args.designs} designs (lhs over frequency, amplitude, damping, cd) of the flapping strip, "
           f"{args.links} links, dt 1e-4 s, {args.duration:g} s each = {args.designs * args.duration:g} simulated s")
     # warm the numba caches (kernel and batched kernel) outside the timings
-    sw.run_sweep(make_sweep(2, 0.01, args.links), os.path.join(tempfile.gettempdir(), "prb-warm.csv"),
-                 executor="batch")
     results = {}
     with tempfile.TemporaryDirectory(prefix="prb-bench-sweep-") as tmp:
+        # (in the run's own directory: a results file left by an older run would be resumed or refused)
+        sw.run_sweep(make_sweep(2, 0.01, args.links), os.path.join(tmp, "warm.csv"), executor="batch")
         for name in RUNS:
             if name not in args.only:
                 continue
