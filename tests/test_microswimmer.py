@@ -3,6 +3,7 @@ the power balance, and the performance indices on cases with known answers."""
 from __future__ import annotations
 
 import math
+import os
 import types
 from dataclasses import replace
 
@@ -306,25 +307,28 @@ def test_evaluate_point_applies_sweep_values(tmp_path):
     assert tuple(idx) == ms.METRICS                              # what the registry declares
 
 
-def test_sweep_and_guidelines_through_the_cli(tmp_path, capsys):
-    """A 2 x 2 microswimmer sweep through `prb-swim sweep`, then the guideline report on it."""
-    import os
-
-
+def _small_sweep(tmp_path, metrics, fixed: str, axes: str):
+    """A small microswimmer sweep file on the shipped base spec (TOML lines for fixed and axes)."""
     base = os.path.abspath("models/microswimmer.toml")
-    sweep_file = tmp_path / "small.toml"
-    sweep_file.write_text(f'''[sweep]
+    path = tmp_path / "small.toml"
+    path.write_text(f'''[sweep]
 system = "microswimmer"
 base = "{base}"
-metrics = ["vx", "fx", "efficiency", "cot_m"]
+metrics = {metrics}
 [sweep.fixed]
-"swimmer.frequency" = 90.0
-"simulation.cycles" = 5
-"simulation.settle_cycles" = 3
+{fixed}
 [sweep.axes]
-"swimmer.geometry" = ["cylindrical", "flat"]
-"swimmer.distribution" = ["uniform", "ascending linear"]
+{axes}
 ''')
+    return path
+
+
+def test_sweep_and_guidelines_through_the_cli(tmp_path, capsys):
+    """A 2 x 2 microswimmer sweep through `prb-swim sweep`, then the guideline report on it."""
+    sweep_file = _small_sweep(tmp_path, '["vx", "fx", "efficiency", "cot_m"]',
+                              '"swimmer.frequency" = 90.0\n"simulation.cycles" = 5\n"simulation.settle_cycles" = 3',
+                              '"swimmer.geometry" = ["cylindrical", "flat"]\n'
+                              '"swimmer.distribution" = ["uniform", "ascending linear"]')
     out = tmp_path / "res.csv"
     assert main(["sweep", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]) == 0
     lines = [ln for ln in out.read_text().splitlines() if not ln.startswith("#")]      # (the fingerprint line)
@@ -383,9 +387,6 @@ def test_motor_cli_prints_the_design(tmp_path, capsys):
 def test_reproduce_without_results_runs_the_study(tmp_path, monkeypatch, capsys):
     """`reproduce microswimmer-guidelines` with no RESULTS runs the shipped study (here a 2-point
     stand-in) into microswimmer_results.csv in the working directory, then reports on it."""
-    import os
-
-
     study = tmp_path / "study.toml"
     study.write_text(f'''[sweep]
 system = "microswimmer"
@@ -538,21 +539,9 @@ def test_default_step_matches_the_converged_explicit_path():
 def test_batch_executor_says_why_the_microswimmer_runs_on_the_pool(tmp_path):
     """`--executor batch` on a microswimmer sweep: the note names the reason (native stepping leaves
     nothing per step to share) and the results equal the process executor's."""
-    import os
-
-    base = os.path.abspath("models/microswimmer.toml")
-    sweep_file = tmp_path / "small.toml"
-    sweep_file.write_text(f'''[sweep]
-system = "microswimmer"
-base = "{base}"
-metrics = ["vx", "fx"]
-[sweep.fixed]
-"swimmer.frequency" = 90.0
-"simulation.cycles" = 4
-"simulation.settle_cycles" = 2
-[sweep.axes]
-"swimmer.distribution" = ["uniform", "exponential a=3"]
-''')
+    sweep_file = _small_sweep(tmp_path, '["vx", "fx"]',
+                              '"swimmer.frequency" = 90.0\n"simulation.cycles" = 4\n"simulation.settle_cycles" = 2',
+                              '"swimmer.distribution" = ["uniform", "exponential a=3"]')
     notes = []
     rows = run_sweep(str(sweep_file), str(tmp_path / "b.csv"), executor="batch",
                      progress=lambda done, total, note="": notes.append(note))

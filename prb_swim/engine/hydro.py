@@ -636,15 +636,19 @@ class FluidForces:
         if kernel_packed is None or self.axial is not None or not isinstance(d, mujoco.MjData):
             return None
         if d is not self._bound_data:
-            self._gravity = np.array(self.model.opt.gravity, float)
-            self._bound_args = self._bind(d, None)
-            self._bound_data = d
-            self._packed = None
-            self._pack_tried = False
+            self._rebind(d)
         if self._packed is None and not self._pack_tried:
             self._pack_tried = True
             self._packed = self._pack(d, self._bound_args)
         return self._packed
+
+    def _rebind(self, d: mujoco.MjData) -> None:
+        """Make ``d`` the bound MjData of the hot path (its packed argument is made on demand)."""
+        self._gravity = np.array(self.model.opt.gravity, float)
+        self._bound_args = self._bind(d, None)
+        self._bound_data = d
+        self._packed = None
+        self._pack_tried = False
 
     def apply(self, d: mujoco.MjData, qfrc: np.ndarray | None = None, kernel=None) -> None:
         self._apply(d, qfrc, kernel)
@@ -654,11 +658,7 @@ class FluidForces:
     def _apply(self, d: mujoco.MjData, qfrc: np.ndarray | None = None, kernel=None) -> None:
         if qfrc is None and kernel is None:
             if d is not self._bound_data:
-                self._gravity = np.array(self.model.opt.gravity, float)
-                self._bound_args = self._bind(d, None)
-                self._bound_data = d
-                self._packed = None
-                self._pack_tried = False
+                self._rebind(d)
                 # First call on this MjData: the dispatcher. Packing (~10 us) pays off only when the
                 # same MjData comes back, so code alternating between MjData never pays for it.
                 _default_kernel(*self._bound_args)
