@@ -37,6 +37,8 @@ import numpy as np  # noqa: E402
 from prb_swim.fitting.deflection import fit_deflection  # noqa: E402
 from prb_swim.fitting.traces import deflection_signal, read_trace  # noqa: E402
 
+import compare_sysid  # noqa: E402  (scripts/, on the path above; mujoco.sysid itself is imported when used)
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, HERE)
@@ -84,8 +86,6 @@ def sysid_available():
 
 
 def sysid(defl, prob):
-    import compare_sysid
-
     r = compare_sysid.sysid_fit(defl, prob, "mujoco")
     return r["wall"], r, r["sims"]
 

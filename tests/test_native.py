@@ -7,7 +7,7 @@ identical, not merely close."""
 from __future__ import annotations
 
 import ctypes
-import importlib
+import sys
 
 import mujoco
 import numpy as np
@@ -18,7 +18,7 @@ from prb_swim.engine import dcmotor, hydro, native
 from prb_swim.engine.build import build
 from prb_swim.systems.microswimmer import swimmer as sw_
 
-sim = importlib.import_module("prb_swim.engine.simulate")   # the module (the package exports the function)
+sim = sys.modules["prb_swim.engine.simulate"]   # the module (prb_swim.engine exports the function by that name)
 pytestmark = pytest.mark.skipif(not native.available(), reason="needs numba")
 
 SHORT = ["swimmer.frequency=90", "simulation.cycles=3", "simulation.settle_cycles=1"]

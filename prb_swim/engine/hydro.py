@@ -285,6 +285,14 @@ def _lever_py(xpos, R, c, b, px, py, pz):
             xpos[b, 2] + R[6] * px + R[7] * py + R[8] * pz - c[2])
 
 
+def _point_velocity_py(cvel, b, dx, dy, dz):
+    """Body b's angular velocity and the linear velocity of the point at lever (dx, dy, dz) from the
+    tree's com, from MuJoCo's com-based ``cvel`` (nbody, 6): (wx, wy, wz, vx, vy, vz)."""
+    wx, wy, wz = cvel[b, 0], cvel[b, 1], cvel[b, 2]
+    return (wx, wy, wz, cvel[b, 3] + wy * dz - wz * dy, cvel[b, 4] + wz * dx - wx * dz,
+            cvel[b, 5] + wx * dy - wy * dx)
+
+
 def _project_py(wrench, work, qfrc, cdof, parentid, dofadr, dofnum, nb):
     """Add to ``qfrc`` (nv,) the generalised forces of the per-body wrenches ``wrench`` (nbody, 6),
     accumulated from the leaves to the root through ``work`` (nbody, 6), scratch."""
@@ -317,8 +325,10 @@ if numba is not None:
     _lever = numba.njit(inline="always", cache=True)(_lever_py)
     _add_wrench = numba.njit(inline="always", cache=True)(_add_wrench_py)
     _project = numba.njit(inline="always", cache=True)(_project_py)
+    _point_velocity = numba.njit(inline="always", cache=True)(_point_velocity_py)
 else:  # pragma: no cover
     _lever, _add_wrench, _project = _lever_py, _add_wrench_py, _project_py
+    _point_velocity = _point_velocity_py
 
 
 def kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dofnum, gravity,
@@ -332,10 +342,7 @@ def kernel_py(xpos, xmat, cvel, subtree_com, cdof, rootid, parentid, dofadr, dof
         r = rootid[b]
         R = xmat[b]
         dx, dy, dz = _lever(xpos, R, subtree_com[r], b, e_pos[e, 0], e_pos[e, 1], e_pos[e, 2])
-        wx, wy, wz = cvel[b, 0], cvel[b, 1], cvel[b, 2]
-        vx = cvel[b, 3] + wy * dz - wz * dy
-        vy = cvel[b, 4] + wz * dx - wx * dz
-        vz = cvel[b, 5] + wx * dy - wy * dx
+        wx, wy, wz, vx, vy, vz = _point_velocity(cvel, b, dx, dy, dz)
         # to the body frame: v_l = R^T v
         lv0 = R[0] * vx + R[3] * vy + R[6] * vz
         lv1 = R[1] * vx + R[4] * vy + R[7] * vz
@@ -485,10 +492,7 @@ def axial_kernel_py(xpos, xmat, cvel, subtree_com, cdof, cdof_dot, qvel, qacc, r
         b = a_body[e]
         R = xmat[b]
         dx, dy, dz = _lever(xpos, R, subtree_com[rootid[b]], b, a_pos[e, 0], a_pos[e, 1], a_pos[e, 2])
-        wx, wy, wz = cvel[b, 0], cvel[b, 1], cvel[b, 2]
-        vx = cvel[b, 3] + wy * dz - wz * dy
-        vy = cvel[b, 4] + wz * dx - wx * dz
-        vz = cvel[b, 5] + wx * dy - wy * dx
+        wx, wy, wz, vx, vy, vz = _point_velocity(cvel, b, dx, dy, dz)
         ax_, ay_, az_ = acc[b, 0], acc[b, 1], acc[b, 2]
         px = acc[b, 3] + ay_ * dz - az_ * dy + wy * vz - wz * vy
         py = acc[b, 4] + az_ * dx - ax_ * dz + wz * vx - wx * vz

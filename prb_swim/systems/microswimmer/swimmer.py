@@ -595,8 +595,7 @@ def indices(sw: SwimmerSpec, clamped: Run | None, slide: Run | None) -> dict:
         p_mech = _window_mean(lg["t"], shaft_power(lg), t0, t1, dt)
         p_cu = _window_mean(lg["t"], lg["copper"], t0, t1, dt)
         out.update(p_elec=p_el, p_mech=p_mech, p_copper=p_cu)
-        out["efficiency"] = p_mech / p_el if p_el > 0 else 0.0
-        out["cot_m"] = p_el / out["vx"] if out["vx"] > 0 else math.inf
+        _ratios(out)
         sel = (lg["t"] >= t0) & (lg["t"] < t1)
         th, ref = lg["theta"][sel], lg["theta_ref"][sel]
         out["tracking_ratio"] = float(np.ptp(th) / np.ptp(ref)) if np.ptp(ref) > 0 else math.nan
@@ -640,6 +639,13 @@ def _coarse(sw: SwimmerSpec) -> SwimmerSpec:
     return dataclasses.replace(sw, timestep=2 * sw.timestep, samples_per_cycle=spc)
 
 
+def _ratios(out: dict) -> None:
+    """Set ``efficiency`` = p_mech / p_elec (0 without electrical power) and ``cot_m`` = p_elec / vx
+    [J/m] (inf when the swimmer does not move forward) in ``out`` from its powers and speed."""
+    out["efficiency"] = out["p_mech"] / out["p_elec"] if out["p_elec"] > 0 else 0.0
+    out["cot_m"] = out["p_elec"] / out["vx"] if out["vx"] > 0 else math.inf
+
+
 def evaluate(sw: SwimmerSpec, runs=("clamped", "slider")) -> dict:
     """Run the design point ``sw`` (both rigs by default) and return its indices.
 
@@ -657,26 +663,25 @@ def evaluate_runs(sw: SwimmerSpec, runs=("clamped", "slider")):
     """:func:`evaluate`, returning also the ``dt`` runs and the spec on the cycle grid:
     (indices, clamped :class:`Run` or None, slide :class:`Run` or None, spec)."""
     sw = on_cycle_grid(sw)
-    clamped = run_point(sw, "clamped") if "clamped" in runs else None
-    slide = run_point(sw, "slider") if "slider" in runs else None
+    clamped, slide = _runs(sw, runs)
     fine = indices(sw, clamped, slide)
     if not sw.extrapolate:
         return fine, clamped, slide, sw
-    coarse = _evaluate_once(_coarse(sw), runs)
+    coarse_sw = _coarse(sw)
+    coarse = indices(coarse_sw, *_runs(coarse_sw, runs))
     out = dict(fine)
     for k in EXTRAPOLATED:
         if k in fine and math.isfinite(fine[k]) and math.isfinite(coarse.get(k, math.nan)):
             out[k] = 2 * fine[k] - coarse[k]
-    if "p_elec" in out and "p_mech" in out:
-        out["efficiency"] = out["p_mech"] / out["p_elec"] if out["p_elec"] > 0 else 0.0
-        out["cot_m"] = out["p_elec"] / out["vx"] if out["vx"] > 0 else math.inf
+    if "p_elec" in out:
+        _ratios(out)
     return out, clamped, slide, sw
 
 
-def _evaluate_once(sw: SwimmerSpec, runs) -> dict:
-    clamped = run_point(sw, "clamped") if "clamped" in runs else None
-    slide = run_point(sw, "slider") if "slider" in runs else None
-    return indices(sw, clamped, slide)
+def _runs(sw: SwimmerSpec, runs):
+    """(clamped Run or None, slide Run or None) of ``sw`` for the mounts named in ``runs``."""
+    return (run_point(sw, "clamped") if "clamped" in runs else None,
+            run_point(sw, "slider") if "slider" in runs else None)
 
 
 def evaluate_point(base: str, values: dict) -> dict:
