@@ -1,5 +1,6 @@
-"""Check the project's shape: no import of a package module inside a function or a block (in the package,
-its tests and its scripts), no package module over 900 lines.
+"""Check the project's shape: no import of a package module (or of a test's or script's module, or by
+importlib.import_module of a literal name) inside a function or a block (in the package, its tests and
+its scripts), no package module over 900 lines.
 
     python scripts/check_layout.py [--verbose]      # exit 1 and a list of offences if any
 
@@ -20,11 +21,21 @@ _NESTED = (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.If, ast.Try,
 MAX_LINES = 900
 
 
+#: the project's own top-level import names: the package, and the modules of tests/ and scripts/
+#: (a script importing another script's module, a benchmark importing a test's)
+OWN = {"prb_swim"} | {p.stem for d in ("tests", "scripts") for p in (ROOT.parent / d).glob("*.py")}
+
+
 def _package_import(node) -> bool:
+    """An import of the project's own modules: a statement, or importlib.import_module("...") of a
+    literal name."""
     if isinstance(node, ast.ImportFrom):
-        return node.level > 0 or (node.module or "").split(".")[0] == "prb_swim"
+        return node.level > 0 or (node.module or "").split(".")[0] in OWN
     if isinstance(node, ast.Import):
-        return any(a.name.split(".")[0] == "prb_swim" for a in node.names)
+        return any(a.name.split(".")[0] in OWN for a in node.names)
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "import_module":
+        arg = node.args[0] if node.args else None
+        return isinstance(arg, ast.Constant) and isinstance(arg.value, str) and arg.value.split(".")[0] in OWN
     return False
 
 
@@ -32,8 +43,8 @@ def _nested_imports(tree):
     """(package import, name of the enclosing function or block) for every one below module level."""
     def walk(node, where):
         for child in ast.iter_child_nodes(node):
-            if where and _package_import(child):
-                yield child, where
+            if _package_import(child) and (where or isinstance(child, ast.Call)):
+                yield child, where or "a call"
             inner = where
             if isinstance(child, _NESTED):
                 inner = f"{child.name}()" if hasattr(child, "name") else f"a {type(child).__name__.lower()} block"
