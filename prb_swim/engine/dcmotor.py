@@ -28,21 +28,25 @@ Sign conventions: positive voltage drives positive current and positive torque a
 """
 from __future__ import annotations
 
+import importlib
 import math
 import warnings
 from dataclasses import dataclass, field, fields
 
 import mujoco
 import numpy as np
-from scipy import optimize, signal
 
 from prb_swim.core.errors import InputError
 
-__all__ = [
-    "DCMotor", "plant", "plant_tf", "rigid_tail_load", "TailLoad", "LoopMargins", "loop_margins",
-    "Compensator", "design_compensator", "MotorController", "StepPower", "mujoco_external",
-    "default_design", "report_lines", "DRIVE_FREQUENCIES", "MotorHook",
-]
+__all__ = ["DCMotor", "plant", "plant_tf", "rigid_tail_load", "TailLoad", "LoopMargins", "loop_margins",
+           "Compensator", "design_compensator", "MotorController", "StepPower", "mujoco_external",
+           "default_design", "report_lines", "DRIVE_FREQUENCIES", "MotorHook"]
+
+
+def _scipy(name: str):
+    """``scipy.<name>`` (signal, optimize), imported at first use, not with the package (~0.3-0.5 s)."""
+    return importlib.import_module(f"scipy.{name}")
+
 
 #: 002's drive frequencies [Hz] (Sec. 4.1, item 2).
 DRIVE_FREQUENCIES = (30.0, 50.0, 70.0, 90.0)
@@ -160,12 +164,11 @@ class DCMotor:
 
 
 def _load(load_inertia, load_damping) -> tuple[float, float]:
-    return (_positive("load_inertia", load_inertia, allow_zero=True),
-            _positive("load_damping", load_damping, allow_zero=True))
+    return _positive("load_inertia", load_inertia, allow_zero=True), _positive("load_damping", load_damping, allow_zero=True)
 
 
-def plant(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.0) -> signal.StateSpace:
-    """Linear plant, terminal voltage V [V] -> output-shaft angle theta [rad].
+def plant(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.0):
+    """Linear plant (a ``scipy.signal.StateSpace``), terminal voltage V [V] -> output-shaft angle theta [rad].
 
     States ``[theta, omega, i]`` (rad, rad/s, A) with J_t = N^2 J + load_inertia, b_t = N^2 b +
     load_damping::
@@ -193,11 +196,11 @@ def plant(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.0) 
         a = [[0.0, 1.0], [0.0, -(bt + ktau * keps / r) / jt]]
         b = [[0.0], [ktau / (r * jt)]]
         c = [[1.0, 0.0]]
-    return signal.StateSpace(np.array(a), np.array(b), np.array(c), np.zeros((1, 1)))
+    return _scipy("signal").StateSpace(np.array(a), np.array(b), np.array(c), np.zeros((1, 1)))
 
 
-def plant_tf(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.0) -> signal.TransferFunction:
-    """theta(s)/V(s) = N kt / (s [(L s + R)(J_t s + b_t) + N^2 kt ke]), normalised to a monic denominator."""
+def plant_tf(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.0):
+    """(a ``scipy.signal.TransferFunction``) theta(s)/V(s) = N kt / (s [(L s + R)(J_t s + b_t) + N^2 kt ke]), normalised to a monic denominator."""
     _ = plant(motor, load_inertia, load_damping)  # validates
     jl, bl = _load(load_inertia, load_damping)
     n = motor.gear_ratio
@@ -207,7 +210,7 @@ def plant_tf(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.
     inner = np.polyadd(np.polymul([motor.L, motor.R], [jt, bt]), [emf])  # (L s + R)(J_t s + b_t) + N^2 kt ke
     den = np.trim_zeros(np.polymul(inner, [1.0, 0.0]), "f")  # drops the s^3 term when L = 0
     num = np.array([n * motor.kt])
-    return signal.TransferFunction(num / den[0], den / den[0])
+    return _scipy("signal").TransferFunction(num / den[0], den / den[0])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -306,7 +309,7 @@ def loop_margins(loop_num, loop_den, w=None) -> LoopMargins:
     num = np.atleast_1d(np.asarray(loop_num, float))
     den = np.atleast_1d(np.asarray(loop_den, float))
     w = _grid(num, den) if w is None else np.asarray(w, float)
-    _, h = signal.freqs(num, den, worN=w)
+    _, h = _scipy("signal").freqs(num, den, worN=w)
     lw = np.log10(w)
     mag_db = 20 * np.log10(np.abs(h))
     phase = np.degrees(np.unwrap(np.angle(h)))
@@ -380,7 +383,7 @@ class Compensator:
         """(amplitude ratio, phase lag [deg]) of theta/theta_ref at ``frequency`` [Hz] (scalar or (K,))."""
         f = np.atleast_1d(np.asarray(frequency, float))
         num, den = self.closed_loop
-        _, h = signal.freqs(num, den, worN=2 * math.pi * f)
+        _, h = _scipy("signal").freqs(num, den, worN=2 * math.pi * f)
         return np.abs(h), -np.degrees(np.angle(h))
 
 
@@ -410,7 +413,7 @@ def _lead_at(pn, pd, wc: float, pm_deg: float, kind: str, integral_ratio: float)
     else:
         wi = 0.0
         shape_num, shape_den = lead_num, lead_den
-    _, h = signal.freqs(np.polymul(shape_num, pn), np.polymul(shape_den, pd), worN=[wc])
+    _, h = _scipy("signal").freqs(np.polymul(shape_num, pn), np.polymul(shape_den, pd), worN=[wc])
     gain = 1.0 / abs(h[0])
     return gain * shape_num, shape_den, dict(gain=gain, lead_phase_deg=phi, alpha=alpha, zero=wz, pole=wp,
                                             integral_zero=wi, crossover_design_hz=wc / (2 * math.pi))
@@ -458,7 +461,7 @@ def design_compensator(motor: DCMotor, load_inertia: float = 0.0, load_damping: 
     if not (f_lo < 0 < f_hi):
         raise InputError(f"bandwidth_hz: could not bracket a crossover for {bw} Hz "
                          f"(bandwidths {f_lo + bw:.4g} to {f_hi + bw:.4g} Hz)")
-    lwc = optimize.brentq(lambda x: achieved_bw(x) - bw * 1.002, lo, hi, xtol=1e-6)
+    lwc = _scipy("optimize").brentq(lambda x: achieved_bw(x) - bw * 1.002, lo, hi, xtol=1e-6)
     num, den, params = _lead_at(pn, pd, 10 ** lwc, target, kind, integral_ratio)
     if params["lead_phase_deg"] > max_lead_deg:
         raise InputError(f"bandwidth_hz: {bw} Hz needs {params['lead_phase_deg']:.1f} deg of lead at the "
@@ -538,8 +541,8 @@ class MotorController:
         if self.sampled_phase_margin_deg < 0.5 * compensator.margins.phase_margin_deg:
             raise InputError(f"dt: {self.dt:g} s is too long for a {compensator.margins.crossover_hz:.4g} Hz "
                              f"crossover (sampled phase margin {self.sampled_phase_margin_deg:.1f} deg)")
-        a, b, c, d = signal.tf2ss(compensator.num, compensator.den)
-        ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), self.dt, method="bilinear")
+        a, b, c, d = _scipy("signal").tf2ss(compensator.num, compensator.den)
+        ad, bd, cd, dd, _ = _scipy("signal").cont2discrete((a, b, c, d), self.dt, method="bilinear")
         self._A = [list(map(float, row)) for row in ad]
         self._B = [float(v) for v in np.ravel(bd)]
         self._C = [float(v) for v in np.ravel(cd)]

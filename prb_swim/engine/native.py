@@ -353,8 +353,7 @@ if numba is not None:
         L = numba.carray(_ptr(md[6]), (max(md[7], 1), 10), f8)
         ctrl[0] = _motor_step(P, S, L, md, n, t, theta, omega)
 
-    @numba.cfunc(types.void(types.int64, types.int64, types.int64), cache=True)
-    def _dispatch(table_addr, nslots, d_addr):
+    def _dispatch(table_addr, nslots, d_addr):   # a cfunc, made by passive_callback (not at import)
         table = numba.carray(_ptr(table_addr), (nslots, _WIDTH), np.int64)
         for s in range(nslots):
             if table[s, 0] == d_addr:
@@ -561,15 +560,20 @@ else:  # pragma: no cover
 
 
 _CFUNC = None
+_DISPATCH = None     # the dispatcher's cfunc, kept alive while the callback calls its address
 
 
 def passive_callback():
     """The native passive callback (a numba cfunc; compiled on first use, once per process)."""
-    global _CFUNC
+    global _CFUNC, _DISPATCH
     if _CFUNC is None:
         table_addr, nslots = int(_TABLE.ctypes.data), SLOTS
 
-        dispatch = int(_dispatch.address)
+        # compiled (loaded from numba's cache) here, not at import: loading the first compiled
+        # function brings up numba's target context (~0.3-0.7 s), which a process that never
+        # steps natively (the CLI's parent, a report) should not pay
+        _DISPATCH = numba.cfunc(types.void(types.int64, types.int64, types.int64), cache=True)(_dispatch)
+        dispatch = int(_DISPATCH.address)
 
         @numba.cfunc(types.void(types.CPointer(types.uint8), types.CPointer(types.uint8)))
         def passive(m, d):

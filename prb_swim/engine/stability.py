@@ -18,11 +18,11 @@ import math
 
 import mujoco
 import numpy as np
-import scipy.linalg
 
 
 def highest_frequency(model: mujoco.MjModel) -> float:
     """omega_max [rad/s] of the spring-loaded joints at qpos0 (0 if no joint has stiffness)."""
+    import scipy.linalg   # imported when used (heavy)
     d = mujoco.MjData(model)
     mujoco.mj_forward(model, d)
     M = np.zeros((model.nv, model.nv))

@@ -204,6 +204,15 @@ class FitResult:
                          provenance=dict(provenance), extra={**self.extra, **(extra or {})})
 
 
+def t_quantile(p: float, dof: float) -> float:
+    """Student's t quantile at probability ``p`` with ``dof`` (> 0, real) degrees of freedom: the value
+    of ``scipy.stats.t.ppf(p, dof)`` (which is ``scipy.special.stdtrit(dof, p)``) without importing
+    scipy.stats (~0.6 s)."""
+    from scipy.special import stdtrit   # scipy.special: imported when used
+
+    return float(stdtrit(dof, p))
+
+
 def latin_hypercube(params, n: int, seed: int) -> list:
     """``n`` starting points (dicts) in the bounds: a seeded Latin hypercube over the scattered
     parameters (in internal coordinates; infinite bounds are replaced by x0 +- 10 |x0| or +-1)."""
@@ -229,11 +238,9 @@ def latin_hypercube(params, n: int, seed: int) -> list:
 
 
 def _interval(params, z, cov, dof):
-    import scipy.stats
-
     n = len(params)
     stderr, ci = {}, {}
-    tq = float(scipy.stats.t.ppf(0.975, dof)) if dof > 0 else math.inf
+    tq = t_quantile(0.975, dof) if dof > 0 else math.inf
     if not math.isfinite(tq):
         return {p.name: None for p in params}, {p.name: None for p in params}
     for i, p in enumerate(params):
@@ -639,7 +646,6 @@ def _bounded_intervals(params, z, cost, r, cov, cov_iid, dof, dof_t, ci, stderr,
     """Make every interval respect the bounds (module docstring); update ``ci`` in place and return
     ({name: method}, {name: flags})."""
     import scipy.optimize
-    import scipy.stats
 
     n = len(params)
     method = {p.name: wald_name for p in params}
@@ -649,8 +655,8 @@ def _bounded_intervals(params, z, cost, r, cov, cov_iid, dof, dof_t, ci, stderr,
             flags[p.name].append("not_estimable")
         return method, {k: tuple(v) for k, v in flags.items()}
     s2 = float(r @ r) / dof
-    q2 = float(scipy.stats.t.ppf(0.975, dof_t)) ** 2
-    q1 = float(scipy.stats.t.ppf(0.95, dof_t)) ** 2
+    q2 = t_quantile(0.975, dof_t) ** 2
+    q1 = t_quantile(0.95, dof_t) ** 2
 
     def profile_of(i, budget):
         others = [j for j in range(n) if j != i]

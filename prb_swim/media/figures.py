@@ -3,19 +3,38 @@
 matplotlib runs on the Agg backend (no display); figures are written atomically (a temporary file
 renamed when complete) and always closed, so a failure leaves neither a half-written PNG nor an open
 figure behind.
+
+matplotlib is imported at the first use of :data:`plt` (or :func:`pyplot`), not with the package
+(~0.5-0.9 s that every CLI command and every spawned pool worker would otherwise pay).
 """
 from __future__ import annotations
 
-import matplotlib
+from prb_swim.core.io import atomic_path
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from prb_swim.core.io import atomic_path  # noqa: E402
-
-__all__ = ["plt", "save_figure", "DPI"]
+__all__ = ["plt", "pyplot", "save_figure", "DPI"]
 
 DPI = 110
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (imported, and the backend chosen, at the first call)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+
+    return matplotlib.pyplot
+
+
+class _Pyplot:
+    """``plt``: stands for matplotlib.pyplot, importing it at the first attribute access."""
+
+    def __getattr__(self, name):
+        return getattr(pyplot(), name)
+
+
+#: matplotlib.pyplot (Agg), imported lazily: ``plt.subplots(...)`` as usual.
+plt = _Pyplot()
 
 
 def save_figure(fig, path, *, dpi: int = DPI) -> None:

@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import math
 
-import matplotlib
 import numpy as np
-from matplotlib.colors import LogNorm
 
 from prb_swim.core.errors import InputError
 from prb_swim.core.io import check_output_dirs
-from prb_swim.media.figures import plt, save_figure
+from prb_swim.media.figures import plt, pyplot, save_figure
 from prb_swim.systems.microswimmer.report import (
     DISTRIBUTIONS, FREQUENCY, GEOMETRIES, GROUP_1, GROUP_2, HIGHER_IS_BETTER, INDEX_TEXT, INDICES,
     ResultsTable,
@@ -245,9 +243,9 @@ def heatmaps(rows, out_png, index: str = "vx", drag=None) -> None:
             ax.set_xticks([])
             ax.set_yticks([])
             continue
-        cmap = matplotlib.colormaps["viridis" if higher else "viridis_r"].with_extremes(bad="0.85")
+        cmap = pyplot().colormaps["viridis" if higher else "viridis_r"].with_extremes(bad="0.85")
         fin = m[np.isfinite(m)]
-        norm = LogNorm(fin.min(), fin.max()) if fin.min() > 0 and fin.max() / fin.min() > 20 else None
+        norm = pyplot().matplotlib.colors.LogNorm(fin.min(), fin.max()) if fin.min() > 0 and fin.max() / fin.min() > 20 else None
         im = ax.imshow(np.ma.masked_invalid(m), cmap=cmap, norm=norm, aspect="auto")
         for i, d in enumerate(dists):
             for j, f in enumerate(t.frequencies):

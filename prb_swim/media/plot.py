@@ -24,14 +24,12 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import matplotlib
 import numpy as np
-from matplotlib.patches import Rectangle
 
 from prb_swim.core.errors import InputError
 from prb_swim.core.tables import read_table
 from prb_swim.engine import metrics
-from prb_swim.media.figures import plt, save_figure
+from prb_swim.media.figures import plt, pyplot, save_figure
 
 __all__ = ["plot_run", "fit_overlay", "speed_vs_parameter", "read_sweep_csv", "HeatmapGrid", "REDUCERS",
            "heatmap_grid", "sweep_heatmap", "sweep_plot", "wrench_timeseries", "draw_trajectory",
@@ -392,7 +390,7 @@ def _draw_heatmap(ax, g: HeatmapGrid, norm, cmap, annotate: bool):
     for iy in range(ny):
         for ix in range(nx):
             if g.failed[iy, ix]:
-                ax.add_patch(Rectangle((ix - 0.5, iy - 0.5), 1, 1, facecolor="0.8", edgecolor="tab:red",
+                ax.add_patch(pyplot().Rectangle((ix - 0.5, iy - 0.5), 1, 1, facecolor="0.8", edgecolor="tab:red",
                                        hatch="xx", lw=0.8))
                 if annotate:
                     ax.text(ix, iy, "failed", ha="center", va="center", fontsize=7, color="k",
@@ -446,8 +444,8 @@ def sweep_heatmap(rows, x_key: str, y_key: str, metric: str, out_png, *, facet: 
             lo, hi = lo - 0.5 * max(abs(lo), 1.0), hi + 0.5 * max(abs(hi), 1.0)
     else:
         lo, hi = 0.0, 1.0
-    norm = matplotlib.colors.Normalize(lo, hi)
-    cm = matplotlib.colormaps[cmap].copy()
+    norm = pyplot().Normalize(lo, hi)
+    cm = pyplot().colormaps[cmap].copy()
     if annotate is None:
         annotate = len(xs) * len(ys) <= 144
     n = len(grids)

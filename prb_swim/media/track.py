@@ -58,7 +58,6 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from prb_swim.core.errors import InputError, require_positive
 from prb_swim.core.tables import write_table
@@ -180,6 +179,7 @@ def associate(detections: list, markers: int, *, max_jump: float,
         (px (F, K, 2) [px] with NaN where a marker was missed, area (F, K) [px^2], f0 the first frame
         with all K markers). Raises ValueError when no frame has K candidates.
     """
+    from scipy.optimize import linear_sum_assignment   # imported when used (heavy)
     F, K = len(detections), int(markers)
     px = np.full((F, K, 2), np.nan)
     area = np.full((F, K), np.nan)

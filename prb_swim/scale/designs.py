@@ -19,7 +19,6 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import qmc
 
 from prb_swim.core.errors import SpecError
 from prb_swim.engine.spec import read_toml, toml_literal
@@ -310,6 +309,7 @@ def design_points(sweep: Sweep) -> list[dict]:
         return [dict(zip(keys, combo)) for combo in itertools.product(*(a.values for a in sweep.axes))]
     n = int(sweep.samples)
     if sweep.design == "lhs":
+        from scipy.stats import qmc   # heavy (~0.6 s): only for lhs designs
         u = qmc.LatinHypercube(d=len(sweep.axes), rng=sweep.seed).random(n)          # (n, axes) in [0, 1)
     else:
         rng = np.random.default_rng(sweep.seed)

@@ -69,7 +69,6 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-import scipy.interpolate
 
 from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
 from prb_swim.core.tables import read_table, write_table
@@ -375,6 +374,7 @@ class ShapeProblem:
 
     def simulate(self, cd: float, cl: float) -> np.ndarray:
         """(T, K, 3) simulated marker positions [m] at the measured times (before the azimuth); cached."""
+        import scipy.interpolate   # imported when used (heavy)
         key = (round(float(cd), 14), round(float(cl), 14))
         if key in self._cache:
             return self._cache[key]

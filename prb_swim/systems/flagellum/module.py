@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-import scipy.optimize
 
 from prb_swim.core.errors import InputError
 from prb_swim.core.io import DATA_DIR
@@ -414,6 +413,7 @@ def hull_damping_for_speed(spec, target: float, *, rtol: float = 0.01, max_simul
     found by Brent's method on the speed error. Returns {"damping", "speed", "hull_drag" [N] = damping
     x speed, "speed_without_hull", "simulations"}. ``kwargs`` go to :func:`swim`.
     """
+    import scipy.optimize   # imported when used (heavy)
     if not (target > 0 and math.isfinite(target)):
         raise InputError(f"--match-speed: must be a positive speed [m/s], got {target}")
     extra = list(kwargs.pop("overrides", ()))

@@ -35,7 +35,6 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import rankdata, spearmanr
 
 from prb_swim.core.errors import InputError
 from prb_swim.core.io import DATA_DIR
@@ -419,6 +418,7 @@ def _guideline(t: ResultsTable, g: str, objective: str, cands: list) -> dict:
 
 
 def _mean_rank(t: ResultsTable, g: str, objective: str, cands: list, priority: list) -> dict:
+    from scipy.stats import rankdata   # imported when used (~0.6 s)
     ranks = {d: [] for d in cands}
     for f in t.frequencies:
         names, vals = [], []
@@ -633,6 +633,7 @@ def drag_comparison(rows) -> dict:
     geometry, frequency [Hz], n, rho: scipy.stats.spearmanr of the two vx rankings; pairs where either
     ranking is constant are left out) and "spearman_mean" (their mean; NaN if none).
     """
+    from scipy.stats import spearmanr   # imported when used (~0.6 s)
     laws = drag_laws([r for r in rows if not r.get("error")])
     if len(laws) < 2:
         return {"laws": laws, "compared": False}

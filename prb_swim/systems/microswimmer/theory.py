@@ -28,8 +28,6 @@ import functools
 import math
 
 import numpy as np
-from scipy import optimize, sparse
-from scipy.sparse import linalg as splinalg
 
 from prb_swim.engine.build import build
 from prb_swim.engine.hydro import elements
@@ -75,6 +73,9 @@ def profile_thrust(sp: float, factors, breaks=sw_mod.SEGMENT_BREAKS, xi_ratio: f
     ``breaks`` (fractions of L). The first-order system (eta, eta', M = b eta'', M') is solved by the
     midpoint box scheme (second order; every break is a node, so the jumps in b are exact) as one
     sparse linear system with the four end conditions."""
+    from scipy import sparse                      # imported when used (heavy)
+    from scipy.sparse import linalg as splinalg
+
     f = np.asarray(factors, float)
     edges = np.concatenate([[0.0], np.asarray(breaks, float), [1.0]])
     if f.shape != (len(edges) - 1,) or np.any(f <= 0):
@@ -109,6 +110,8 @@ def profile_thrust(sp: float, factors, breaks=sw_mod.SEGMENT_BREAKS, xi_ratio: f
 
 def optimum_sperm(xi_ratio: float = XI_RATIO) -> tuple[float, float]:
     """(Sp*, t(Sp*)): the sperm number of the largest linear-theory thrust and that thrust."""
+    from scipy import optimize                    # imported when used (heavy)
+
     r = optimize.minimize_scalar(lambda x: -linear_thrust(x, xi_ratio), bounds=(0.5, 6.0), method="bounded",
                                  options={"xatol": 1e-6})
     return float(r.x), float(-r.fun)

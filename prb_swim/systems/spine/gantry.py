@@ -18,13 +18,12 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.stats
 
 from prb_swim.core.errors import InputError
 from prb_swim.core.records import FitRecord, Param, provenance
 from prb_swim.core.tables import read_table
 from prb_swim.engine.build import build
-from prb_swim.fitting.fitter import Parameter, fit
+from prb_swim.fitting.fitter import Parameter, fit, t_quantile
 from prb_swim.systems.spine.dynamics import Counter, speed
 from prb_swim.systems.spine.statics import load, setting_of
 
@@ -189,7 +188,7 @@ def fit_gantry(data, spec=None, overrides=(), parameter: str = "frictionloss", b
     vals = np.array([p.value for p in per])
     mean = float(vals.mean())
     spread = float(vals.std(ddof=1))
-    half = float(scipy.stats.t.ppf(0.975, len(vals) - 1) * spread / math.sqrt(len(vals)))
+    half = float(t_quantile(0.975, len(vals) - 1) * spread / math.sqrt(len(vals)))
     sim, resid = {}, []
     if validate:
         for L, runs in meas.items():

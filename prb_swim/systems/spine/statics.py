@@ -22,7 +22,6 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 
 from prb_swim.core.errors import SpecError
 from prb_swim.core.io import DATA_DIR
@@ -217,6 +216,7 @@ def equilibrium(rm: RodModel, side: int = 1, motor_target: float | None = None,
     offset): minimum of 1/2 sum k_i q_i^2 + 1/2 kp (phi - target)^2 under the bar (SLSQP, several
     starts, or only ``guess`` when given, for continuation; the lowest-energy solution on that
     side wins). Raises SpecError if there is none (beyond the snap-through fold)."""
+    import scipy.optimize   # imported when used (heavy)
     sj, seg, k = chain(rm)
     mot = rm.spec.motor
     target = mot.offset if motor_target is None else motor_target
@@ -266,6 +266,7 @@ def project_arc(rm: RodModel, curvature: float, phi: float | None = None) -> np.
     """Joint angles (N,) of the shape nearest (in joint angles) to the uniform arc of ``curvature``
     [1/m] that satisfies the bar, with the servo at ``phi`` [rad] (default its offset): a start
     that is bent but not at rest. A positive curvature bulges to -y (body frame)."""
+    import scipy.optimize   # imported when used (heavy)
     sj, seg, _ = chain(rm)
     q_arc = np.full(len(sj), curvature * seg.mean())
     cons, cons_jac = constraint_fun(rm)

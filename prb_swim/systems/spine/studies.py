@@ -19,7 +19,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.optimize
 
 from prb_swim.core.errors import InputError, SpecError
 from prb_swim.core.io import REPO_DIR
@@ -69,6 +68,7 @@ def optimize(spec=None, overrides=(), length_bounds=(0.18, 0.26), amplitude_boun
     simplex while it improves and budget remains (tolerances: 0.5 % of each range, 0.1 mm/s).
     Every simulation counts against ``max_simulations``; repeated points are not re-simulated.
     ``progress(done, budget, note)`` is called after each evaluated design."""
+    import scipy.optimize   # imported when used (heavy)
     lb = tuple(float(x) for x in length_bounds)
     ab = tuple(float(x) for x in amplitude_bounds_deg)
     base = load(spec, overrides)
