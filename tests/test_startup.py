@@ -4,15 +4,19 @@ Spawned sweep workers re-run the ``prb-swim`` script's imports (``prb_swim.cli.m
 unpickle their task (``prb_swim.scale.executors``), so every heavy third-party module imported at a
 module's top is paid once per worker before its first point. The rare paths import theirs when used.
 """
+import dataclasses
 import json
 import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import scipy.stats
 
+from prb_swim.engine.build import build
 from prb_swim.fitting.fitter import t_quantile
+from prb_swim.systems.microswimmer import swimmer as sw_mod
 
 #: third-party modules no package import may load (each 0.1-0.9 s); numba.np.arraymath is what numba
 #: loads (with scipy.linalg) when its first compiled function is loaded, which import must not do
@@ -34,3 +38,47 @@ def test_t_quantile_is_scipy_stats_t_ppf(p, dof):
     got = t_quantile(p, dof)
     assert got == float(scipy.stats.t.ppf(p, dof))          # bitwise: the same special function
     assert math.isfinite(got)
+
+
+def _model_arrays(m):
+    out = {}
+    for name in dir(m):
+        if name.startswith("_"):
+            continue
+        try:
+            v = getattr(m, name)
+        except Exception:  # noqa: BLE001 - some attributes are not readable on a model
+            continue
+        if isinstance(v, np.ndarray):
+            out[name] = v
+    out["opt"] = np.array([getattr(m.opt, k) for k in ("timestep", "integrator", "viscosity", "density")], float)
+    return out
+
+
+@pytest.mark.parametrize("geometry,mount", [("conical_with_sphere", "clamped"), ("flat", "slider")])
+def test_swimmer_model_with_new_springs_is_the_built_model(geometry, mount):
+    """The swimmer's model of a design point made from the same shape's model (springs re-set, one
+    compile) equals the model built from scratch: every MjModel array, the spec and the geometry."""
+    sw_mod._SHAPES.clear()
+    sw_mod._MODELS.clear()
+    first = sw_mod.load_swimmer(None, {"swimmer.geometry": geometry, "swimmer.distribution": "uniform"})
+    sw_mod._model(first, mount)
+    sw = sw_mod.load_swimmer(None, {"swimmer.geometry": geometry, "swimmer.distribution": "beam",
+                                    "swimmer.frequency": 90.0})
+    got = sw_mod._model(sw, mount)
+    assert len(sw_mod._SHAPES) == 1                         # made from the first point's shape
+    spec = sw_mod.rod_spec(sw, mount)
+    spec["simulation"].pop("timestep")
+    spec["simulation"].pop("sample_rate")
+    want = build(spec)
+    assert got is not want and got.mjspec is not want.mjspec
+    a, b = _model_arrays(got.model), _model_arrays(want.model)
+    assert a.keys() == b.keys() and len(a) > 100
+    for k in a:
+        assert a[k].shape == b[k].shape and np.array_equal(a[k], b[k], equal_nan=True), k
+    assert got.spec == want.spec
+    for f in dataclasses.fields(want.geometry):
+        x, y = getattr(got.geometry, f.name), getattr(want.geometry, f.name)
+        assert (np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y), f.name
+    assert got.joint_names == want.joint_names and got.body_names == want.body_names
+    assert not np.array_equal(sw_mod._model(first, mount).model.jnt_stiffness, got.model.jnt_stiffness)

@@ -28,6 +28,7 @@ Sign conventions: positive voltage drives positive current and positive torque a
 """
 from __future__ import annotations
 
+import array
 import importlib
 import math
 import warnings
@@ -43,8 +44,7 @@ __all__ = ["DCMotor", "plant", "plant_tf", "rigid_tail_load", "TailLoad", "LoopM
            "default_design", "report_lines", "DRIVE_FREQUENCIES", "MotorHook"]
 
 
-def _scipy(name: str):
-    """``scipy.<name>`` (signal, optimize), imported at first use, not with the package (~0.3-0.5 s)."""
+def _scipy(name: str):  # scipy.<name> (signal, optimize), imported at first use, not with the package
     return importlib.import_module(f"scipy.{name}")
 
 
@@ -700,8 +700,8 @@ class MotorHook:
         self._ids = None
         self._t_last = None
         self._torque = 0.0
-        self.log = {k: [] for k in ("t", "theta_ref", "theta", "omega", "voltage", "current", "torque",
-                                     "electrical", "copper", "mechanical")}
+        self.log = {k: array.array("d") for k in ("t", "theta_ref", "theta", "omega", "voltage", "current",
+                                                   "torque", "electrical", "copper", "mechanical")}  # float64
 
     def _resolve(self, m):
         try:
@@ -827,12 +827,12 @@ class MotorHook:
         if c.steps > 0:
             c.last.magnetic, c.last.load = 0.0, math.nan
         for k, col in log.items():
-            self.log[k].extend(np.asarray(col, float).tolist())
+            self.log[k].frombytes(np.ascontiguousarray(col, np.float64).tobytes())   # a copy, not a list
 
     def arrays(self) -> dict:
         """The per-step log as (S,) arrays: t [s], theta_ref/theta [rad], omega [rad/s], voltage [V],
         current [A] (step mean), torque [N m], electrical/copper/mechanical [W] (step means)."""
-        return {k: np.asarray(v, float) for k, v in self.log.items()}
+        return {k: np.array(v, float) for k, v in self.log.items()}   # copies (the log may grow)
 
 
 def mujoco_external(controller: MotorController, reference, *, joint: str = "motor",

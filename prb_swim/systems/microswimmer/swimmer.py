@@ -83,11 +83,12 @@ import numpy as np
 from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
 from prb_swim.core.io import REPO_DIR
 from prb_swim.engine import dcmotor, native
-from prb_swim.engine.build import build
+from prb_swim.engine.build import RodModel, build, compile_spec
+from prb_swim.engine.geometry import discretise
 from prb_swim.engine.hydro import FluidForces
 from prb_swim.engine.metrics import cycle_mean
 from prb_swim.engine.simulate import simulate
-from prb_swim.engine.spec import Table, apply_overrides, overrides_for, read_toml
+from prb_swim.engine.spec import Table, apply_overrides, load_spec, overrides_for, read_toml
 
 __all__ = [
     "GEOMETRIES", "DISTRIBUTIONS", "SEGMENT_BREAKS", "METRICS", "SwimmerSpec", "load_swimmer",
@@ -390,8 +391,8 @@ def joint_stiffness(sw: SwimmerSpec, tg: TailGeometry | None = None) -> np.ndarr
     if f is None:
         # the as-cast tail: beam theory of its own section, k = 1 / integral(ds / E I) over each element
         k = np.empty(n)
+        xs, ws = np.polynomial.legendre.leggauss(8)
         for j in range(n):
-            xs, ws = np.polynomial.legendre.leggauss(8)
             a, b = j / n, (j + 1) / n
             uu = 0.5 * (b - a) * xs + 0.5 * (a + b)
             I = _second_moment(tg, uu)
@@ -486,19 +487,69 @@ class Run:
     fluid_x: np.ndarray | None = None   # (T,) x force of the fluid on the tail [model units] (clamped runs)
 
 
-@functools.lru_cache(maxsize=4)
-def _built(key: str):
-    return build(json.loads(key))
+def _spec_key(sw: SwimmerSpec, *drop: str) -> tuple:
+    """A hashable key of ``sw``'s fields (its dicts as sorted items), leaving out those named in ``drop``."""
+    return tuple((f.name, tuple(sorted(v.items())) if isinstance(v, dict) else v)
+                 for f in dataclasses.fields(sw) if f.name not in drop for v in (getattr(sw, f.name),))
+
+
+def _remember(cache: dict, key, value, size: int):
+    """``cache[key] = value``, dropping the oldest entries beyond ``size``; returns ``value``."""
+    cache[key] = value
+    while len(cache) > size:
+        del cache[next(iter(cache))]
+    return value
+
+
+#: built models: of the design points seen ((spec key, mount) -> RodModel), and of each tail shape
+#: (a rod spec without its joint springs and duration -> RodModel), so that a sweep worker builds each
+#: shape once and only re-sets the springs of the next distribution (:func:`_springs_built`)
+_MODELS: dict = {}
+_SHAPES: dict = {}
+
+
+def _springs_built(spec: dict):
+    """``build(spec)`` (``spec`` a rod spec dict), from the model of the same shape built before with
+    other rod joint springs or another duration, where there is one: its MjSpec copied, the rod joints'
+    stiffness and damping set as :func:`~prb_swim.engine.build.build` sets them (from the same spec and
+    geometry) and compiled, ~2.5 ms instead of ~8 ms; the same model, bit for bit
+    (tests/test_startup.py)."""
+    rod = spec["rod"]
+    shape = json.dumps({**spec, "rod": {k: v for k, v in rod.items() if k not in ("stiffness", "joint_damping")},
+                        "simulation": {k: v for k, v in spec["simulation"].items() if k != "duration"}},
+                       sort_keys=True)
+    base = _SHAPES.get(shape)
+    if base is None:
+        return _remember(_SHAPES, shape, build(spec), 8)
+    rs = load_spec(spec)
+    if not all(s.bending == "planar" and s.bending_axis == "y" and not s.torsion for s in rs.segments):
+        return build(spec)
+    geo = discretise(rs)
+    ms = base.mjspec.copy()
+    for i, name in enumerate(base.joint_names):          # build's hinge_i: k_bend[i, 0], damping[i]
+        j = ms.joint(name)
+        for attr, value in (("stiffness", geo.k_bend[i, 0]), ("damping", geo.damping[i])):
+            cur = getattr(j, attr)
+            if np.ndim(cur):
+                vec = np.zeros_like(np.asarray(cur, float))
+                vec[0] = value
+                value = vec
+            setattr(j, attr, value if np.ndim(value) else float(value))
+    return RodModel(**{**base.__dict__, "spec": rs, "geometry": geo, "model": compile_spec(ms), "mjspec": ms})
 
 
 def _model(sw: SwimmerSpec, mount: str):
     """The built model of ``sw`` on ``mount``, shared by runs that differ only in the step and the
     sample rate (the ``dt`` and ``2 dt`` runs of the extrapolation): :func:`simulate` retimes it."""
-    spec = rod_spec(sw, mount)
-    sim = spec["simulation"]
-    sim.pop("timestep")
-    sim.pop("sample_rate")
-    return _built(json.dumps(spec, sort_keys=True))
+    key = (_spec_key(sw, "timestep", "samples_per_cycle"), mount)
+    rm = _MODELS.get(key)
+    if rm is None:
+        spec = rod_spec(sw, mount)
+        sim = spec["simulation"]
+        sim.pop("timestep")
+        sim.pop("sample_rate")
+        rm = _remember(_MODELS, key, _springs_built(spec), 4)
+    return rm
 
 
 def run_point(sw: SwimmerSpec, mount: str = "slider") -> Run:
