@@ -29,6 +29,7 @@ Sign conventions: positive voltage drives positive current and positive torque a
 from __future__ import annotations
 
 import array
+import functools
 import importlib
 import math
 import warnings
@@ -46,6 +47,11 @@ __all__ = ["DCMotor", "plant", "plant_tf", "rigid_tail_load", "TailLoad", "LoopM
 
 def _scipy(name: str):  # scipy.<name> (signal, optimize), imported at first use, not with the package
     return importlib.import_module(f"scipy.{name}")
+
+
+@functools.lru_cache(maxsize=64)
+def _tustin(num: tuple, den: tuple, dt: float):   # (ad, bd, cd, dd, dt) of C(s) = num / den at dt: Tustin
+    return _scipy("signal").cont2discrete(_scipy("signal").tf2ss(num, den), dt, method="bilinear")
 
 
 #: 002's drive frequencies [Hz] (Sec. 4.1, item 2).
@@ -541,8 +547,7 @@ class MotorController:
         if self.sampled_phase_margin_deg < 0.5 * compensator.margins.phase_margin_deg:
             raise InputError(f"dt: {self.dt:g} s is too long for a {compensator.margins.crossover_hz:.4g} Hz "
                              f"crossover (sampled phase margin {self.sampled_phase_margin_deg:.1f} deg)")
-        a, b, c, d = _scipy("signal").tf2ss(compensator.num, compensator.den)
-        ad, bd, cd, dd, _ = _scipy("signal").cont2discrete((a, b, c, d), self.dt, method="bilinear")
+        ad, bd, cd, dd, _ = _tustin(tuple(compensator.num), tuple(compensator.den), self.dt)   # (cached)
         self._A = [list(map(float, row)) for row in ad]
         self._B = [float(v) for v in np.ravel(bd)]
         self._C = [float(v) for v in np.ravel(cd)]
@@ -556,12 +561,8 @@ class MotorController:
         self.anti_windup = bool(anti_windup)
         self._x = [0.0] * self._n
         m = motor
-        self._vmax = m.voltage_limit
-        self._r = m.R
-        self._ktau = m.gear_ratio * m.kt
-        self._keps = m.gear_ratio * m.ke
-        self._bf = m.reflected_friction
-        self._ind = m.L
+        self._vmax, self._r, self._bf, self._ind = m.voltage_limit, m.R, m.reflected_friction, m.L
+        self._ktau, self._keps = m.gear_ratio * m.kt, m.gear_ratio * m.ke
         if m.L > 0:
             x = self.dt * m.R / m.L
             self._a = math.exp(-x)
@@ -569,9 +570,7 @@ class MotorController:
             self._g2 = -math.expm1(-2 * x) / (2 * x)  # mean of exp(-2 t/tau)
         else:
             self._a, self._g1, self._g2 = 0.0, 0.0, 0.0
-        self.current = float(current)
-        self.steps = 0
-        self.last = StepPower()
+        self.current, self.steps, self.last = float(current), 0, StepPower()
         self.energy = dict(electrical=0.0, copper=0.0, magnetic=0.0, conversion=0.0, friction=0.0,
                            mechanical=0.0, load=0.0, magnetic_stored=0.5 * m.L * self.current ** 2)
 

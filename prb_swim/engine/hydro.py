@@ -730,23 +730,24 @@ def forces_for(rm: RodModel) -> FluidForces | None:
     return FluidForces(rm)
 
 
-def runtime(rm: RodModel) -> tuple[RodModel, FluidForces | None]:
+def runtime(rm: RodModel, *, own: bool = False) -> tuple[RodModel, FluidForces | None]:
     """The model to step and its force path, with gravity compensation moved into the kernel.
 
     MuJoCo's gravcomp (buoyancy and the weight of folded-in added mass) costs ~3.5 us a step at 20
     links; the kernel adds the same loads for ~0.1 us. So callback runs step a copy of the model with
     ``body_gravcomp = 0`` and a :class:`FluidForces` that carries the compensation (the built model,
     and its MJCF, keep gravcomp, so they stay right on their own). Models without a callback are
-    returned unchanged.
+    returned unchanged. ``own``: ``rm.model`` is the caller's private copy (e.g. a retimed one), so its
+    gravcomp is zeroed in place instead of on another copy.
     """
     if not rm.spec.fluid.has_callback:
         return rm, None
     if not np.any(rm.model.body_gravcomp > 0):
         return rm, FluidForces(rm)
-    m = copy.deepcopy(rm.model)
+    m = rm.model if own else copy.deepcopy(rm.model)
     ff = FluidForces(rm, take_gravcomp=True)   # reads the loads from the original's gravcomp
     m.body_gravcomp[:] = 0.0
-    rt = RodModel(**{**rm.__dict__, "model": m})
+    rt = rm if own else RodModel(**{**rm.__dict__, "model": m})
     ff.rm, ff.model = rt, m
     if ff.axial is not None:
         ff.axial.model = m

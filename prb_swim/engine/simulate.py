@@ -232,7 +232,8 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
                      columns=7 * m.nbody + m.nq + m.nv + 20,
                      keys=tuple(f"simulation.{k}" if v is None else k for k, v in (("duration", duration), ("timestep", timestep),
                                              ("sample_rate", sample_rate))))
-    if timestep is not None and timestep != m.opt.timestep:
+    own = timestep is not None and timestep != m.opt.timestep    # rm.model is then this run's copy
+    if own:
         m = retimed(m, spec, timestep)
         rm = RodModel(**{**rm.__dict__, "model": m})
     dt = m.opt.timestep
@@ -244,9 +245,10 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     every = max(1, int(round(1.0 / (sample_rate * dt))))
     n_samples = n_steps // every + 1
 
-    if implicit.applies(spec):              # the implicit stepper sets a flag on the model it steps
+    if implicit.applies(spec) and not own:  # the implicit stepper sets a flag on the model it steps
         rm = RodModel(**{**rm.__dict__, "model": copy.deepcopy(rm.model)})
-    rm, forces = hydro.runtime(rm)          # gravcomp moves into our kernel when there is one
+        own = True
+    rm, forces = hydro.runtime(rm, own=own)  # gravcomp moves into our kernel when there is one
     m = rm.model
     stepper = implicit.stepper(rm, forces)  # linear drag stepped implicitly (None: mj_step)
     d = mujoco.MjData(m)

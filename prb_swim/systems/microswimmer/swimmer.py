@@ -83,7 +83,7 @@ import numpy as np
 from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
 from prb_swim.core.io import REPO_DIR
 from prb_swim.engine import dcmotor, native
-from prb_swim.engine.build import RodModel, build, compile_spec
+from prb_swim.engine.build import RodModel, build
 from prb_swim.engine.geometry import discretise
 from prb_swim.engine.hydro import FluidForces
 from prb_swim.engine.metrics import cycle_mean
@@ -436,14 +436,20 @@ def design(sw: SwimmerSpec):
                    sw.tail_length, sw.viscosity)
 
 
+def _springs(sw: SwimmerSpec, tg: TailGeometry) -> tuple:
+    """(joint stiffness, joint damping) of ``sw``, both (joints,) SI."""
+    k = joint_stiffness(sw, tg)
+    return k, joint_damping(sw, k)
+
+
 def rod_spec(sw: SwimmerSpec, mount: str = "slider") -> dict:
     """The engine's rod spec (a dict, in model units mm / mg / s) of ``sw`` with the head ``"clamped"``
     (thrust) or on a ``"slider"`` along x (speed)."""
     if mount not in ("slider", "clamped"):
         raise ValueError("mount must be 'slider' or 'clamped'")
     tg = tail_geometry(sw)
-    k = joint_stiffness(sw, tg)
-    c = joint_damping(sw, k)
+    key = _spec_key(sw, "timestep", "samples_per_cycle")
+    k, c = _SPRINGS.get(key) or _remember(_SPRINGS, key, _springs(sw, tg), 4)   # one per point, both mounts
     motor, _tail, _comp = design(sw)
     sec = {key: (v / UL if isinstance(v, float) else v) for key, v in tg.section.items()}
     preset = {"stokes": "element", "rft": "rft", "sphere": "sphere"}[sw.drag]
@@ -506,14 +512,16 @@ def _remember(cache: dict, key, value, size: int):
 #: shape once and only re-sets the springs of the next distribution (:func:`_springs_built`)
 _MODELS: dict = {}
 _SHAPES: dict = {}
+_SPRINGS: dict = {}     # (spec key) -> (joint stiffness, joint damping) [SI]
 
 
 def _springs_built(spec: dict):
     """``build(spec)`` (``spec`` a rod spec dict), from the model of the same shape built before with
-    other rod joint springs or another duration, where there is one: its MjSpec copied, the rod joints'
-    stiffness and damping set as :func:`~prb_swim.engine.build.build` sets them (from the same spec and
-    geometry) and compiled, ~2.5 ms instead of ~8 ms; the same model, bit for bit
-    (tests/test_startup.py)."""
+    other rod joint springs or another duration, where there is one: its MjSpec copied with the rod
+    joints' stiffness and damping set as :func:`~prb_swim.engine.build.build` sets them (from the same
+    spec and geometry), and its compiled model copied with the same values in the joints' rows (the
+    compiler derives nothing else from them), ~1.5 ms instead of ~8 ms; the model ``build`` gives, bit
+    for bit (tests/test_startup.py compares every array with a fresh build)."""
     rod = spec["rod"]
     shape = json.dumps({**spec, "rod": {k: v for k, v in rod.items() if k not in ("stiffness", "joint_damping")},
                         "simulation": {k: v for k, v in spec["simulation"].items() if k != "duration"}},
@@ -526,6 +534,7 @@ def _springs_built(spec: dict):
         return build(spec)
     geo = discretise(rs)
     ms = base.mjspec.copy()
+    m = copy.deepcopy(base.model)
     for i, name in enumerate(base.joint_names):          # build's hinge_i: k_bend[i, 0], damping[i]
         j = ms.joint(name)
         for attr, value in (("stiffness", geo.k_bend[i, 0]), ("damping", geo.damping[i])):
@@ -535,7 +544,13 @@ def _springs_built(spec: dict):
                 vec[0] = value
                 value = vec
             setattr(j, attr, value if np.ndim(value) else float(value))
-    return RodModel(**{**base.__dict__, "spec": rs, "geometry": geo, "model": compile_spec(ms), "mjspec": ms})
+        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        dof = int(m.jnt_dofadr[jid])
+        k, c = np.atleast_1d(j.stiffness), np.atleast_1d(j.damping)
+        m.jnt_stiffness[jid], m.dof_damping[dof] = k[0], c[0]
+        if k.size > 1:
+            m.jnt_stiffnesspoly[jid], m.dof_dampingpoly[dof] = k[1:], c[1:]
+    return RodModel(**{**base.__dict__, "spec": rs, "geometry": geo, "model": m, "mjspec": ms})
 
 
 def _model(sw: SwimmerSpec, mount: str):
