@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
+from prb_swim.engine import dcmotor, lti
 from prb_swim.engine.build import build
 from prb_swim.fitting.fitter import t_quantile
 from prb_swim.systems.microswimmer import swimmer as sw_mod
@@ -82,3 +83,38 @@ def test_swimmer_model_with_new_springs_is_the_built_model(geometry, mount):
         assert (np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y), f.name
     assert got.joint_names == want.joint_names and got.body_names == want.body_names
     assert not np.array_equal(sw_mod._model(first, mount).model.jnt_stiffness, got.model.jnt_stiffness)
+
+
+def test_motor_design_and_controller_do_not_import_scipy_signal():
+    """A worker's first point designs the compensator and discretises it: without scipy.signal (~1 s)."""
+    code = ("import sys; from prb_swim.engine import dcmotor; "
+            "m, t, c = dcmotor.default_design(); dcmotor.MotorController(m, c, 2e-5); "
+            "print('scipy.signal' in sys.modules, 'scipy.stats' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+
+
+def test_lti_is_scipy_signal_bit_for_bit():
+    """engine.lti's freqs, tf2ss and Tustin discretisation against scipy.signal's, on random systems
+    (leading zeros in the denominator included) and on the motor's compensator and plant."""
+    import scipy.signal as ss
+    rng = np.random.default_rng(7)
+    systems = []
+    for trial in range(120):
+        n = int(rng.integers(1, 5))
+        den = rng.normal(size=n + 1) * 10 ** rng.uniform(-3, 3, n + 1)
+        num = rng.normal(size=int(rng.integers(1, n + 2))) * 10 ** rng.uniform(-3, 3)
+        systems.append((num, np.r_[0.0, den] if trial % 5 == 0 else den))
+    motor, tail, comp = dcmotor.default_design()
+    systems += [(comp.num, comp.den), dcmotor.plant_poly(motor, tail.inertia, tail.damping)]
+    w = np.logspace(-2, 6, 40)
+    for num, den in systems:
+        assert np.array_equal(lti.freqs(num, den, w)[1], ss.freqs(num, den, worN=w)[1])
+        mine, theirs = lti.tf2ss(num, den), ss.tf2ss(num, den)
+        assert all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(mine, theirs))
+        for dt in (1e-5, 3.3e-4):
+            d1, d2 = lti.bilinear(mine, dt), ss.cont2discrete(theirs, dt, method="bilinear")
+            assert all(np.array_equal(a, b) for a, b in zip(d1[:4], d2[:4]))
+    tf = dcmotor.plant_tf(motor, tail.inertia, tail.damping)
+    num, den = dcmotor.plant_poly(motor, tail.inertia, tail.damping)
+    assert np.array_equal(np.ravel(tf.num), num) and np.array_equal(np.ravel(tf.den), den)

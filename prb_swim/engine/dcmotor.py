@@ -39,19 +39,21 @@ import mujoco
 import numpy as np
 
 from prb_swim.core.errors import InputError
+from prb_swim.engine import lti
+from prb_swim.engine.lti import LoopMargins, loop_margins
 
-__all__ = ["DCMotor", "plant", "plant_tf", "rigid_tail_load", "TailLoad", "LoopMargins", "loop_margins",
+__all__ = ["DCMotor", "plant", "plant_tf", "plant_poly", "rigid_tail_load", "TailLoad", "LoopMargins", "loop_margins",
            "Compensator", "design_compensator", "MotorController", "StepPower", "mujoco_external",
            "default_design", "report_lines", "DRIVE_FREQUENCIES", "MotorHook"]
 
 
-def _scipy(name: str):  # scipy.<name> (signal, optimize), imported at first use, not with the package
+def _scipy(name: str):  # scipy.<name> (signal: ~1 s, optimize), imported at first use, not with the package
     return importlib.import_module(f"scipy.{name}")
 
 
 @functools.lru_cache(maxsize=64)
 def _tustin(num: tuple, den: tuple, dt: float):   # (ad, bd, cd, dd, dt) of C(s) = num / den at dt: Tustin
-    return _scipy("signal").cont2discrete(_scipy("signal").tf2ss(num, den), dt, method="bilinear")
+    return lti.bilinear(lti.tf2ss(num, den), dt)
 
 
 #: 002's drive frequencies [Hz] (Sec. 4.1, item 2).
@@ -170,7 +172,8 @@ class DCMotor:
 
 
 def _load(load_inertia, load_damping) -> tuple[float, float]:
-    return _positive("load_inertia", load_inertia, allow_zero=True), _positive("load_damping", load_damping, allow_zero=True)
+    return (_positive("load_inertia", load_inertia, allow_zero=True),
+            _positive("load_damping", load_damping, allow_zero=True))
 
 
 def plant(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.0):
@@ -185,6 +188,12 @@ def plant(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.0):
 
     With ``inductance == 0`` the current is quasi-static and the states are ``[theta, omega]``.
     """
+    a, b, c = _plant_matrices(motor, load_inertia, load_damping)
+    return _scipy("signal").StateSpace(np.array(a), np.array(b), np.array(c), np.zeros((1, 1)))
+
+
+def _plant_matrices(motor, load_inertia, load_damping) -> tuple[list, list, list]:
+    """(A, B, C) of :func:`plant` (nested lists), its arguments validated."""
     if not isinstance(motor, DCMotor):
         raise InputError(f"motor: expected a DCMotor, got {type(motor).__name__}")
     jl, bl = _load(load_inertia, load_damping)
@@ -202,12 +211,19 @@ def plant(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.0):
         a = [[0.0, 1.0], [0.0, -(bt + ktau * keps / r) / jt]]
         b = [[0.0], [ktau / (r * jt)]]
         c = [[1.0, 0.0]]
-    return _scipy("signal").StateSpace(np.array(a), np.array(b), np.array(c), np.zeros((1, 1)))
+    return a, b, c
 
 
 def plant_tf(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.0):
-    """(a ``scipy.signal.TransferFunction``) theta(s)/V(s) = N kt / (s [(L s + R)(J_t s + b_t) + N^2 kt ke]), normalised to a monic denominator."""
-    _ = plant(motor, load_inertia, load_damping)  # validates
+    """The ``scipy.signal.TransferFunction`` of :func:`plant_poly`."""
+    return _scipy("signal").TransferFunction(*plant_poly(motor, load_inertia, load_damping))
+
+
+def plant_poly(motor: DCMotor, load_inertia: float = 0.0,
+               load_damping: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(num, den), theta(s)/V(s) = N kt / (s [(L s + R)(J_t s + b_t) + N^2 kt ke]) normalised to a monic
+    denominator (highest power first; what :func:`plant_tf` holds, without importing scipy.signal)."""
+    _plant_matrices(motor, load_inertia, load_damping)  # validates
     jl, bl = _load(load_inertia, load_damping)
     n = motor.gear_ratio
     jt = motor.reflected_inertia + jl
@@ -216,7 +232,7 @@ def plant_tf(motor: DCMotor, load_inertia: float = 0.0, load_damping: float = 0.
     inner = np.polyadd(np.polymul([motor.L, motor.R], [jt, bt]), [emf])  # (L s + R)(J_t s + b_t) + N^2 kt ke
     den = np.trim_zeros(np.polymul(inner, [1.0, 0.0]), "f")  # drops the s^3 term when L = 0
     num = np.array([n * motor.kt])
-    return _scipy("signal").TransferFunction(num / den[0], den / den[0])
+    return lti.normalize(num / den[0], den / den[0])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -266,94 +282,6 @@ def rigid_tail_load(mass: float = 2.02e-4, length: float = 4.3e-3, *, viscosity:
 
 # --------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class LoopMargins:
-    """Stability margins and bandwidth from the loop gain L(jw) = C(jw) P(jw).
-
-    phase_margin_deg: 180 + angle L at the (lowest-margin) gain crossover; gain_margin_db: -20 log10 |L|
-    at the phase crossover (angle L = -180 deg mod 360) with the smallest margin (inf if none);
-    crossover_hz, phase_crossover_hz [Hz]; bandwidth_hz [Hz]: first frequency where the closed loop
-    |T| = |L / (1 + L)| falls below 1/sqrt(2); peak_db: max |T| [dB]; stable: closed-loop poles in
-    the open left half-plane.
-    """
-
-    phase_margin_deg: float
-    gain_margin_db: float
-    crossover_hz: float
-    phase_crossover_hz: float
-    bandwidth_hz: float
-    peak_db: float
-    stable: bool
-
-
-def _crossings(x: np.ndarray, level: float) -> np.ndarray:
-    """Indices k with x[k] - level and x[k+1] - level of opposite sign (or x[k+1] on the level)."""
-    y = x - level
-    return np.nonzero((y[:-1] > 0) & (y[1:] <= 0) | (y[:-1] < 0) & (y[1:] >= 0))[0]
-
-
-def _interp_at(lw: np.ndarray, y: np.ndarray, k: int, level: float) -> float:
-    """log-frequency where y crosses ``level`` between samples k and k+1 (linear in log w)."""
-    y0, y1 = y[k], y[k + 1]
-    if y1 == y0:
-        return float(lw[k])
-    return float(lw[k] + (level - y0) * (lw[k + 1] - lw[k]) / (y1 - y0))
-
-
-def _grid(num, den, points: int = 20000) -> np.ndarray:
-    roots = np.concatenate([np.roots(num), np.roots(den)]) if len(num) > 1 else np.roots(den)
-    mags = np.abs(roots[np.abs(roots) > 0])
-    lo = mags.min() if mags.size else 1.0
-    hi = mags.max() if mags.size else 1.0
-    return np.logspace(math.log10(lo) - 3, math.log10(hi) + 3, points)
-
-
-def loop_margins(loop_num, loop_den, w=None) -> LoopMargins:
-    """Margins of the unity-feedback loop with loop gain ``loop_num / loop_den`` (polynomials in s,
-    highest power first), from its frequency response on the grid ``w`` [rad/s] (default: log grid
-    of 20000 points spanning the roots by 3 decades each way). Crossings are interpolated linearly
-    in log frequency (in dB for gain, in degrees for the unwrapped phase)."""
-    num = np.atleast_1d(np.asarray(loop_num, float))
-    den = np.atleast_1d(np.asarray(loop_den, float))
-    w = _grid(num, den) if w is None else np.asarray(w, float)
-    _, h = _scipy("signal").freqs(num, den, worN=w)
-    lw = np.log10(w)
-    mag_db = 20 * np.log10(np.abs(h))
-    phase = np.degrees(np.unwrap(np.angle(h)))
-    # Phase margin at each gain crossover; keep the worst.
-    pm, wc = math.inf, math.nan
-    for k in _crossings(mag_db, 0.0):
-        lx = _interp_at(lw, mag_db, k, 0.0)
-        ph = float(np.interp(lx, lw[k:k + 2], phase[k:k + 2]))
-        m = (ph + 180.0) % 360.0
-        m = m - 360.0 if m > 180.0 else m
-        if m < pm:
-            pm, wc = m, 10 ** lx
-    # Gain margin at each phase crossover (-180 - 360 n); keep the worst.
-    gm, wp = math.inf, math.nan
-    for n in range(int(math.floor((phase.min() + 180) / 360)), int(math.ceil((phase.max() + 180) / 360)) + 1):
-        level = -180.0 + 360.0 * n
-        for k in _crossings(phase, level):
-            lx = _interp_at(lw, phase, k, level)
-            g = -float(np.interp(lx, lw[k:k + 2], mag_db[k:k + 2]))
-            if g < gm:
-                gm, wp = g, 10 ** lx
-    t = h / (1 + h)
-    tdb = 20 * np.log10(np.abs(t))
-    below = np.nonzero(tdb < -3.0103)[0]
-    if below.size and below[0] > 0:
-        k = below[0] - 1
-        bw = 10 ** _interp_at(lw, tdb, k, -3.0103)
-    else:
-        bw = math.nan
-    cl_den = np.polyadd(den, num)
-    stable = bool(np.all(np.roots(cl_den).real < 0))
-    return LoopMargins(phase_margin_deg=float(pm), gain_margin_db=float(gm), crossover_hz=wc / (2 * math.pi),
-                       phase_crossover_hz=wp / (2 * math.pi), bandwidth_hz=bw / (2 * math.pi),
-                       peak_db=float(tdb.max()), stable=stable)
-
-
-# --------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
 class Compensator:
     """A continuous compensator C(s) = num(s)/den(s) (V per rad of angle error), designed for a plant.
 
@@ -389,7 +317,7 @@ class Compensator:
         """(amplitude ratio, phase lag [deg]) of theta/theta_ref at ``frequency`` [Hz] (scalar or (K,))."""
         f = np.atleast_1d(np.asarray(frequency, float))
         num, den = self.closed_loop
-        _, h = _scipy("signal").freqs(num, den, worN=2 * math.pi * f)
+        _, h = lti.freqs(num, den, 2 * math.pi * f)
         return np.abs(h), -np.degrees(np.angle(h))
 
 
@@ -419,7 +347,7 @@ def _lead_at(pn, pd, wc: float, pm_deg: float, kind: str, integral_ratio: float)
     else:
         wi = 0.0
         shape_num, shape_den = lead_num, lead_den
-    _, h = _scipy("signal").freqs(np.polymul(shape_num, pn), np.polymul(shape_den, pd), worN=[wc])
+    _, h = lti.freqs(np.polymul(shape_num, pn), np.polymul(shape_den, pd), [wc])
     gain = 1.0 / abs(h[0])
     return gain * shape_num, shape_den, dict(gain=gain, lead_phase_deg=phi, alpha=alpha, zero=wz, pole=wp,
                                             integral_zero=wi, crossover_design_hz=wc / (2 * math.pi))
@@ -452,8 +380,7 @@ def design_compensator(motor: DCMotor, load_inertia: float = 0.0, load_damping: 
     _positive("integral_ratio", integral_ratio)
     if kind not in ("lead", "pid"):
         raise InputError(f"kind: must be 'lead' or 'pid', got {kind!r}")
-    p = plant_tf(motor, load_inertia, load_damping)
-    pn, pd = np.asarray(p.num, float).ravel(), np.asarray(p.den, float).ravel()
+    pn, pd = (np.asarray(v, float).ravel() for v in plant_poly(motor, load_inertia, load_damping))
     target = pm + margin_reserve_deg
     wb = 2 * math.pi * bw
 
