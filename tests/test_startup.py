@@ -4,6 +4,7 @@ Spawned sweep workers re-run the ``prb-swim`` script's imports (``prb_swim.cli.m
 unpickle their task (``prb_swim.scale.executors``), so every heavy third-party module imported at a
 module's top is paid once per worker before its first point. The rare paths import theirs when used.
 """
+import contextlib
 import dataclasses
 import json
 import math
@@ -86,12 +87,13 @@ def test_swimmer_model_with_new_springs_is_the_built_model(geometry, mount):
 
 
 def test_motor_design_and_controller_do_not_import_scipy_signal():
-    """A worker's first point designs the compensator and discretises it: without scipy.signal (~1 s)."""
+    """A worker's first point designs the compensator and discretises it: without scipy.signal (~1 s)
+    or scipy.optimize (~0.3 s)."""
     code = ("import sys; from prb_swim.engine import dcmotor; "
             "m, t, c = dcmotor.default_design(); dcmotor.MotorController(m, c, 2e-5); "
-            "print('scipy.signal' in sys.modules, 'scipy.stats' in sys.modules)")
+            "print(*(m in sys.modules for m in ('scipy.signal', 'scipy.stats', 'scipy.optimize')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "False"]
+    assert out.stdout.split() == ["False", "False", "False"]
 
 
 def test_lti_is_scipy_signal_bit_for_bit():
@@ -118,3 +120,23 @@ def test_lti_is_scipy_signal_bit_for_bit():
     tf = dcmotor.plant_tf(motor, tail.inertia, tail.damping)
     num, den = dcmotor.plant_poly(motor, tail.inertia, tail.damping)
     assert np.array_equal(np.ravel(tf.num), num) and np.array_equal(np.ravel(tf.den), den)
+
+
+def test_brentq_is_scipy_brentq_bit_for_bit():
+    import scipy.optimize as so
+    rng = np.random.default_rng(11)
+    cases = 0
+    for t in range(600):
+        c = rng.normal(size=int(rng.integers(2, 6)))
+
+        def f(x, c=c, wiggle=t % 3 == 0):
+            return float(np.polyval(c, x)) + (math.sin(3 * x) if wiggle else 0.0)
+        a, b = sorted(rng.uniform(-3, 3, 2))
+        if f(a) == 0 or f(b) == 0 or (f(a) > 0) == (f(b) > 0):
+            with pytest.raises(ValueError) if (f(a) > 0) == (f(b) > 0) and f(a) and f(b) else contextlib.nullcontext():
+                lti.brentq(f, a, b)
+            continue
+        xtol = (1e-6, 2e-12, 1e-3)[t % 3]
+        assert lti.brentq(f, a, b, xtol=xtol) == so.brentq(f, a, b, xtol=xtol)
+        cases += 1
+    assert cases > 150

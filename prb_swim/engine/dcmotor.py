@@ -47,7 +47,7 @@ __all__ = ["DCMotor", "plant", "plant_tf", "plant_poly", "rigid_tail_load", "Tai
            "default_design", "report_lines", "DRIVE_FREQUENCIES", "MotorHook"]
 
 
-def _scipy(name: str):  # scipy.<name> (signal: ~1 s, optimize), imported at first use, not with the package
+def _scipy(name: str):  # scipy.<name> (signal: ~1 s), imported at first use, not with the package
     return importlib.import_module(f"scipy.{name}")
 
 
@@ -394,7 +394,7 @@ def design_compensator(motor: DCMotor, load_inertia: float = 0.0, load_damping: 
     if not (f_lo < 0 < f_hi):
         raise InputError(f"bandwidth_hz: could not bracket a crossover for {bw} Hz "
                          f"(bandwidths {f_lo + bw:.4g} to {f_hi + bw:.4g} Hz)")
-    lwc = _scipy("optimize").brentq(lambda x: achieved_bw(x) - bw * 1.002, lo, hi, xtol=1e-6)
+    lwc = lti.brentq(lambda x: achieved_bw(x) - bw * 1.002, lo, hi, xtol=1e-6)
     num, den, params = _lead_at(pn, pd, 10 ** lwc, target, kind, integral_ratio)
     if params["lead_phase_deg"] > max_lead_deg:
         raise InputError(f"bandwidth_hz: {bw} Hz needs {params['lead_phase_deg']:.1f} deg of lead at the "

@@ -13,7 +13,9 @@ bit for bit (``tests/test_startup.py`` compares them on the motor's designs and 
 - :func:`bilinear`: ``scipy.signal.cont2discrete(..., method="bilinear")`` of a state space (Tustin).
 
 and :func:`loop_margins` (:class:`LoopMargins`), the stability margins and bandwidth of a unity
-feedback loop from its frequency response (:mod:`prb_swim.engine.dcmotor` designs with it).
+feedback loop from its frequency response (:mod:`prb_swim.engine.dcmotor` designs with it), and
+:func:`brentq`, SciPy's Brent root finder (``scipy.optimize.brentq``, its C loop transcribed: the
+same iterates), which spares the design the ~0.3 s import of ``scipy.optimize``.
 
 Polynomials are in s, highest power first; arrays are float64.
 """
@@ -25,7 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["freqs", "normalize", "tf2ss", "bilinear", "LoopMargins", "loop_margins"]
+__all__ = ["freqs", "normalize", "tf2ss", "bilinear", "brentq", "LoopMargins", "loop_margins"]
+
+_RTOL = 4 * float(np.finfo(float).eps)   # scipy.optimize.brentq's default rtol
 
 
 def freqs(b, a, w) -> tuple[np.ndarray, np.ndarray]:
@@ -105,6 +109,56 @@ def bilinear(system, dt: float, alpha: float = 0.5):
     cd = scipy.linalg.solve(ima.transpose(), c.transpose()).transpose()
     dd = d + alpha * np.dot(c, bd)
     return ad, bd, cd, dd, dt
+
+
+def brentq(f, a: float, b: float, xtol: float = 2e-12, rtol: float = _RTOL, maxiter: int = 100) -> float:
+    """A root of ``f`` in [a, b] (``f(a)``, ``f(b)`` of opposite signs) by Brent's method: the value
+    ``scipy.optimize.brentq(f, a, b, xtol=xtol, rtol=rtol, maxiter=maxiter)`` returns (the same
+    operations in the same order as SciPy's C implementation, ``Zeros/brentq.c``). Raises ValueError
+    without a sign change, a NaN value or convergence (as SciPy's)."""
+    def call(x):
+        v = float(f(x))
+        if math.isnan(v):
+            raise ValueError(f"The function value at x={x} is NaN; solver cannot continue.")
+        return v
+
+    xpre, xcur = float(a), float(b)
+    xblk = fblk = spre = scur = 0.0
+    fpre, fcur = call(xpre), call(xcur)
+    if fpre == 0:
+        return xpre
+    if fcur == 0:
+        return xcur
+    if math.copysign(1.0, fpre) == math.copysign(1.0, fcur):
+        raise ValueError("f(a) and f(b) must have different signs")
+    for _ in range(maxiter):
+        if fpre != 0 and fcur != 0 and math.copysign(1.0, fpre) != math.copysign(1.0, fcur):
+            xblk, fblk = xpre, fpre
+            spre = scur = xcur - xpre
+        if abs(fblk) < abs(fcur):
+            xpre, xcur, xblk = xcur, xblk, xcur
+            fpre, fcur, fblk = fcur, fblk, fcur
+        delta = (xtol + rtol * abs(xcur)) / 2
+        sbis = (xblk - xcur) / 2
+        if fcur == 0 or abs(sbis) < delta:
+            return xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:                      # interpolate
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)
+            else:                                 # extrapolate
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2 * abs(stry) < min(abs(spre), 3 * abs(sbis) - delta):
+                spre, scur = scur, stry           # good short step
+            else:
+                spre = scur = sbis                # bisect
+        else:
+            spre = scur = sbis                    # bisect
+        xpre, fpre = xcur, fcur
+        xcur += scur if abs(scur) > delta else (delta if sbis > 0 else -delta)
+        fcur = call(xcur)
+    raise RuntimeError(f"brentq: failed to converge after {maxiter} iterations, value is {xcur}")
 
 
 # --------------------------------------------------------------------------------------------------
