@@ -255,41 +255,46 @@ def test_isotropic_drag_cannot_propel():
     assert abs(iso["vx"]) < 0.02 * nor["vx"]
 
 
+def _rigid_tail_thrust(dt: float, scheme: str):
+    """(mean thrust, thrust rms) [N] of a rigid tail swung about its base at step dt [s] with the
+    implicit ``scheme``; asserts the shaft power against its closed form on the way."""
+    sw = swimmer(**{"simulation.timestep": dt, "swimmer.drag": "stokes", "fluid.implicit_scheme": scheme})
+    tg = ms.tail_geometry(sw)
+    L = tg.length
+    cn = 6 * math.pi * sw.viscosity * tg.base_radius / (L / sw.joints)
+    crot = cn * L ** 3 / 3
+    d = ms.rod_spec(sw, "clamped")
+    d["rod"]["joint_damping"] = [1e4 * crot / ms.UT] * sw.joints   # lock the joints (implicit damping)
+    rm = build(d)
+    motor, _tail, comp = ms.design(sw)
+    ctl = dcmotor.MotorController(motor, comp, dt)
+    A, w = math.radians(sw.amplitude_deg), 2 * math.pi * sw.frequency
+    hook = dcmotor.mujoco_external(ctl, lambda t: A * math.sin(w * t), torque_scale=1 / ms.UT,
+                                   back_emf="implicit")
+    tr = simulate(rm, external=hook)
+    lg = hook.arrays()
+    t0, t1 = sw.settle_cycles / sw.frequency, sw.cycles / sw.frequency
+    sel = (lg["t"] >= t0 - 1e-12) & (lg["t"] < t1 - 1e-12)
+    amp = 0.5 * np.ptp(lg["theta"][sel])
+    p = np.mean(ms.shaft_power(lg)[sel])
+    assert p == pytest.approx(0.5 * crot * (amp * w) ** 2, rel=1e-3)
+    fl = ms.tail_fluid_force_x(rm, tr)
+    fx = float(cycle_mean(tr.t, -fl, sw.frequency, start=t0)) * ms.UF
+    rms = float(np.std(fl[tr.t >= t0])) * ms.UF
+    return fx, rms
+
+
 def test_rigid_tail_power_and_no_thrust():
     """A rigid tail swung about its base is a reciprocal stroke: at zero Reynolds number the mean
-    thrust vanishes (here to first order in dt, the integrator's: the discrete stroke is not exactly
-    reciprocal), and the shaft power is the closed
+    thrust vanishes (on the Euler step to first order in dt: the discrete stroke is not exactly
+    reciprocal; the midpoint step removes that error), and the shaft power is the closed
     form 1/2 c_rot (A omega)^2 with c_rot = c_n L^3 / 3 for the per-element Stokes law."""
-    out = []
-    for dt in (1e-5, 5e-6):
-        sw = swimmer(**{"simulation.timestep": dt, "swimmer.drag": "stokes"})
-        tg = ms.tail_geometry(sw)
-        L = tg.length
-        cn = 6 * math.pi * sw.viscosity * tg.base_radius / (L / sw.joints)
-        crot = cn * L ** 3 / 3
-        d = ms.rod_spec(sw, "clamped")
-        d["rod"]["joint_damping"] = [1e4 * crot / ms.UT] * sw.joints   # lock the joints (implicit damping)
-        rm = build(d)
-        motor, _tail, comp = ms.design(sw)
-        ctl = dcmotor.MotorController(motor, comp, dt)
-        A, w = math.radians(sw.amplitude_deg), 2 * math.pi * sw.frequency
-        hook = dcmotor.mujoco_external(ctl, lambda t: A * math.sin(w * t), torque_scale=1 / ms.UT,
-                                       back_emf="implicit")
-        tr = simulate(rm, external=hook)
-        lg = hook.arrays()
-        t0, t1 = sw.settle_cycles / sw.frequency, sw.cycles / sw.frequency
-        sel = (lg["t"] >= t0 - 1e-12) & (lg["t"] < t1 - 1e-12)
-        amp = 0.5 * np.ptp(lg["theta"][sel])
-        p = np.mean(ms.shaft_power(lg)[sel])
-        assert p == pytest.approx(0.5 * crot * (amp * w) ** 2, rel=1e-3)
-        fl = ms.tail_fluid_force_x(rm, tr)
-        fx = float(cycle_mean(tr.t, -fl, sw.frequency, start=t0)) * ms.UF
-        rms = float(np.std(fl[tr.t >= t0])) * ms.UF
-        out.append((fx, rms))
-    (f1, rms), (f2, _) = out
+    (f1, rms), (f2, _) = (_rigid_tail_thrust(dt, "euler") for dt in (1e-5, 5e-6))
     assert abs(f1) < 0.005 * rms
     assert f2 / f1 == pytest.approx(0.5, abs=0.02)              # first order in dt ...
     assert abs(2 * f2 - f1) < 0.02 * abs(f1)                    # ... extrapolating to zero
+    m1, _ = _rigid_tail_thrust(1e-5, "midpoint")
+    assert abs(m1) < 0.05 * abs(f1)                             # no first-order residual
 
 
 def test_zero_contrast_gives_the_uniform_result():
@@ -519,19 +524,21 @@ def test_cycle_grid_keeps_whole_steps_and_samples_for_both_runs(f, dt):
 
 
 def test_default_step_matches_the_converged_explicit_path():
-    """The default (implicit drag at 50 us, Richardson over 50 / 100 us) against the explicit path at
-    its converged step (Richardson over 2.5 / 5 us; that pair and 1.25 / 2.5 us agree to 0.03 %):
-    within 1 % on every index the study ranks, where the raw 50 us run is ~25 % off. On the study's
-    window (cycles 4-10): on a 2-cycle window the powers differ by 2.3 % (0.18 % on 6 cycles)."""
+    """The default (the implicit midpoint step, 300 steps a drive cycle, no extrapolation) against
+    the explicit path at its converged step (Richardson over 2.5 / 5 us; that pair and 1.25 / 2.5 us
+    agree to 0.03 %): within 1 % on every index the study ranks, where the first-order Euler
+    scheme at the same step is several % off."""
     study = {"simulation.cycles": 10, "simulation.settle_cycles": 4}
     sw = swimmer(**study)
-    assert sw.implicit_drag and sw.extrapolate and sw.timestep == 5e-5
+    assert sw.implicit_drag and sw.implicit_scheme == "midpoint" and not sw.extrapolate
+    assert sw.timestep == pytest.approx(1 / (300 * sw.frequency), rel=1e-12)
     new = ms.evaluate(sw)
-    raw = ms.evaluate(swimmer(**study, **{"simulation.extrapolate": False}))
-    ref = ms.evaluate(swimmer(**study, **{"simulation.timestep": 2.5e-6, "fluid.implicit": False}))
+    euler = ms.evaluate(swimmer(**study, **{"fluid.implicit_scheme": "euler"}))
+    ref = ms.evaluate(swimmer(**study, **{"simulation.timestep": 2.5e-6, "fluid.implicit": False,
+                                          "simulation.extrapolate": True}))
     for k in ("vx", "fx", "efficiency", "cot_m"):
         assert new[k] == pytest.approx(ref[k], rel=0.01), k
-    assert abs(raw["vx"] / ref["vx"] - 1) > 0.1                         # the extrapolation is doing the work
+    assert abs(euler["vx"] / ref["vx"] - 1) > 0.03                       # the midpoint step does the work
     assert new["efficiency"] == pytest.approx(new["p_mech"] / new["p_elec"], rel=1e-12)
     assert new["cot_m"] == pytest.approx(new["p_elec"] / new["vx"], rel=1e-12)
 

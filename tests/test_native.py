@@ -54,8 +54,10 @@ def _assert_identical(a, b):
                                        err_msg=f"{mount} {k}")
 
 
-@pytest.mark.parametrize("extra", [[], ["fluid.implicit=true", "simulation.timestep=2e-5"]],
-                         ids=["explicit", "implicit"])
+@pytest.mark.parametrize("extra", [["fluid.implicit=false", "simulation.timestep=1e-5"],
+                                   ["fluid.implicit=true", "simulation.timestep=2e-5"],
+                                   ["fluid.implicit_scheme=euler", "simulation.timestep=2e-5"]],
+                         ids=["explicit", "implicit-midpoint", "implicit-euler"])
 def test_microswimmer_native_equals_python(extra):
     """vx, fx, the powers, the motor log and the trajectories of both rigs: native (fluid + motor
     in the C callback, chunked stepping, and for the implicit step the compiled loop) = Python."""

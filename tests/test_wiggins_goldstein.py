@@ -160,3 +160,23 @@ def test_implicit_and_explicit_agree_where_both_stable():
     a = simulated_thrust(4.0, dt, implicit_drag=False)
     b = simulated_thrust(4.0, dt, implicit_drag=True)
     assert abs(b / a - 1) < 1e-3
+
+
+def _thrust_5_links(dt: float, scheme: str) -> float:
+    spec = filament(2.0, links=5)
+    spec["environment"]["fluid"]["implicit_scheme"] = scheme
+    rm = build(spec)
+    _, slope = theory(2.0)
+    tr = simulate(rm, timestep=dt, initial_joint_angles=periodic_start(rm, slope))
+    return -cycle_mean(tr.t, fluid_force_x(rm, tr), F, start=1.0 / F)
+
+
+@pytest.mark.parametrize("scheme, order", [("euler", 1), ("midpoint", 2)])
+def test_implicit_scheme_convergence_order(scheme, order):
+    """Halving the step divides the implicit step's thrust error by 2 (Euler) or 4 (midpoint): the
+    successive differences of a 5-link filament (Sp 2) at dt = 0.01/22, 0.01/44, 0.01/88 s (the last
+    near the explicit path's stable step, where no mode is much stiffer than 1/dt). Measured ratios
+    2.00 and 4.00; the midpoint's error at 0.01/88 s is 1e-6 of the thrust, Euler's 1.8e-3."""
+    t = [_thrust_5_links(0.01 / n, scheme) for n in (22, 44, 88)]
+    ratio = (t[0] - t[1]) / (t[1] - t[2])
+    assert ratio == pytest.approx(2 ** order, rel=0.05)

@@ -38,11 +38,9 @@ from scipy import optimize, signal
 
 from prb_swim.core.errors import InputError
 
-__all__ = [
-    "DCMotor", "plant", "plant_tf", "rigid_tail_load", "TailLoad", "LoopMargins", "loop_margins",
-    "Compensator", "design_compensator", "MotorController", "StepPower", "mujoco_external",
-    "default_design", "report_lines", "DRIVE_FREQUENCIES", "MotorHook",
-]
+__all__ = ["DCMotor", "plant", "plant_tf", "rigid_tail_load", "TailLoad", "LoopMargins", "loop_margins",
+           "Compensator", "design_compensator", "MotorController", "StepPower", "mujoco_external",
+           "default_design", "report_lines", "DRIVE_FREQUENCIES", "MotorHook"]
 
 #: 002's drive frequencies [Hz] (Sec. 4.1, item 2).
 DRIVE_FREQUENCIES = (30.0, 50.0, 70.0, 90.0)
@@ -691,6 +689,8 @@ class MotorHook:
             raise InputError(f"back_emf: must be 'explicit' or 'implicit', got {back_emf!r}")
         self.back_emf = back_emf
         self._pending = None
+        #: w of the step's speed w omega_(k+1) + (1 - w) omega_k (1: semi-implicit Euler; simulate sets it)
+        self.speed_weight = 1.0
         self.reference = reference
         self.joint = joint
         self.actuator = actuator
@@ -772,13 +772,15 @@ class MotorHook:
         drive = c.drive_torque(v)
         d.ctrl[aid] = drive * self.torque_scale
         self._torque, self._t_last = drive, t
-        self._pending = (t, ref, theta, v)
+        self._pending = (t, ref, theta, v, omega)
 
     def _settle(self, omega_next: float) -> None:
-        t, ref, theta, v = self._pending
+        t, ref, theta, v, omega = self._pending
         self._pending = None
-        i, tau = self.controller.settle_quasi_static(v, omega_next)
-        self._record(t, ref, theta, omega_next, v, i, tau)
+        w = self.speed_weight
+        om = omega_next if w == 1.0 else w * omega_next + (1.0 - w) * omega
+        i, tau = self.controller.settle_quasi_static(v, om)
+        self._record(t, ref, theta, om, v, i, tau)
 
     # ---- the native path (prb_swim.engine.native runs this hook's implicit mode in compiled code)
     def native_parameters(self, m) -> dict | None:
@@ -792,7 +794,7 @@ class MotorHook:
         qa, va, aid = self._ids
         return dict(D=c._D, vmax=c._vmax, ktau=c._ktau, keps=c._keps, r=c._r,
                     bf=c._bf, dt=c.dt, torque_scale=self.torque_scale, anti_windup=float(c.anti_windup),
-                    observer_aw=float(c._observer_aw), C=list(c._C), B=list(c._B), A=[list(row) for row in c._A],
+                    observer_aw=float(c._observer_aw), speed_weight=float(self.speed_weight), C=list(c._C), B=list(c._B), A=[list(row) for row in c._A],
                     qadr=qa, dofadr=va, actuator=aid)
 
     _POWERS = ("electrical", "copper", "conversion", "friction", "mechanical")
@@ -800,10 +802,10 @@ class MotorHook:
     def native_state(self) -> dict:
         """The hook's and controller's running state (see :meth:`native_restore`)."""
         c = self.controller
-        pend = self._pending if self._pending is not None else (0.0, 0.0, 0.0, 0.0)
+        pend = self._pending if self._pending is not None else (0.0, 0.0, 0.0, 0.0, 0.0)
         out = dict(has_t_last=float(self._t_last is not None), t_last=self._t_last or 0.0, torque=self._torque,
                    pending=float(self._pending is not None), p_t=pend[0], p_ref=pend[1], p_theta=pend[2],
-                   p_v=pend[3], current=c.current, steps=float(c.steps), x=list(c._x))
+                   p_v=pend[3], p_omega=pend[4], current=c.current, steps=float(c.steps), x=list(c._x))
         out.update({"en_" + k: c.energy[k] for k in self._POWERS})
         out.update({"last_" + k: getattr(c.last, k) for k in self._POWERS})
         return out
@@ -814,7 +816,7 @@ class MotorHook:
         c = self.controller
         self._t_last = float(state["t_last"]) if state["has_t_last"] else None
         self._torque = float(state["torque"])
-        pend = tuple(float(state[k]) for k in ("p_t", "p_ref", "p_theta", "p_v"))
+        pend = tuple(float(state[k]) for k in ("p_t", "p_ref", "p_theta", "p_v", "p_omega"))
         self._pending = pend if state["pending"] else None
         c.current, c.steps, c._x = float(state["current"]), int(state["steps"]), [float(v) for v in state["x"]]
         for k in self._POWERS:

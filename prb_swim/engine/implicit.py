@@ -57,7 +57,7 @@ try:
 except ImportError:  # pragma: no cover
     numba = None
 
-__all__ = ["applies", "ImplicitDrag", "stepper", "step_limits"]
+__all__ = ["applies", "ImplicitDrag", "SCHEMES", "coefficients", "scheme", "stepper", "step_limits"]
 
 _EULERDAMP = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
 _RK4 = int(mujoco.mjtIntegrator.mjINT_RK4)
@@ -152,15 +152,16 @@ def _damping_matrix_py(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_body
             j = dof_parentid[j]
 
 
-def _solve_py(M, C, dt, damp, stiff, qvel, rhs, qacc):
-    """qacc = (M + dt (C + diag damp) + dt^2 diag stiff)^-1 (rhs - dt stiff qvel), a dense Cholesky
-    solve (M is overwritten with the factor)."""
+def _solve_py(M, C, cd, ck, cv, damp, stiff, qvel, rhs, qacc):
+    """qacc = (M + cd (C + diag damp) + ck diag stiff)^-1 (rhs - cv stiff qvel), a dense Cholesky
+    solve (M is overwritten with the factor). Backward Euler: (cd, ck, cv) = (dt, dt^2, dt); the
+    midpoint scheme: (dt / 2, dt^2 / 4, 0) (see :func:`coefficients`)."""
     n = M.shape[0]
     for i in range(n):
         for j in range(n):
-            M[i, j] += dt * C[i, j]
-        M[i, i] += dt * damp[i] + dt * dt * stiff[i]
-        qacc[i] = rhs[i] - dt * stiff[i] * qvel[i]
+            M[i, j] += cd * C[i, j]
+        M[i, i] += cd * damp[i] + ck * stiff[i]
+        qacc[i] = rhs[i] - cv * stiff[i] * qvel[i]
     for j in range(n):
         s = M[j, j]
         for k in range(j):
@@ -188,13 +189,14 @@ def _solve_py(M, C, dt, damp, stiff, qvel, rhs, qacc):
 
 
 def _update_py(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid, dof_parentid, e_body, e_pos,
-               e_lin, e_rlin, body6, work, C, M, dt, damp, stiff, qvel, qfrc_smooth, qfrc_constraint, rhs, qacc):
+               e_lin, e_rlin, body6, work, C, M, cd, ck, cv, damp, stiff, qvel, qfrc_smooth, qfrc_constraint,
+               rhs, qacc):
     """The whole correction after ``mj_forward``: assemble C, solve for qacc (written in place)."""
     _damping_matrix(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid, dof_parentid,
                     e_body, e_pos, e_lin, e_rlin, body6, work, C)
     for i in range(rhs.shape[0]):
         rhs[i] = qfrc_smooth[i] + qfrc_constraint[i]
-    return _solve(M, C, dt, damp, stiff, qvel, rhs, qacc)
+    return _solve(M, C, cd, ck, cv, damp, stiff, qvel, rhs, qacc)
 
 
 if numba is not None:
@@ -208,18 +210,55 @@ else:  # pragma: no cover
 update_kernel = _update
 
 
+SCHEMES = ("euler", "midpoint")
+
+
+def coefficients(scheme: str, dt: float) -> tuple[float, float, float]:
+    """(cd, ck, cv) of :func:`_solve_py` for ``scheme`` at step ``dt`` [s]: ``euler`` (backward Euler
+    about the start state) ``(dt, dt^2, dt)``; ``midpoint`` (about the predicted midpoint, see
+    :class:`ImplicitDrag`) ``(dt / 2, dt^2 / 4, 0)``."""
+    if scheme == "euler":
+        return dt, dt * dt, dt
+    return 0.5 * dt, 0.25 * dt * dt, 0.0
+
+
 class ImplicitDrag:
     """The implicit step of one model (see the module doc); :meth:`step` replaces ``mj_step``.
 
     ``forces``: the model's :class:`~prb_swim.engine.hydro.FluidForces` (its callback must be installed
-    while stepping; it supplies the drag at the start of the step). ``model`` is modified: its
-    ``mjDSBL_EULERDAMP`` flag is set (pass the runtime copy, not a model shared with other code).
-    :meth:`refresh_sensors` recomputes the acceleration-stage sensors (force/torque) for the
-    corrected acceleration.
+    while stepping; it supplies the drag at the state the forces are evaluated at). ``model`` is
+    modified: its ``mjDSBL_EULERDAMP`` flag is set (pass the runtime copy, not a model shared with
+    other code). :meth:`refresh_sensors` recomputes the acceleration-stage sensors (force/torque) for
+    the corrected acceleration.
+
+    ``scheme``:
+
+    - ``"euler"`` (default): the linearised backward Euler of the module doc, about the start state
+      ``(q_n, v_n, t_n)``, then ``mj_Euler``. First order and L-stable: modes far stiffer than the
+      step are damped out in one step.
+    - ``"midpoint"``: the forces are evaluated at the predicted midpoint
+      ``q~ = q_n + dt/2 v_n``, ``v_n`` (so the drag's and the springs' dependence on the
+      configuration is taken mid-step; a sampled-data controller still reads ``t_n`` and the start
+      state: ``mj_forward`` runs at ``d.time = t_n``, and a native motor reads its angle from
+      :attr:`q0`, which holds the start state through the step), and the step is the implicit midpoint
+      rule linearised about it: ``(M + dt/2 (C + B) + dt^2/4 K) a = f(q~, v_n, t_n + dt/2)``,
+      ``v_(n+1) = v_n + dt a``, ``q_(n+1) = q_n + dt (v_n + v_(n+1)) / 2``. Second order in dt and
+      A-stable (for the linear system it is the trapezoidal rule); one force evaluation a step, as
+      Euler. Not L-stable: a mode of rate ``lam`` is multiplied by ``(1 - lam dt/2) / (1 + lam dt/2)``
+      a step, so modes much stiffer than ``1/dt`` ring undamped (the Wiggins-Goldstein filament at
+      1,000 steps a period: -5.1 % thrust against Euler's -1.2 %); use it where ``lam dt`` of the
+      stiffest mode is a few at most (the microswimmer's default). On a sampled step the kinematics, the fluid wrench and the velocity-dependent buffers are
+      then recomputed at the start state (without the passive callback), so a sample records the
+      state it is stamped with, as on the Euler path; the acceleration-stage sensors (the base
+      force/torque) are the midpoint's. Models with actuator activations (``na > 0``) keep Euler.
     """
 
-    def __init__(self, model: mujoco.MjModel, forces: hydro.FluidForces):
+    def __init__(self, model: mujoco.MjModel, forces: hydro.FluidForces, scheme: str = "euler"):
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme: must be one of {SCHEMES}, got {scheme!r}")
         self.model = m = model
+        self.forces = forces
+        self.scheme = scheme if m.na == 0 else "euler"
         m.opt.disableflags |= _EULERDAMP
         fe = forces.fe
         self.e_body = np.ascontiguousarray(fe.body, np.int64)
@@ -238,8 +277,13 @@ class ImplicitDrag:
         self.M = np.zeros((nv, nv))
         self.rhs = np.zeros(nv)
         self.qacc = np.zeros(nv)
+        self.q0, self.v0, self.v1, self.q1 = np.zeros(m.nq), np.zeros(nv), np.zeros(nv), np.zeros(m.nq)
         self.has_acc_sensors = any(int(m.sensor_needstage[i]) == int(mujoco.mjtStage.mjSTAGE_ACC)
                                    for i in range(m.nsensor))
+
+    @property
+    def midpoint(self) -> bool:
+        return self.scheme == "midpoint"
 
     def damping(self, d: mujoco.MjData) -> np.ndarray:
         """The drag's generalised damping matrix C (nv, nv) at ``d``'s configuration (forwarded)."""
@@ -249,21 +293,8 @@ class ImplicitDrag:
         return C
 
     def step(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        """One step: ``mj_forward``, the implicit acceleration, ``mj_Euler`` (with MuJoCo's checks)."""
-        mujoco.mj_checkPos(m, d)
-        mujoco.mj_checkVel(m, d)
-        mujoco.mj_forward(m, d)
-        mujoco.mj_fullM(m, d, self.M)
-        dt = m.opt.timestep
-        if _update(d.xpos, d.xmat, d.subtree_com, d.cdof, self.rootid, self.parentid, self.dof_bodyid,
-                   self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.work, self.C,
-                   self.M, dt, self.damp, self.stiff, d.qvel, d.qfrc_smooth, d.qfrc_constraint, self.rhs,
-                   self.qacc):
-            d.qacc[:] = self.qacc
-        else:  # not positive definite (a broken state): leave MuJoCo's qacc; the guard will see it
-            d.qacc[:] = np.nan
-        mujoco.mj_checkAcc(m, d)
-        mujoco.mj_Euler(m, d)
+        """One step (with MuJoCo's checks): ``mj_forward``, the implicit acceleration, the advance."""
+        self._step(m, d, False)
 
     def refresh_sensors(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """Recompute the acceleration-dependent quantities (cacc, cfrc_int, the force/torque sensors)
@@ -274,21 +305,73 @@ class ImplicitDrag:
             mujoco.mj_sensorAcc(m, d)
 
     def step_sampled(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        """:meth:`step`, with the sensors (and ``cacc``/``cfrc_int``) of the start state recomputed
-        for the implicit acceleration before the advance."""
+        """:meth:`step`, with the sensors (and ``cacc``/``cfrc_int``) recomputed for the implicit
+        acceleration before the advance (and, on the midpoint scheme, the start state's kinematics
+        and fluid wrench after it)."""
+        self._step(m, d, True)
+
+    def _step(self, m, d, sampled: bool) -> None:
+        dt = m.opt.timestep
+        mid = self.midpoint
+        if mid:
+            t0 = d.time
+            self.q0[:] = d.qpos
+            self.v0[:] = d.qvel
+            mujoco.mj_integratePos(m, d.qpos, d.qvel, 0.5 * dt)
         mujoco.mj_checkPos(m, d)
         mujoco.mj_checkVel(m, d)
         mujoco.mj_forward(m, d)
         mujoco.mj_fullM(m, d, self.M)
-        dt = m.opt.timestep
+        cd, ck, cv = coefficients(self.scheme, dt)
         ok = _update(d.xpos, d.xmat, d.subtree_com, d.cdof, self.rootid, self.parentid, self.dof_bodyid,
-                     self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.work, self.C,
-                     self.M, dt, self.damp, self.stiff, d.qvel, d.qfrc_smooth, d.qfrc_constraint, self.rhs,
-                     self.qacc)
+                     self.dof_parentid, self.e_body, self.e_pos, self.e_lin, self.e_rlin, self.body6, self.work,
+                     self.C, self.M, cd, ck, cv, self.damp, self.stiff, d.qvel, d.qfrc_smooth, d.qfrc_constraint,
+                     self.rhs, self.qacc)
+        # not positive definite (a broken state): NaN, which the guard sees
         d.qacc[:] = self.qacc if ok else np.nan
         mujoco.mj_checkAcc(m, d)
-        self.refresh_sensors(m, d)
-        mujoco.mj_Euler(m, d)
+        if sampled:
+            self.refresh_sensors(m, d)
+        if not mid:
+            mujoco.mj_Euler(m, d)
+            return
+        _advance_midpoint(self.q0, self.v0, d.qacc, dt, self.v1, d.qvel)   # v1 = v_(n+1), qvel = mean
+        d.qpos[:] = self.q0
+        mujoco.mj_integratePos(m, d.qpos, d.qvel, dt)
+        if sampled:     # the start state's kinematics and fluid wrench for the sample (no callback)
+            self.q1[:] = d.qpos
+            d.qpos[:] = self.q0
+            d.qvel[:] = self.v0
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_comVel(m, d)
+            self.forces.apply(d)
+            d.qpos[:] = self.q1
+        d.qvel[:] = self.v1
+        self.q0[:] = d.qpos          # the angles a motor hook reads (q0 is the step's start state)
+        d.time = t0 + dt
+
+
+def _advance_midpoint_py(q0, v0, qacc, dt, v1, vmean):
+    """v1 = v0 + dt qacc (the new velocity) and vmean = (v0 + v1) / 2 (the step's, the positions are
+    advanced with); q0 is unused (the signature of the compiled loops)."""
+    for i in range(v0.shape[0]):
+        v1[i] = v0[i] + dt * qacc[i]
+        vmean[i] = 0.5 * (v0[i] + v1[i])
+
+
+if numba is not None:
+    _advance_midpoint = numba.njit(cache=True)(_advance_midpoint_py)
+else:  # pragma: no cover
+    _advance_midpoint = _advance_midpoint_py
+
+#: The midpoint advance of the velocities, for native loops.
+advance_kernel = _advance_midpoint
+
+
+def scheme(spec) -> str:
+    """The implicit scheme of ``spec`` (``environment.fluid.implicit_scheme``, default euler)."""
+    return getattr(spec.fluid, "implicit_scheme", "euler")
 
 
 def stepper(rm, forces: hydro.FluidForces | None) -> ImplicitDrag | None:
@@ -296,7 +379,7 @@ def stepper(rm, forces: hydro.FluidForces | None) -> ImplicitDrag | None:
     or None when its spec keeps the explicit path (see :func:`applies`)."""
     if forces is None or not applies(rm.spec):
         return None
-    return ImplicitDrag(rm.model, forces)
+    return ImplicitDrag(rm.model, forces, scheme(rm.spec))
 
 
 def step_limits(rm) -> dict:

@@ -86,11 +86,11 @@ LOG_COLUMNS = ("t", "theta_ref", "theta", "omega", "voltage", "current", "torque
 #: D, the supply limit, N kt, N ke, R, N^2 b, dt, the torque scale, the anti-windup flags, then
 #: C (n), B (n) and A (n, n) row-major.
 MOTOR_PARAMS = ("amplitude", "omega", "phase", "offset", "D", "vmax", "ktau", "keps", "r", "bf", "dt",
-                "torque_scale", "anti_windup", "observer_aw")
+                "torque_scale", "anti_windup", "observer_aw", "speed_weight")
 #: Motor state vector (float64): then x (n) and a scratch row (n).
 MOTOR_STATE = ("has_t_last", "t_last", "torque", "pending", "p_t", "p_ref", "p_theta", "p_v", "current",
                "steps", "en_electrical", "en_copper", "en_conversion", "en_friction", "en_mechanical",
-               "last_electrical", "last_copper", "last_conversion", "last_friction", "last_mechanical")
+               "last_electrical", "last_copper", "last_conversion", "last_friction", "last_mechanical", "p_omega")
 _NP, _NS = len(MOTOR_PARAMS), len(MOTOR_STATE)
 # The motor descriptor (int64): time byte offset in mjData, addresses of theta, omega, ctrl (elements),
 # params, state, log (cap, 10), the log capacity, the log count (written), the compensator order.
@@ -205,7 +205,8 @@ def _function_addresses() -> np.ndarray:
     lib = libmujoco()
     return np.array([ctypes.cast(getattr(lib, n), ctypes.c_void_p).value for n in
                      ("mj_checkPos", "mj_checkVel", "mj_forward", "mj_fullM", "mj_checkAcc", "mj_Euler",
-                      "mj_rnePostConstraint", "mj_sensorAcc", "mj_step")], np.int64)
+                      "mj_rnePostConstraint", "mj_sensorAcc", "mj_step", "mj_integratePos", "mj_kinematics",
+                      "mj_comPos", "mj_comVel")], np.int64)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -216,7 +217,11 @@ def _reference(P, t):
 
 
 def _settle(P, S, L, md, n, omega):
-    """settle_quasi_static of the pending step with the speed omega [rad/s] it ended with, and its log row."""
+    """settle_quasi_static of the pending step with the speed omega [rad/s] it ended with (weighted
+    with the speed it started with, S[20], by speed_weight P[14]), and its log row."""
+    w = P[14]
+    if w != 1.0:
+        omega = w * omega + (1.0 - w) * S[20]
     v = S[7]
     i = (v - P[7] * omega) / P[8]
     tau = P[6] * i - P[9] * omega
@@ -281,6 +286,7 @@ def _motor_step(P, S, L, md, n, t, theta, omega):
     drive = P[6] * v / P[8]
     S[0], S[1], S[2] = 1.0, t, drive
     S[3], S[4], S[5], S[6], S[7] = 1.0, t, ref, theta, v
+    S[20] = omega
     return drive * P[11]
 
 
@@ -326,6 +332,19 @@ if numba is not None:
             return context.get_dummy_value()
 
         return types.void(types.int64, types.int64, types.int64, types.int64), codegen
+
+    @intrinsic
+    def _call3d(typingctx, fn, a, b, c, x):
+        """Call ``void f(void*, void*, void*, double)`` at the int64 address ``fn``."""
+        def codegen(context, builder, signature, args):
+            vp = cgutils.voidptr_t
+            fnty = ir.FunctionType(ir.VoidType(), [vp, vp, vp, ir.DoubleType()])
+            f = builder.inttoptr(args[0], fnty.as_pointer())
+            builder.call(f, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
+                             builder.inttoptr(args[3], vp), args[4]])
+            return context.get_dummy_value()
+
+        return types.void(types.int64, types.int64, types.int64, types.int64, types.float64), codegen
 
     @intrinsic
     def _call_i3(typingctx, fn, a, b, c):
@@ -396,20 +415,62 @@ if numba is not None:
         rhs = numba.carray(_ptr(p[29]), (nv,), f8)
         qacc_out = numba.carray(_ptr(p[30]), (nv,), f8)
         dt = numba.carray(_ptr(p[35]), (1,), f8)[0]
+        mid = p[37] != 0
+        nq = p[4]
+        qpos = numba.carray(_ptr(p[14]), (nq,), f8)
+        time = numba.carray(_ptr(d_addr + p[34]), (1,), f8)
+        q0 = numba.carray(_ptr(p[38]), (nq,), f8)
+        v0 = numba.carray(_ptr(p[39]), (nv,), f8)
+        v1 = numba.carray(_ptr(p[40]), (nv,), f8)
+        q1 = numba.carray(_ptr(p[41]), (nq,), f8)
+        t0 = time[0]
+        if mid:                                         # forces at the predicted midpoint
+            for i in range(nq):
+                q0[i] = qpos[i]
+            for i in range(nv):
+                v0[i] = qvel[i]
+            _call3d(fn[9], m_addr, p[14], p[10], 0.5 * dt)   # mj_integratePos(m, qpos, qvel, dt/2)
+            cd, ck, cv = 0.5 * dt, 0.25 * dt * dt, 0.0
+        else:
+            cd, ck, cv = dt, dt * dt, dt
         _call2(fn[0], m_addr, d_addr)                   # mj_checkPos
         _call2(fn[1], m_addr, d_addr)                   # mj_checkVel
         _call2(fn[2], m_addr, d_addr)                   # mj_forward
         _call3(fn[3], m_addr, d_addr, p[26])            # mj_fullM(m, d, M)
         ok = implicit.update_kernel(xpos, xmat, subtree_com, cdof, rootid, parentid, dof_bodyid,
-                                    dof_parentid, e_body, e_pos, e_lin, e_rlin, body6, work, C, M, dt,
-                                    damp, stiff, qvel, qfrc_smooth, qfrc_constraint, rhs, qacc_out)
+                                    dof_parentid, e_body, e_pos, e_lin, e_rlin, body6, work, C, M, cd, ck,
+                                    cv, damp, stiff, qvel, qfrc_smooth, qfrc_constraint, rhs, qacc_out)
         for i in range(nv):
             qacc[i] = qacc_out[i] if ok else np.nan
         _call2(fn[4], m_addr, d_addr)                   # mj_checkAcc
         if refresh and p[36]:
             _call2(fn[6], m_addr, d_addr)               # mj_rnePostConstraint
             _call2(fn[7], m_addr, d_addr)               # mj_sensorAcc
-        _call2(fn[5], m_addr, d_addr)                   # mj_Euler
+        if not mid:
+            _call2(fn[5], m_addr, d_addr)               # mj_Euler
+            return
+        implicit.advance_kernel(q0, v0, qacc, dt, v1, qvel)   # v1 = v_(n+1), qvel = the step's mean
+        for i in range(nq):
+            qpos[i] = q0[i]
+        _call3d(fn[9], m_addr, p[14], p[10], dt)        # mj_integratePos(m, qpos, mean qvel, dt)
+        if refresh:                                     # the start state's kinematics and fluid wrench
+            for i in range(nq):
+                q1[i] = qpos[i]
+                qpos[i] = q0[i]
+            for i in range(nv):
+                qvel[i] = v0[i]
+            _call2(fn[10], m_addr, d_addr)              # mj_kinematics
+            _call2(fn[11], m_addr, d_addr)              # mj_comPos
+            _call2(fn[12], m_addr, d_addr)              # mj_comVel
+            if p[42] != 0:
+                hydro.kernel_packed(numba.carray(_ptr(p[42]), (_PACKED_LEN,), np.int64))
+            for i in range(nq):
+                qpos[i] = q1[i]
+        for i in range(nv):
+            qvel[i] = v1[i]
+        for i in range(nq):
+            q0[i] = qpos[i]                             # the angles a native motor reads
+        time[0] = t0 + dt
 
     @numba.njit(cache=True)
     def _implicit_loop(fn, p, n, sample_last):
@@ -583,7 +644,7 @@ def passive_callback():
 # --------------------------------------------------------------------------------------------------
 # The motor descriptor and the slot table
 
-def motor_descriptor(hook, m: mujoco.MjModel, d: mujoco.MjData, capacity: int):
+def motor_descriptor(hook, m: mujoco.MjModel, d: mujoco.MjData, capacity: int, angles=None):
     """(descriptor (int64), arrays it addresses) of the motor hook ``hook`` (a
     :class:`prb_swim.engine.dcmotor.MotorHook`) on ``d``, with room for ``capacity`` log rows; None when
     the hook cannot run natively (explicit back-EMF, a reference other than :class:`Sinusoid`, see its
@@ -608,7 +669,7 @@ def motor_descriptor(hook, m: mujoco.MjModel, d: mujoco.MjData, capacity: int):
     L = np.zeros((cap, len(LOG_COLUMNS)), np.float64)
     md = np.zeros(_MD_LEN, np.int64)
     md[0] = time_offset()
-    md[1] = d.qpos.ctypes.data + 8 * prm["qadr"]
+    md[1] = (d.qpos if angles is None else angles).ctypes.data + 8 * prm["qadr"]
     md[2] = d.qvel.ctypes.data + 8 * prm["dofadr"]
     md[3] = d.ctrl.ctypes.data + 8 * prm["actuator"]
     md[4], md[5], md[6] = P.ctypes.data, S.ctypes.data, L.ctypes.data
@@ -654,10 +715,12 @@ def _release(s: int) -> None:
 
 
 @contextlib.contextmanager
-def installed(forces, d: mujoco.MjData, *, motor=None, capacity: int = 0, model=None):
+def installed(forces, d: mujoco.MjData, *, motor=None, capacity: int = 0, model=None, angles=None):
     """Drive ``d`` natively in the block: the fluid of ``forces`` (a
     :class:`~prb_swim.engine.hydro.FluidForces`, or None) and, when given and possible, the motor hook
-    ``motor`` (log room ``capacity`` rows; ``model`` the MjModel stepped). Yields a :class:`Native`.
+    ``motor`` (log room ``capacity`` rows; ``model`` the MjModel stepped; ``angles``: the (nq,) array
+    the motor reads its angle from, default ``d.qpos``; the midpoint step passes the start state it
+    keeps, see :class:`prb_swim.engine.implicit.ImplicitDrag`). Yields a :class:`Native`.
 
     The previous passive callback is restored after the block, even when it raises, and a native
     motor's state and log are handed back to its hook. Where the fluid cannot be packed (no numba,
@@ -668,7 +731,7 @@ def installed(forces, d: mujoco.MjData, *, motor=None, capacity: int = 0, model=
     packed = forces.packed_for(d) if (forces is not None and available()) else None
     desc = None
     if available() and motor is not None:
-        desc = motor_descriptor(motor, d.model if model is None else model, d, capacity)
+        desc = motor_descriptor(motor, d.model if model is None else model, d, capacity, angles)
     if not available() or (forces is not None and packed is None) or (motor is not None and desc is None):
         # the Python callback; also under a Python per-step hook, which may step other data or
         # models and expects them forced or chained to the previous callback as before
@@ -719,10 +782,17 @@ class ImplicitLoop:
         for a in arrays:
             if not (isinstance(a, np.ndarray) and a.flags.c_contiguous and a.dtype in (np.float64, np.int64)):
                 raise ValueError("ImplicitLoop: arrays must be C-contiguous float64/int64")
-        self._keep = (stepper, m, d, arrays)
+        mid = getattr(s, "midpoint", False)
+        packed = s.forces.packed_for(d) if mid else None
+        if mid and packed is None:
+            raise ValueError("ImplicitLoop: the midpoint scheme needs the packed fluid kernel")
+        extra = (s.q0, s.v0, s.v1, s.q1)
+        self._keep = (stepper, m, d, arrays, extra, packed)
         self._p = np.array([m._address, d._address, m.nbody, m.nv, m.nq, len(s.e_body)]
                            + [a.ctypes.data for a in arrays]
-                           + [time_offset(), self._dt.ctypes.data, int(s.has_acc_sensors)], np.int64)
+                           + [time_offset(), self._dt.ctypes.data, int(s.has_acc_sensors), int(mid)]
+                           + [a.ctypes.data for a in extra] + [0 if packed is None else packed.ctypes.data],
+                           np.int64)
         self._fn = _function_addresses()
 
     @property

@@ -249,6 +249,11 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
     rm, forces = hydro.runtime(rm)          # gravcomp moves into our kernel when there is one
     m = rm.model
     stepper = implicit.stepper(rm, forces)  # linear drag stepped implicitly (None: mj_step)
+    # the midpoint scheme evaluates the forces mid-step: position targets there; a motor hook (a
+    # sampled-data controller) still reads the step's start, and books the step's mean speed
+    mid = stepper is not None and stepper.midpoint
+    if hasattr(external, "speed_weight"):
+        external.speed_weight = 0.5 if mid else 1.0
     d = mujoco.MjData(m)
     qadr = rm.joint_qpos()
     ini = initial_joint_angles if initial_joint_angles is not None else spec.simulation.initial_joint_angles
@@ -271,7 +276,10 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         ctrl_at = control
         targets = None
     elif spec.motor is not None:
-        targets = spec.motor.target(np.arange(n_steps + 1) * dt)
+        t_cmd = np.arange(n_steps + 1) * dt
+        if mid:
+            t_cmd[:-1] += 0.5 * dt
+        targets = spec.motor.target(t_cmd)
         ctrl_at = None
     else:
         targets, ctrl_at = None, None
@@ -301,10 +309,14 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         if targets is not None:
             ctrl[0] = targets[step]
         elif ctrl_at is not None:
-            ctrl[:] = ctrl_at(d.time)
+            ctrl[:] = ctrl_at(d.time + (0.5 * dt if mid and step < n_steps else 0.0))
+
 
     k = 0
-    with native.installed(forces, d, motor=external, capacity=n_steps + 2, model=m) as nat, \
+    if mid:
+        stepper.q0[:] = d.qpos                  # a native motor reads its angle there (ImplicitDrag)
+    with native.installed(forces, d, motor=external, capacity=n_steps + 2, model=m,
+                          angles=stepper.q0 if mid else None) as nat, \
             guarded(m, d) as guard:
         if nat.motor:
             external = None                     # the motor runs in the native callback

@@ -350,6 +350,7 @@ class Fluid:
     ct_linear: float = 0.0
     quadrature_points: int = 2
     implicit: bool = True            # stokes: the linear drag stepped implicitly (engine.implicit)
+    implicit_scheme: str = "euler"   # its scheme: "euler" (L-stable, first order) or "midpoint" (second)
 
     @property
     def has_callback(self) -> bool:
@@ -761,6 +762,7 @@ def _parse_fluid(t: Table) -> Fluid:
         ct_linear=t.number("ct_linear", 0.0, nonnegative=True),
         quadrature_points=t.integer("quadrature_points", 2, minimum=1),
         implicit=t.boolean("implicit", True),
+        implicit_scheme=t.choice("implicit_scheme", ("euler", "midpoint"), "euler"),
     )
     if f.quadrature_points > 8:
         raise SpecError(t.key("quadrature_points"), "must be at most 8")

@@ -161,11 +161,12 @@ class SwimmerSpec:
     implicit_drag: bool = True               # [fluid] implicit: the engine's implicit linear-drag step
                                              # (engine.implicit), stable at any step (the explicit path
                                              # needs dt < 1.7e-5 s for the conical tail); off: explicit
+    implicit_scheme: str = "midpoint"        # [fluid] implicit_scheme: second order (engine.implicit)
     cycles: int = 10                         # simulated drive cycles
     settle_cycles: int = 4                   # of which the first are the transient
-    timestep: float = 5e-5                   # [s] with extrapolate: within 0.6 % of the converged explicit
-                                             # path on vx, fx, efficiency and cot_m (docs/microswimmer.md)
-    extrapolate: bool = True                 # Richardson: indices 2 I(dt) - I(2 dt) (evaluate)
+    timestep: float | None = None            # [s] the step; None: 1 / (frequency steps_per_cycle)
+    steps_per_cycle: int = 300               # steps a drive cycle when timestep is not given
+    extrapolate: bool = False                # Richardson: indices 2 I(dt) - I(2 dt) (evaluate)
     samples_per_cycle: int = 100
     motor: dict = field(default_factory=lambda: dict(MOTOR_DEFAULTS))  # DCMotor fields (SI)
     compensator: dict = field(default_factory=lambda: dict(COMPENSATOR_DEFAULTS))  # design targets
@@ -211,9 +212,11 @@ def parse_swimmer(data: dict, *, source: str = "") -> SwimmerSpec:
         fluid_density=fl.number("density", d.fluid_density, nonnegative=True),
         added_mass=fl.boolean("added_mass", d.added_mass),
         implicit_drag=fl.boolean("implicit", d.implicit_drag),
+        implicit_scheme=fl.choice("implicit_scheme", ("midpoint", "euler"), d.implicit_scheme),
         cycles=sim.integer("cycles", d.cycles, minimum=2),
         settle_cycles=sim.integer("settle_cycles", d.settle_cycles, minimum=0),
-        timestep=sim.number("timestep", d.timestep, positive=True),
+        timestep=sim.number("timestep", None, positive=True),
+        steps_per_cycle=sim.integer("steps_per_cycle", d.steps_per_cycle, minimum=8),
         extrapolate=sim.boolean("extrapolate", d.extrapolate),
         samples_per_cycle=sim.integer("samples_per_cycle", d.samples_per_cycle, minimum=8),
     )
@@ -223,6 +226,8 @@ def parse_swimmer(data: dict, *, source: str = "") -> SwimmerSpec:
         raise SpecError("swimmer.amplitude_deg", "must be below 90 deg")
     if kw["settle_cycles"] >= kw["cycles"]:
         raise SpecError("simulation.settle_cycles", f"must be below simulation.cycles ({kw['cycles']})")
+    if kw["timestep"] is None:
+        kw["timestep"] = 1.0 / (kw["frequency"] * kw["steps_per_cycle"])
     motor_fields = {f_.name for f_ in dcmotor.DCMotor.__dataclass_fields__.values()}
     mt = top.table("motor")
     mot = dict(MOTOR_DEFAULTS)
@@ -464,7 +469,8 @@ def rod_spec(sw: SwimmerSpec, mount: str = "slider") -> dict:
                         "fluid": {"model": "stokes", "preset": preset,
                                   "viscosity": sw.viscosity / (UM / UL),          # Pa s -> mg / (mm s)
                                   "density": sw.fluid_density / (UM / UL ** 3),
-                                  "added_mass": sw.added_mass, "implicit": sw.implicit_drag}},
+                                  "added_mass": sw.added_mass, "implicit": sw.implicit_drag,
+                                  "implicit_scheme": sw.implicit_scheme}},
         "simulation": {"timestep": sw.timestep, "integrator": "implicitfast",
                        "duration": sw.cycles / sw.frequency,
                        "sample_rate": sw.samples_per_cycle * sw.frequency},
