@@ -264,8 +264,23 @@ def load_swimmer(path_or_data=None, overrides=()) -> SwimmerSpec:
         data, source = path_or_data, ""
     else:
         source = os.fspath(path_or_data)
-        data = read_toml(source)
-    return parse_swimmer(apply_overrides(data, overrides), source=source)
+        data = _read_base(source)
+    return parse_swimmer(apply_overrides(data, overrides), source=source)   # (overrides copy data)
+
+
+#: parsed swimmer TOML files ((path, mtime, size) -> dict): a sweep reads its base once, not per point
+_TOML: dict = {}
+
+
+def _read_base(path: str) -> dict:
+    """``read_toml(path)``, parsed once per version of the file (the dict is only read: copied before use)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return read_toml(path)                  # its error names the file
+    key = (os.path.abspath(path), st.st_mtime_ns, st.st_size)
+    data = _TOML.get(key)
+    return data if data is not None else _remember(_TOML, key, read_toml(path), 8)
 
 
 # --------------------------------------------------------------------------------------------------
