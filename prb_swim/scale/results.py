@@ -98,6 +98,7 @@ class Results:
         self.metrics = metrics
         self.rows = {} if rows is None else rows
         self.cells = [[cell(p[k]) for k in sweep.keys] for p in points]
+        self._text: dict = {}      # point -> (its row, the row's metric/error/wall cells): formatted once
 
     def header(self) -> list:
         return [POINT_COLUMN, *self.sweep.keys, *(self.metrics or ()), *TAIL_COLUMNS]
@@ -129,6 +130,16 @@ class Results:
         self.rows[i] = (None if error else vals, error or "", float(wall))
         self.write()
 
+    def _row_text(self, i: int, metrics: tuple) -> list:
+        """Point ``i``'s metric, error and wall-time cells (formatted once per row and metric list: the
+        file is rewritten after every point, and formatting every row each time grew as n^2)."""
+        row = self.rows[i]
+        got = self._text.get(i)
+        if got is None or got[0] is not row or got[1] != metrics:
+            vals, err, wall = row
+            got = self._text[i] = (row, metrics, [*(cell(vals[m]) if vals else "" for m in metrics), err, cell(wall)])
+        return got[2]
+
     @property
     def failed(self) -> int:
         """The number of failed points recorded."""
@@ -137,14 +148,13 @@ class Results:
     def write(self) -> None:
         """Rewrite the whole CSV atomically: the header and every row done, sorted by point."""
         order = sorted(self.rows)
-        metrics = self.metrics or ()
+        metrics = tuple(self.metrics or ())
+        text = [self._row_text(i, metrics) for i in order]
         cols = {POINT_COLUMN: [str(i) for i in order]}
         for j, key in enumerate(self.sweep.keys):
             cols[key] = [self.cells[i][j] for i in order]
-        for m in metrics:
-            cols[m] = [cell(self.rows[i][0][m]) if self.rows[i][0] else "" for i in order]
-        cols[TAIL_COLUMNS[0]] = [self.rows[i][1] for i in order]
-        cols[TAIL_COLUMNS[1]] = [cell(self.rows[i][2]) for i in order]
+        for j, name in enumerate((*metrics, *TAIL_COLUMNS)):
+            cols[name] = [t[j] for t in text]
         comments = [_fingerprint_line(self.fingerprint)] if self.fingerprint is not None else []
         # every cell a string: written as it is; on disk at once (a killed sweep resumes from it)
         write_table(self.path, cols, comments=comments, immediate=True)
