@@ -84,11 +84,10 @@ from prb_swim.core.errors import InputError, SimulationDiverged, SpecError
 from prb_swim.core.io import REPO_DIR
 from prb_swim.engine import dcmotor, native
 from prb_swim.engine.build import RodModel, build
-from prb_swim.engine.geometry import discretise
 from prb_swim.engine.hydro import FluidForces
 from prb_swim.engine.metrics import cycle_mean
 from prb_swim.engine.simulate import simulate
-from prb_swim.engine.spec import Table, apply_overrides, load_spec, overrides_for, read_toml
+from prb_swim.engine.spec import Table, apply_overrides, overrides_for, read_toml
 
 __all__ = [
     "GEOMETRIES", "DISTRIBUTIONS", "SEGMENT_BREAKS", "METRICS", "SwimmerSpec", "load_swimmer",
@@ -536,13 +535,41 @@ _SHAPES: dict = {}
 _SPRINGS: dict = {}     # (spec key) -> (joint stiffness, joint damping) [SI]
 
 
+def _with_springs(base, spec: dict):
+    """(spec, geometry) of ``base`` (a RodModel) with the rod spec ``spec``'s joint springs and
+    duration, or (None, None) where the shortcut does not hold (build then validates ``spec``)."""
+    bs = base.spec
+    seg = bs.segments[0]
+    rod, sim = spec["rod"], spec["simulation"]
+    if (len(bs.segments) != 1 or seg.bending != "planar" or seg.bending_axis != "y" or seg.torsion
+            or seg.torsion_damping is not None or seg.stiffness is None or seg.stiffness_distribution is not None
+            or not isinstance(rod.get("stiffness"), list) or not isinstance(rod.get("joint_damping"), list)):
+        return None, None
+    k = tuple(float(v) for v in rod["stiffness"])
+    c = tuple(float(v) for v in rod["joint_damping"])
+    duration = float(sim["duration"])
+    if (len(k) != len(seg.stiffness) or len(c) != len(seg.joint_damping) or not all(0 < v < math.inf for v in k)
+            or not all(0 <= v < math.inf for v in c) or not 0 < duration < math.inf):
+        return None, None
+    rs = dataclasses.replace(bs, segments=type(bs.segments)([dataclasses.replace(seg, stiffness=k, joint_damping=c)]),
+                             simulation=dataclasses.replace(bs.simulation, duration=duration), raw=spec)
+    k_bend = np.array(base.geometry.k_bend)
+    k_bend[:, 0] = np.array(k)
+    k_bend[:, 1] = np.array(k)
+    return rs, dataclasses.replace(base.geometry, k_bend=k_bend, damping=np.array(c, float),
+                                   twist_damping=np.array(c, float))
+
+
 def _springs_built(spec: dict):
     """``build(spec)`` (``spec`` a rod spec dict), from the model of the same shape built before with
-    other rod joint springs or another duration, where there is one: its MjSpec copied with the rod
-    joints' stiffness and damping set as :func:`~prb_swim.engine.build.build` sets them (from the same
-    spec and geometry), and its compiled model copied with the same values in the joints' rows (the
-    compiler derives nothing else from them), ~1.5 ms instead of ~8 ms; the model ``build`` gives, bit
-    for bit (tests/test_startup.py compares every array with a fresh build)."""
+    other rod joint springs or another duration, where there is one: the shape's spec and geometry with
+    the new per-joint stiffness and damping (what :func:`~prb_swim.engine.spec.load_spec` and
+    :func:`~prb_swim.engine.geometry.discretise` make of them: a one-segment planar rod whose
+    stiffness overrides beam theory joint by joint), its MjSpec copied with the rod joints' springs
+    set as :func:`~prb_swim.engine.build.build` sets them, and its compiled model copied with the same
+    values in the joints' rows (the compiler derives nothing else from them): ~0.8 ms instead of
+    ~8 ms, and the RodModel ``build`` gives, bit for bit (tests/test_startup.py compares the spec, the
+    geometry and every model array with a fresh build)."""
     rod = spec["rod"]
     shape = json.dumps({**spec, "rod": {k: v for k, v in rod.items() if k not in ("stiffness", "joint_damping")},
                         "simulation": {k: v for k, v in spec["simulation"].items() if k != "duration"}},
@@ -550,10 +577,9 @@ def _springs_built(spec: dict):
     base = _SHAPES.get(shape)
     if base is None:
         return _remember(_SHAPES, shape, build(spec), 8)
-    rs = load_spec(spec)
-    if not all(s.bending == "planar" and s.bending_axis == "y" and not s.torsion for s in rs.segments):
+    rs, geo = _with_springs(base, spec)
+    if rs is None:
         return build(spec)
-    geo = discretise(rs)
     ms = base.mjspec.copy()
     m = copy.deepcopy(base.model)
     for i, name in enumerate(base.joint_names):          # build's hinge_i: k_bend[i, 0], damping[i]
