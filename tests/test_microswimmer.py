@@ -543,18 +543,28 @@ def test_default_step_matches_the_converged_explicit_path():
     assert new["cot_m"] == pytest.approx(new["p_elec"] / new["vx"], rel=1e-12)
 
 
-def test_batch_executor_says_why_the_microswimmer_runs_on_the_pool(tmp_path):
-    """`--executor batch` on a microswimmer sweep: the note names the reason (native stepping leaves
-    nothing per step to share) and the results equal the process executor's."""
-    sweep_file = _small_sweep(tmp_path, '["vx", "fx"]',
-                              '"swimmer.frequency" = 90.0\n"simulation.cycles" = 4\n"simulation.settle_cycles" = 2',
-                              '"swimmer.distribution" = ["uniform", "exponential a=3"]')
+def test_batch_executor_runs_the_microswimmer_on_threads(tmp_path):
+    """`--executor batch` on a microswimmer sweep with 2 workers: its points run together on threads
+    of one process (the note says so and why there is no lockstep); results equal the process
+    executor's exactly. With one worker it says why it runs them on the pool."""
+    sweep_file = _small_sweep(tmp_path, '["vx", "fx", "p_elec"]',
+                              '"simulation.cycles" = 4\n"simulation.settle_cycles" = 2',
+                              '"swimmer.distribution" = ["uniform", "exponential a=3"]\n'
+                              '"swimmer.frequency" = [30.0, 90.0]\n"swimmer.geometry" = ["conical", "flat"]')
     notes = []
-    rows = run_sweep(str(sweep_file), str(tmp_path / "b.csv"), executor="batch",
+    rows = run_sweep(str(sweep_file), str(tmp_path / "b.csv"), executor="batch", workers=2,
                      progress=lambda done, total, note="": notes.append(note))
     ref = run_sweep(str(sweep_file), str(tmp_path / "p.csv"), progress=False)
+    assert any("threads of one process" in n and "compiled code" in n for n in notes)
+    assert len(rows) == 8
+    key = lambda r: (r["swimmer.geometry"], r["swimmer.frequency"], r["swimmer.distribution"])
+    got = sorted((key(r), r["vx"], r["fx"], r["p_elec"]) for r in rows)
+    want = sorted((key(r), r["vx"], r["fx"], r["p_elec"]) for r in ref)
+    assert got == want
+    notes.clear()
+    run_sweep(str(sweep_file), str(tmp_path / "b1.csv"), executor="batch",
+              progress=lambda done, total, note="": notes.append(note))
     assert any("compiled code" in n and "process pool" in n for n in notes)
-    assert [(r["vx"], r["fx"]) for r in rows] == [(r["vx"], r["fx"]) for r in ref]
 
 
 def test_study_window_is_at_steady_state():

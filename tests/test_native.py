@@ -7,6 +7,8 @@ identical, not merely close."""
 from __future__ import annotations
 
 import ctypes
+import threading
+import time
 import sys
 
 import mujoco
@@ -171,6 +173,64 @@ def test_fallback_for_axial_correction():
     with native.installed(ff, d) as nat:
         assert not nat.active
         assert mujoco.get_mjcb_passive() is not None
+
+
+def test_strict_refuses_the_python_path():
+    """In a native.strict() block (the threaded sweep's workers), a fluid that needs the Python
+    callback raises NotNative instead of installing the process-wide Python callback."""
+    rm = build("models/flagellum_abs.toml")
+    ff = hydro.FluidForces(rm)
+    before = mujoco.get_mjcb_passive()
+    with native.strict(), pytest.raises(native.NotNative):
+        with native.installed(ff, mujoco.MjData(rm.model)):
+            pass
+    assert mujoco.get_mjcb_passive() is before
+
+
+def test_installs_counted_across_threads():
+    """Native blocks in two threads overlapping: the first one's end leaves the native callback for
+    the second, whose data keep their fluid; after the last one the callback from before is back.
+    A compile meanwhile (build) leaves the native callback in place."""
+    rm = _strip()
+    m = rm.model
+
+    def sentinel(m_, d_):
+        pass
+
+    mujoco.set_mjcb_passive(sentinel)
+    entered, first_done = threading.Event(), threading.Event()
+    seen = {}
+    ref = mujoco.MjData(m)
+    ref.qvel[:] = 0.3
+    with hydro.installed(hydro.FluidForces(rm)):
+        mujoco.mj_forward(m, ref)
+
+    def first():
+        with native.installed(hydro.FluidForces(rm), mujoco.MjData(m)):
+            entered.set()
+            time.sleep(0.05)
+        first_done.set()
+
+    def second():
+        d = mujoco.MjData(m)
+        d.qvel[:] = 0.3
+        entered.wait()
+        with native.installed(hydro.FluidForces(rm), d):
+            first_done.wait()
+            _strip(3)                                 # a compile in the middle
+            seen["cb"] = mujoco.get_mjcb_passive()
+            mujoco.mj_forward(m, d)
+            seen["qfrc"] = d.qfrc_passive.copy()
+
+    threads = [threading.Thread(target=f) for f in (first, second)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert seen["cb"] is native.passive_callback().ctypes
+    np.testing.assert_array_equal(seen["qfrc"], ref.qfrc_passive)
+    assert mujoco.get_mjcb_passive() is sentinel
+    assert not np.any(native._TABLE)
 
 
 def test_time_offset():

@@ -25,6 +25,7 @@ so the net weight is exactly (m_s - rho_w V) g while the inertia is m_s + m_a.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import warnings
@@ -83,15 +84,33 @@ class RodModel:
         return mjcf_header(self.spec.name, self.spec.fluid.model, self.spec.source) + spec_xml(self.mjspec)
 
 
+#: Passive callbacks a compile need not lift: they act only on the MjData registered with them (the
+#: compiler's own is not), so other threads may keep stepping under them meanwhile
+#: (:mod:`prb_swim.engine.native` registers its compiled callback here).
+SAFE_CALLBACKS: list = []
+
+
+@contextlib.contextmanager
+def _callback_lifted():
+    """No Python passive callback installed in the block (the compiler's forward pass breaks under
+    one: mujoco#1376); a callback of :data:`SAFE_CALLBACKS` stays, so a compile in one thread does not
+    take the forces away from a simulation stepping in another."""
+    previous = mujoco.get_mjcb_passive()
+    lift = previous is not None and not any(previous is c for c in SAFE_CALLBACKS)
+    if lift:
+        mujoco.set_mjcb_passive(None)
+    try:
+        yield
+    finally:
+        if lift:
+            mujoco.set_mjcb_passive(previous)
+
+
 def spec_xml(ms: mujoco.MjSpec) -> str:
     """``ms.to_xml()`` with any Python passive callback lifted meanwhile (writing compiles, and the
     compiler's forward pass breaks under one: mujoco#1376), e.g. inside :func:`prb_swim.fluid`."""
-    previous = mujoco.get_mjcb_passive()
-    mujoco.set_mjcb_passive(None)
-    try:
+    with _callback_lifted():
         return ms.to_xml()
-    finally:
-        mujoco.set_mjcb_passive(previous)
 
 
 def mjcf_header(name: str, fluid_model: str, source: str = "", builder: str = "prb_swim.build") -> str:
@@ -475,16 +494,12 @@ def compile_spec(ms: mujoco.MjSpec) -> mujoco.MjModel:
     """``ms.compile()`` with no passive callback installed meanwhile (every builder compiles through it)."""
     # MuJoCo's compiler runs a forward pass; a Python passive callback installed meanwhile (another
     # simulation's, e.g. from inside its `external` hook) breaks it (mujoco#1376). Lift it around.
-    previous = mujoco.get_mjcb_passive()
-    mujoco.set_mjcb_passive(None)
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        with _callback_lifted(), warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             model = ms.compile()
     except ValueError as exc:
         raise compile_error(exc) from None
-    finally:
-        mujoco.set_mjcb_passive(previous)
     # MuJoCo's compiler warns (a Python UserWarning) where its forward pass at qpos0 fails, e.g. a
     # singular inertia matrix from sizes many orders apart: the model would not step sensibly.
     bad = [w for w in caught if "Check model" in str(w.message)]

@@ -54,6 +54,8 @@ import mujoco
 import numpy as np
 
 from prb_swim.engine import hydro, implicit
+from prb_swim.engine.build import SAFE_CALLBACKS
+from prb_swim.engine.mjstruct import flags_offset, time_offset
 
 try:
     import numba
@@ -65,7 +67,7 @@ except ImportError:  # pragma: no cover
 
 __all__ = ["Sinusoid", "USE_NATIVE", "SLOTS", "available", "passive_callback", "installed", "Native", "motor_descriptor",
            "motor_kernel", "time_offset", "libmujoco", "ImplicitLoop", "MOTOR_PARAMS", "MOTOR_STATE",
-           "LOG_COLUMNS", "SampledRun", "SKIP_SENSORS", "flags_offset"]
+           "LOG_COLUMNS", "SampledRun", "SKIP_SENSORS", "flags_offset", "NotNative", "strict"]
 
 #: Module switch: False forces the Python callback and hook paths (the tests compare the two).
 USE_NATIVE = True
@@ -128,59 +130,6 @@ def available() -> bool:
         except OSError:  # pragma: no cover
             _LOADABLE = False
     return _LOADABLE
-
-
-_TIME_OFFSET = None
-
-
-def time_offset() -> int:
-    """Byte offset of ``mjData.time`` in this libmujoco's mjData (found once, by writing two
-    distinct times and reading them back from the struct; the header's fields before ``time``
-    are fixed-size, so it is the same for every mjData)."""
-    global _TIME_OFFSET
-    if _TIME_OFFSET is not None:
-        return _TIME_OFFSET
-    m = mujoco.MjModel.from_xml_string("<mujoco/>")
-    d = mujoco.MjData(m)
-    base = d._address
-    chunk = 256                                        # doubles: a chunk stays inside the struct
-    probes = (1.2345678901234567e-7, -7.654321098765432e5)
-    for start in range(0, 1 << 20, chunk):
-        d.time = probes[0]
-        view = np.frombuffer((ctypes.c_double * chunk).from_address(base + 8 * start), np.float64)
-        hits = np.flatnonzero(view == probes[0])
-        for h in hits:
-            d.time = probes[1]
-            if view[h] == probes[1]:
-                _TIME_OFFSET = int(8 * (start + h))
-                return _TIME_OFFSET
-            d.time = probes[0]
-    raise RuntimeError("mjData.time not found in the struct")  # pragma: no cover
-
-
-_FLAGS_OFFSET = None
-
-
-def flags_offset() -> int:
-    """Byte offset of ``mjModel.opt.disableflags`` in this libmujoco's mjModel (found once, as
-    :func:`time_offset`, by writing two distinct values and reading them back)."""
-    global _FLAGS_OFFSET
-    if _FLAGS_OFFSET is not None:
-        return _FLAGS_OFFSET
-    m = mujoco.MjModel.from_xml_string("<mujoco/>")
-    base = m._address
-    chunk = 256                                        # int32: a chunk stays inside the struct
-    probes = (0x2A5C3E71, 0x13A7F0C5)
-    for start in range(0, 1 << 16, chunk):
-        m.opt.disableflags = probes[0]
-        view = np.frombuffer((ctypes.c_int32 * chunk).from_address(base + 4 * start), np.int32)
-        for h in np.flatnonzero(view == probes[0]):
-            m.opt.disableflags = probes[1]
-            if view[h] == probes[1]:
-                _FLAGS_OFFSET = int(4 * (start + h))
-                return _FLAGS_OFFSET
-            m.opt.disableflags = probes[0]
-    raise RuntimeError("mjModel.opt.disableflags not found in the struct")  # pragma: no cover
 
 
 _LIB = None
@@ -472,7 +421,7 @@ if numba is not None:
             q0[i] = qpos[i]                             # the angles a native motor reads
         time[0] = t0 + dt
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def _implicit_loop(fn, p, n, sample_last):
         """n steps of ImplicitDrag.step (see ImplicitLoop); with sample_last the last one is its
         step_sampled, after saving the state it starts from."""
@@ -501,7 +450,7 @@ if numba is not None:
         else:
             _call2(fn[8], p[0], p[1])                   # mj_step
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def _sampled_loop(fn, p, ip, f, st):
         """The chunked loop of simulate with the samples recorded here (see SampledRun): from step
         st[0] and sample st[1]; returns in st[2] 0 (done), 1 (the guard's rule failed after the
@@ -622,10 +571,49 @@ else:  # pragma: no cover
 
 
 _CFUNC = None
+_CB_LOCK = threading.Lock()
+_INSTALLS = {"count": 0, "base": None}          # native installs alive (all threads), the callback before
+_LOCAL = threading.local()                       # this thread's native installs alive (.depth)
+
+
+def _enter_callback():
+    """Install the native callback for one :func:`installed` block; returns the callback it replaced.
+
+    Thread-safe and counted: MuJoCo's passive callback is one global, so while any thread's block is
+    alive it stays the native one (which drives only the registered data); the callback from before
+    the first block comes back when the last one ends. A block nested in the same thread inside a
+    Python callback's block (:func:`prb_swim.engine.hydro.installed`) gives that callback back at its
+    end, as before."""
+    native_cb = passive_callback().ctypes
+    with _CB_LOCK:
+        previous = mujoco.get_mjcb_passive()
+        if _INSTALLS["count"] == 0:
+            _INSTALLS["base"] = previous
+        if previous is not native_cb:
+            mujoco.set_mjcb_passive(native_cb)
+        _INSTALLS["count"] += 1
+        _LOCAL.depth = getattr(_LOCAL, "depth", 0) + 1
+    return previous
+
+
+def _exit_callback(previous) -> None:
+    with _CB_LOCK:
+        _INSTALLS["count"] -= 1
+        _LOCAL.depth -= 1
+        if _INSTALLS["count"] == 0:
+            mujoco.set_mjcb_passive(_INSTALLS["base"])
+            _INSTALLS["base"] = None
+        elif _LOCAL.depth > 0 and previous is not passive_callback().ctypes:
+            mujoco.set_mjcb_passive(previous)    # nested in this thread inside a Python callback's block
 
 
 def passive_callback():
     """The native passive callback (a numba cfunc; compiled on first use, once per process)."""
+    with _CB_LOCK if _CFUNC is None else contextlib.nullcontext():
+        return _passive_callback()
+
+
+def _passive_callback():
     global _CFUNC
     if _CFUNC is None:
         table_addr, nslots = int(_TABLE.ctypes.data), SLOTS
@@ -637,6 +625,7 @@ def passive_callback():
             # through the cached dispatcher's address: this wrapper then compiles in ~0.1 s
             _call_i3(dispatch, table_addr, nslots, _pointer_as_address(d))
 
+        SAFE_CALLBACKS.append(passive.ctypes)
         _CFUNC = passive
     return _CFUNC
 
@@ -688,6 +677,32 @@ def _motor_restore(hook, md, keep) -> None:
     hook.native_restore(state, {k: L[:count, j].copy() for j, k in enumerate(LOG_COLUMNS)})
 
 
+class NotNative(RuntimeError):
+    """Raised by :func:`installed` inside a :func:`strict` block where the Python callback would run."""
+
+
+_STRICT = threading.local()
+
+
+@contextlib.contextmanager
+def strict():
+    """In this thread, :func:`installed` raises :class:`NotNative` instead of falling back to the
+    Python callback: the Python callback is a process-wide global, which would take the forces away
+    from simulations stepping natively in other threads (the threaded sweep executor runs its points
+    so, and re-runs a point that raises alone)."""
+    before = getattr(_STRICT, "on", False)
+    _STRICT.on = True
+    try:
+        yield
+    finally:
+        _STRICT.on = before
+
+
+def _python_path_refused() -> None:
+    if getattr(_STRICT, "on", False):
+        raise NotNative("this simulation needs the Python passive callback")
+
+
 class Native:
     """What :func:`installed` set up: ``active`` (the native callback is installed for the data),
     ``fluid`` (the fluid runs natively), ``motor`` (the motor hook runs natively: do not call it per
@@ -735,6 +750,7 @@ def installed(forces, d: mujoco.MjData, *, motor=None, capacity: int = 0, model=
     if not available() or (forces is not None and packed is None) or (motor is not None and desc is None):
         # the Python callback; also under a Python per-step hook, which may step other data or
         # models and expects them forced or chained to the previous callback as before
+        _python_path_refused()
         with hydro.installed(forces):
             yield nat
         return
@@ -745,18 +761,18 @@ def installed(forces, d: mujoco.MjData, *, motor=None, capacity: int = 0, model=
     row = (d._address, 0 if packed is None else packed.ctypes.data, 0 if desc is None else desc[0].ctypes.data, 0)
     slot = _claim(row)
     if slot < 0:                                # table full: the Python path
+        _python_path_refused()
         with hydro.installed(forces):
             yield nat
         return
     nat.active, nat.fluid, nat.motor = True, packed is not None, desc is not None
     nat.motor_ctrl = -1 if desc is None else int(desc[2])
     keep = (forces, packed, d, desc)
-    previous = mujoco.get_mjcb_passive()
-    mujoco.set_mjcb_passive(passive_callback().ctypes)
+    previous = _enter_callback()
     try:
         yield nat
     finally:
-        mujoco.set_mjcb_passive(previous)
+        _exit_callback(previous)
         _release(slot)
         if desc is not None:
             _motor_restore(motor, desc[0], desc[1])

@@ -4,7 +4,9 @@ Points whose models share one structure (they differ in values only: stiffness, 
 fluid coefficients, the motor's amplitude and frequency...) are simulated together by
 :func:`prb_swim.engine.batch.simulate_batch` and reduced by :func:`prb_swim.systems.rod.rod_metrics`
 (the serial ``rod`` evaluator's reduction). Systems the registry does not mark ``batchable``, and
-points whose structure no other point shares (or rk4), run on the process executor.
+points whose structure no other point shares (or rk4), run on the process executor; systems whose
+evaluator steps natively without the GIL (the microswimmer) run their points together on threads of
+this process (:func:`prb_swim.scale.executors.run_threads`).
 
 - :func:`plan`: group the points into batches of one structure.
 - :func:`evaluate`: one batch of points -> one (metrics, error, wall time) per point.
@@ -16,13 +18,13 @@ import math
 
 from prb_swim.core.errors import PrbSwimError, one_line
 from prb_swim.core.pool import Pool
-from prb_swim.engine import implicit
+from prb_swim.engine import implicit, native
 from prb_swim.engine.batch import simulate_batch, structure_key
 from prb_swim.engine.build import build
 from prb_swim.engine.spec import load_spec, overrides_for
 from prb_swim.scale import evaluators
 from prb_swim.scale.designs import point_values
-from prb_swim.scale.executors import run_process
+from prb_swim.scale.executors import run_process, run_threads
 from prb_swim.systems.rod import rod_metrics
 
 __all__ = ["plan", "evaluate", "run_batch"]
@@ -116,6 +118,14 @@ def run_batch(sweep, base: str, points: list, todo: list, workers: int, done, no
     process executor. ``note(text)`` reports what runs where (a line for the user)."""
     if not evaluators.batchable(sweep.system):
         why = evaluators.unbatched_reason(sweep.system)
+        if evaluators.threaded(sweep.system) and native.available() and workers > 1 and len(todo) > 1:
+            note(f"sweep {sweep.name}: batch: {len(todo)} points together on {min(workers, len(todo))} "
+                 f"threads of one process (system {sweep.system!r} steps each design in compiled code "
+                 "without the GIL; no lockstep: " + (why or "nothing per step to share") + ")")
+            alone = run_threads(sweep, base, points, todo, workers, done)
+            if alone:
+                note(f"sweep {sweep.name}: note: {alone} point(s) needed the Python callback and ran alone")
+            return None
         note(f"sweep {sweep.name}: note: system {sweep.system!r} has no batched evaluator"
              + (f" ({why})" if why else "") + "; running its points on the process pool")
         return run_process(sweep, base, points, todo, workers, done)

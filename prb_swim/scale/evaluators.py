@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from prb_swim.core.errors import PrbSwimError, SpecError, one_line
 from prb_swim.systems import registry
 
-__all__ = ["is_import_string", "import_evaluator", "resolve_system", "batchable", "unbatched_reason", "run_point", "clock",
+__all__ = ["is_import_string", "import_evaluator", "resolve_system", "batchable", "threaded", "unbatched_reason", "run_point", "clock",
            "system_names"]
 
 #: the clock timing each point's evaluation [s]: a module attribute, read at every call, so tests
@@ -71,6 +71,12 @@ def resolve_system(system: str):
 def batchable(system: str) -> bool:
     """Whether the batched executor may step ``system``'s points together (registered rod systems)."""
     return isinstance(system, str) and system in registry.names() and registry.get(system).batchable
+
+
+def threaded(system: str) -> bool:
+    """Whether ``system``'s evaluator steps in compiled code without the GIL (registry ``threaded``),
+    so that its points may run together on threads of one process."""
+    return isinstance(system, str) and system in registry.names() and registry.get(system).threaded
 
 
 def unbatched_reason(system: str) -> str:

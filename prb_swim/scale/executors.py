@@ -8,19 +8,23 @@ not started; the sweep records each completed point before the next.
   of spawned workers (which exit with their parent and are terminated on an interrupt).
 - :func:`dask_client`, :func:`run_dask`: one task per point on a dask.distributed cluster (a
   LocalCluster started here, or the cluster whose scheduler is given).
+- :func:`run_threads`: on threads of this process, for systems whose evaluator steps in compiled
+  code without the GIL (the batched executor's path for them).
 - The batched executor is :mod:`prb_swim.scale.batch_executor`.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import logging
 
 from prb_swim.core.errors import InputError
 from prb_swim.core.pool import Pool
+from prb_swim.engine import native
 from prb_swim.scale.designs import point_values
 from prb_swim.scale.evaluators import run_point
 
-__all__ = ["EXECUTORS", "DASK_CONNECT_TIMEOUT", "run_process", "dask_client", "run_dask"]
+__all__ = ["EXECUTORS", "DASK_CONNECT_TIMEOUT", "run_process", "run_threads", "dask_client", "run_dask"]
 
 EXECUTORS = ("process", "batch", "dask")
 #: how long a dask scheduler may take to answer before the sweep gives up (a dask duration)
@@ -39,6 +43,47 @@ def run_process(sweep, base: str, points: list, todo: list, workers: int, done) 
     with Pool(max(1, min(workers, len(todo)))) as pool:
         for j, result in pool.as_completed(_point_task, tasks):
             done(todo[j], *result)
+
+
+_ALONE = object()
+
+
+def _strict_point(args):
+    """One point on a worker thread, refusing the Python callback (see :func:`prb_swim.engine.native.strict`):
+    its result, or ``_ALONE`` for a point that needs the Python path (re-run alone afterwards)."""
+    with native.strict():
+        try:
+            return run_point(*args)
+        except native.NotNative:
+            return _ALONE
+
+
+def run_threads(sweep, base: str, points: list, todo: list, workers: int, done) -> int:
+    """Every point of ``todo`` on ``workers`` threads of this process, for a system whose evaluator
+    steps natively (:func:`prb_swim.scale.evaluators.threaded`): one import, no worker start-up or
+    pickling, the designs' compiled loops running side by side. Results equal the process
+    executor's (each simulation has its own model copy and data; the native callback drives only
+    registered data). A point that would need the Python passive callback (a process-wide global)
+    is run alone on this thread after the others. Returns the number of such points."""
+    tasks = [(sweep.system, base, point_values(sweep, points[i])) for i in todo]
+    alone = []
+    with concurrent.futures.ThreadPoolExecutor(max(1, min(workers, len(todo)))) as pool:
+        futures = {pool.submit(_strict_point, t): j for j, t in enumerate(tasks)}
+        try:
+            for fut in concurrent.futures.as_completed(futures):
+                j = futures[fut]
+                res = fut.result()
+                if res is _ALONE:
+                    alone.append(j)
+                else:
+                    done(todo[j], *res)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    for j in sorted(alone):
+        done(todo[j], *run_point(*tasks[j]))
+    return len(alone)
 
 
 @contextlib.contextmanager

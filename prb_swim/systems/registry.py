@@ -12,8 +12,9 @@ Each :class:`System` gives
   the spec path, ``values`` dotted overrides as Python values), or None if the system has none;
 * ``metrics``: the names ``evaluate`` returns;
 * ``batchable``: whether the batched executor may step its designs together (rod specs only);
-* ``unbatched``: for a system that is not, why (the batched executor says so when it runs the points
-  on the process pool instead);
+* ``unbatched``: for a system that is not, why (the batched executor says so);
+* ``threaded``: its evaluator steps in compiled code without the GIL (:mod:`prb_swim.engine.native`),
+  so the batched executor runs its designs together on threads of one process;
 * ``units``: a note on model units when they are not SI (the microswimmer runs in mm, mg, s).
 
 Besides the built-in systems, an installed package may register systems under the entry-point group
@@ -53,6 +54,7 @@ class System:
     batchable: bool = False
     units: str = ""
     unbatched: str = ""
+    threaded: bool = False
 
 
 def _is_vehicle(data: dict) -> bool:
@@ -70,8 +72,8 @@ SYSTEMS: dict[str, System] = {s.name: s for s in (
     System("microswimmer", "the one-point-actuated microswimmer of 002 (a [swimmer] table)", _is_swimmer,
            swimmer.build_model, evaluate=swimmer.evaluate_point, metrics=tuple(swimmer.METRICS), units="MuJoCo units are mm, mg and s",
            unbatched="each design, its DC motor and compensator included, steps in compiled code "
-                     "(engine.native), where MuJoCo's own step is most of the cost: stepping designs "
-                     "together has nothing left to share (docs/performance.md)"),
+                     "(engine.native), where MuJoCo's own step is most of the cost: lockstep would share "
+                     "nothing per step (docs/performance.md)", threaded=True),
     System("spine", "the bistable spine of 003 (a rod with a [length_constraint])",
            lambda data: "rod" in data and "length_constraint" in data, build_spine, evaluate=spine.evaluate_point,
            metrics=tuple(spine.METRICS)),
