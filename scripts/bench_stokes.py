@@ -6,11 +6,14 @@
    path at half its stable step (the engine's estimate) and on the implicit path at dt = 1e-3 s.
 2. The 144-point microswimmer study (models/microswimmer_study.toml) on ``--workers`` processes:
    "old" is the path the study shipped with before issue 18 (explicit drag at ``simulation.timestep =
-   1e-5``, no extrapolation), "new" the study as shipped now (the implicit drag at 5e-5 s with
-   Richardson extrapolation over 5e-5 / 1e-4 s), and, unless ``--no-reference``, "reference": the
-   explicit path at its converged step (Richardson over 2.5 / 5 us; 6x the old path's cost).
-   Printed: the wall times and old / new, the largest relative deviation of vx, fx, efficiency and
-   cot_m of old and of new from the reference (and where), and Table 3 (our guidelines) of each.
+   1e-5``, no extrapolation), "new" the study as shipped now (the implicit midpoint step at 300 steps
+   a drive cycle, no extrapolation) on the process pool, "new (threads)" the same on the batched
+   executor (its points together on ``--workers`` threads of this process), "euler-richardson" the
+   previous default (the Euler implicit step at 5e-5 s, Richardson over 5e-5 / 1e-4 s), and, unless
+   ``--no-reference``, "reference": the explicit path at its converged step (Richardson over 2.5 /
+   5 us; 6x the old path's cost). Printed: the wall times and old / new, the largest relative
+   deviation of vx, fx, efficiency and cot_m of each from the reference (and where), and Table 3
+   (our guidelines) of each.
 
     python scripts/bench_stokes.py [--workers 2] [--skip-filament] [--skip-study] [--filament-all] [--keep DIR]
                                    [--stride N] [--table RESULTS.csv]
@@ -42,6 +45,8 @@ STUDY = os.path.join(REPO_DIR, "models", "microswimmer_study.toml")
 OLD = {"simulation.timestep": 1e-5, "fluid.implicit": False, "simulation.extrapolate": False}
 #: the study as shipped (models/microswimmer.toml's defaults)
 NEW = {}
+#: the previous default (issue 18's first step): Euler implicit at 5e-5 s, Richardson over 5e-5 / 1e-4 s
+EULER_RICHARDSON = {"simulation.timestep": 5e-5, "fluid.implicit_scheme": "euler", "simulation.extrapolate": True}
 #: the explicit path at its converged step: Richardson over 2.5 and 5 us (against 1.25 / 2.5 us it
 #: moved vx by 0.03 % at the slowest-converging of three points checked; docs/microswimmer.md)
 REFERENCE = {"simulation.timestep": 2.5e-6, "fluid.implicit": False, "simulation.extrapolate": True}
@@ -88,25 +93,27 @@ def study(workers: int, keep: str | None, stride: int = 1, reference: bool = Tru
     if stride > 1:   # every stride-th point (stride 11: 14 points, every distribution, geometry, frequency)
         base = dataclasses.replace(base, design="points", points=tuple(design_points(base)[::stride]))
         print(f"  the study's every {stride}th point: {len(base.points)} points")
-    configs = [("new", NEW), ("old", OLD)] + ([("reference", REFERENCE)] if reference else [])
+    configs = [("new", NEW, "process"), ("new (threads)", NEW, "batch"), ("euler-richardson", EULER_RICHARDSON, "process"),
+               ("old", OLD, "process")] + ([("reference", REFERENCE, "process")] if reference else [])
     tmp = keep or tempfile.mkdtemp(prefix="bench_stokes_")
     os.makedirs(tmp, exist_ok=True)
     times, rows = {}, {}
-    for name, over in configs:
+    for name, over, executor in configs:
         sw = dataclasses.replace(base, fixed={**base.fixed, **over})
-        out = os.path.join(tmp, f"{name}.csv")
+        out = os.path.join(tmp, f"{name.replace(' ', '_').strip('()')}.csv")
         if os.path.exists(out):
             os.remove(out)
         t0 = time.perf_counter()
-        run_sweep(sw, out, workers=workers)
+        run_sweep(sw, out, workers=workers, executor=executor, progress=False)
         times[name] = time.perf_counter() - t0
         rows[name] = report.read_results(out)
         failed = len(report.failed_points(rows[name]))
         print(f"  {name}: {len(rows[name])} points, {failed} failed, wall {times[name]:.1f} s on {workers} "
               f"workers", flush=True)
-    print(f"  speed-up old / new: {times['old'] / times['new']:.1f}x")
+    print(f"  speed-up old / new: {times['old'] / times['new']:.1f}x; old / new (threads): "
+          f"{times['old'] / times['new (threads)']:.1f}x")
     ref_name = "reference" if reference else "old"
-    for name in ("old", "new"):
+    for name in ("old", "euler-richardson", "new", "new (threads)"):
         if name == ref_name:
             continue
         for k, (dev, where) in _worst(rows[name], rows[ref_name]).items():
