@@ -75,6 +75,7 @@ import functools
 import json
 import math
 import os
+import threading
 from dataclasses import dataclass, field
 
 import mujoco
@@ -520,11 +521,16 @@ def _spec_key(sw: SwimmerSpec, *drop: str) -> tuple:
 
 
 def _remember(cache: dict, key, value, size: int):
-    """``cache[key] = value``, dropping the oldest entries beyond ``size``; returns ``value``."""
-    cache[key] = value
-    while len(cache) > size:
-        del cache[next(iter(cache))]
+    """``cache[key] = value``, dropping the oldest entries beyond ``size``; returns ``value`` (thread-safe:
+    the batched executor runs points on threads)."""
+    with _CACHE_LOCK:
+        cache[key] = value
+        while len(cache) > size:
+            del cache[next(iter(cache))]
     return value
+
+
+_CACHE_LOCK = threading.Lock()
 
 
 #: built models: of the design points seen ((spec key, mount) -> RodModel), and of each tail shape
@@ -580,8 +586,9 @@ def _springs_built(spec: dict):
     rs, geo = _with_springs(base, spec)
     if rs is None:
         return build(spec)
-    ms = base.mjspec.copy()
-    m = copy.deepcopy(base.model)
+    with _CACHE_LOCK:                                    # the shape's model is shared by threads
+        ms = base.mjspec.copy()
+        m = copy.deepcopy(base.model)
     for i, name in enumerate(base.joint_names):          # build's hinge_i: k_bend[i, 0], damping[i]
         j = ms.joint(name)
         for attr, value in (("stiffness", geo.k_bend[i, 0]), ("damping", geo.damping[i])):
