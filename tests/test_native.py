@@ -85,19 +85,21 @@ def test_motor_state_handed_back():
     ref = native.Sinusoid(0.3, 2 * np.pi * 90, phase=0.4, offset=0.05)
     assert ref(0.01) == 0.05 + 0.3 * np.sin(2 * np.pi * 90 * 0.01 + 0.4)
     hooks = {}
+    period = 1.0 / (sw.samples_per_cycle * sw.frequency)    # whole sample intervals: a final sample each
+    d1, d2 = 22 * period, 13 * period
     for use in (False, True):
         native.USE_NATIVE = use
         rm = build(sw_.rod_spec(sw, "clamped"))
         hook = _hook(sw, ref)
-        sim.simulate(rm, 0.005, external=hook)
-        sim.simulate(rm, 0.003, external=hook)
+        sim.simulate(rm, d1, external=hook)
+        sim.simulate(rm, d2, external=hook)
         hooks[use] = hook
     a, b = hooks[True], hooks[False]
     for k, col in b.arrays().items():
         np.testing.assert_array_equal(a.arrays()[k], col, err_msg=k)
     assert a.native_state() == b.native_state()
     assert a.controller.energy == b.controller.energy and a.controller.last == b.controller.last
-    assert a.controller.steps == b.controller.steps == round(0.008 / sw.timestep) + 1
+    assert a.controller.steps == b.controller.steps == round((d1 + d2) / sw.timestep) + 1
 
 
 def test_chunked_quadratic_drag_equals_per_step():

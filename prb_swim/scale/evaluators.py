@@ -56,7 +56,7 @@ def import_evaluator(target: str):
 def resolve_system(system: str):
     """The evaluator function of ``system``: a registered system's ``evaluate``, or the function of a
     ``"module:function"`` import string. :class:`SpecError` on ``sweep.system`` otherwise."""
-    if isinstance(system, str) and system in registry.names():
+    if registry.known(system):
         f = registry.get(system).evaluate
         if f is None:
             raise SpecError("sweep.system", f"system {system!r} has no sweep evaluator (one of "
@@ -70,18 +70,18 @@ def resolve_system(system: str):
 
 def batchable(system: str) -> bool:
     """Whether the batched executor may step ``system``'s points together (registered rod systems)."""
-    return isinstance(system, str) and system in registry.names() and registry.get(system).batchable
+    return registry.known(system) and registry.get(system).batchable
 
 
 def threaded(system: str) -> bool:
     """Whether ``system``'s evaluator steps in compiled code without the GIL (registry ``threaded``),
     so that its points may run together on threads of one process."""
-    return isinstance(system, str) and system in registry.names() and registry.get(system).threaded
+    return registry.known(system) and registry.get(system).threaded
 
 
 def unbatched_reason(system: str) -> str:
     """Why the batched executor does not step ``system``'s points together ('' if it has no reason)."""
-    if isinstance(system, str) and system in registry.names():
+    if registry.known(system):
         return registry.get(system).unbatched
     return ""
 

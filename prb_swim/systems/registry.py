@@ -37,7 +37,7 @@ from prb_swim.systems.flagellum import vehicle
 from prb_swim.systems.microswimmer import swimmer
 from prb_swim.systems.spine.model import build_with_home as build_spine
 
-__all__ = ["System", "SYSTEMS", "ENTRY_POINT_GROUP", "get", "names", "system_of", "detect_data", "plugins"]
+__all__ = ["System", "SYSTEMS", "ENTRY_POINT_GROUP", "get", "names", "known", "system_of", "detect_data", "plugins"]
 
 #: The entry-point group installed packages register systems under.
 ENTRY_POINT_GROUP = "prb_swim.systems"
@@ -91,6 +91,12 @@ def plugins() -> dict:
 def names() -> list[str]:
     """The built-in systems, then the installed ones."""
     return list(SYSTEMS) + sorted(plugins())
+
+
+def known(name) -> bool:
+    """Whether ``name`` is a system (a built-in one is answered without scanning the installed
+    packages' entry points, which reads their metadata files: ~5 ms, once per sweep point before)."""
+    return isinstance(name, str) and (name in SYSTEMS or name in plugins())
 
 
 def get(name: str) -> System:
