@@ -566,6 +566,11 @@ def test_batch_executor_runs_the_microswimmer_on_threads(tmp_path):
     run_sweep(str(sweep_file), str(tmp_path / "b1.csv"), executor="batch",
               progress=lambda done, total, note="": notes.append(note))
     assert any("compiled code" in n and "process pool" in n for n in notes)
+    notes.clear()                          # the process executor on 2 workers: threads too, same results
+    rows = run_sweep(str(sweep_file), str(tmp_path / "p2.csv"), workers=2,
+                     progress=lambda done, total, note="": notes.append(note))
+    assert any("threads of this process" in n for n in notes)
+    assert sorted((key(r), r["vx"], r["fx"], r["p_elec"]) for r in rows) == want
 
 
 def test_study_window_is_at_steady_state():

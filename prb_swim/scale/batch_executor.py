@@ -18,13 +18,13 @@ import math
 
 from prb_swim.core.errors import PrbSwimError, one_line
 from prb_swim.core.pool import Pool
-from prb_swim.engine import implicit, native
+from prb_swim.engine import implicit
 from prb_swim.engine.batch import simulate_batch, structure_key
 from prb_swim.engine.build import build
 from prb_swim.engine.spec import load_spec, overrides_for
 from prb_swim.scale import evaluators
 from prb_swim.scale.designs import point_values
-from prb_swim.scale.executors import run_process, run_threads
+from prb_swim.scale.executors import run_process, run_threads, threads_apply
 from prb_swim.systems.rod import rod_metrics
 
 __all__ = ["plan", "evaluate", "run_batch"]
@@ -118,7 +118,7 @@ def run_batch(sweep, base: str, points: list, todo: list, workers: int, done, no
     process executor. ``note(text)`` reports what runs where (a line for the user)."""
     if not evaluators.batchable(sweep.system):
         why = evaluators.unbatched_reason(sweep.system)
-        if evaluators.threaded(sweep.system) and native.available() and workers > 1 and len(todo) > 1:
+        if threads_apply(sweep.system, workers, len(todo)):
             note(f"sweep {sweep.name}: batch: {len(todo)} points together on {min(workers, len(todo))} "
                  f"threads of one process (system {sweep.system!r} steps each design in compiled code "
                  "without the GIL; no lockstep: " + (why or "nothing per step to share") + ")")

@@ -9,7 +9,7 @@ not started; the sweep records each completed point before the next.
 - :func:`dask_client`, :func:`run_dask`: one task per point on a dask.distributed cluster (a
   LocalCluster started here, or the cluster whose scheduler is given).
 - :func:`run_threads`: on threads of this process, for systems whose evaluator steps in compiled
-  code without the GIL (the batched executor's path for them).
+  code without the GIL (:func:`threads_apply`: the process and batched executors' path for them).
 - The batched executor is :mod:`prb_swim.scale.batch_executor`.
 """
 from __future__ import annotations
@@ -22,9 +22,10 @@ from prb_swim.core.errors import InputError
 from prb_swim.core.pool import Pool
 from prb_swim.engine import native
 from prb_swim.scale.designs import point_values
-from prb_swim.scale.evaluators import run_point
+from prb_swim.scale.evaluators import run_point, threaded
 
-__all__ = ["EXECUTORS", "DASK_CONNECT_TIMEOUT", "run_process", "run_threads", "dask_client", "run_dask"]
+__all__ = ["EXECUTORS", "DASK_CONNECT_TIMEOUT", "run_process", "run_threads", "threads_apply", "dask_client",
+           "run_dask"]
 
 EXECUTORS = ("process", "batch", "dask")
 #: how long a dask scheduler may take to answer before the sweep gives up (a dask duration)
@@ -56,6 +57,14 @@ def _strict_point(args):
             return run_point(*args)
         except native.NotNative:
             return _ALONE
+
+
+def threads_apply(system, workers: int, points: int) -> bool:
+    """Whether ``points`` points of ``system`` on ``workers`` workers run on threads of this process
+    (:func:`run_threads`) rather than on spawned processes: a system whose evaluator steps natively
+    without the GIL (:func:`~prb_swim.scale.evaluators.threaded`), the native path available, and
+    more than one worker and point."""
+    return workers > 1 and points > 1 and threaded(system) and native.available()
 
 
 def run_threads(sweep, base: str, points: list, todo: list, workers: int, done) -> int:
