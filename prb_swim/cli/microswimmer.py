@@ -104,7 +104,7 @@ def run(args) -> int:
                      f"A = {sw.amplitude_deg:g} deg")
     idx, clamped, slide, sw = swimmer.evaluate_runs(sw)   # on the cycle grid, extrapolated if asked
     common.say(args, f"  step {sw.timestep:.4g} s ({round(1 / (sw.frequency * sw.timestep))} a cycle), "
-                     f"{'implicit' if sw.implicit_drag else 'explicit'} drag"
+                     f"{f'implicit ({sw.implicit_scheme})' if sw.implicit_drag else 'explicit'} drag"
                      + (f"; indices extrapolated over {sw.timestep:.4g} / {2 * sw.timestep:.4g} s" if sw.extrapolate else ""))
     if args.plot:
         microswimmer_plots.plot_point(sw, clamped, slide, idx, args.plot)
