@@ -21,7 +21,7 @@ def register(sub, parents) -> None:
     s = sub.add_parser("sweep", help="run (or resume) a design sweep over a base spec; results CSV")
     s.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML, a [sweep] table; see README, \"Design sweeps\")")
     s.add_argument("--out", required=True, metavar="CSV",
-                   help="results CSV (resumed if it exists; rewritten atomically after every point)")
+                   help="results CSV (resumed if it exists; rewritten atomically as points complete, at most every 0.5 s and at the end)")
     common.add_plot(s, "PNG of the first metric over the axes (a line for one axis, a heat map for two, "
                        "faceted by a third)")
     common.add_workers(s, "processes to run on (default: the sweep file's workers, else 1: serial)")

@@ -2,7 +2,7 @@
 
 - designs: the sweep file (:func:`load_sweep`, :func:`parse_sweep` -> :class:`Sweep`) and its points
   (:func:`design_points`: grid, Latin hypercube, random);
-- results: the results CSV, rewritten atomically after every point, and the resume
+- results: the results CSV, rewritten atomically as points complete, and the resume
   (:class:`Results`, :func:`read_results`);
 - evaluators: a sweep's ``system`` -> its evaluator (:func:`resolve_system`, :func:`run_point`);
 - executors (process, dask) and batch_executor (points of one model structure stepped together);

@@ -1,4 +1,5 @@
-"""A sweep's results file: one row per completed point, rewritten atomically after every point.
+"""A sweep's results file: one row per completed point, rewritten atomically as points complete (at
+most every :attr:`Results.min_interval` seconds, and when the sweep stops).
 
 Columns: ``point`` (0-based, design order), the axis keys, the metrics, ``error`` ("" on success)
 and ``wall_time`` [s]; rows sorted by point. Floats are written with repr precision, so a resumed
@@ -18,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import time
 from collections.abc import Mapping
 
 from prb_swim.core.errors import InputError
@@ -99,6 +101,12 @@ class Results:
         self.rows = {} if rows is None else rows
         self.cells = [[cell(p[k]) for k in sweep.keys] for p in points]
         self._text: dict = {}      # point -> (its row, the row's metric/error/wall cells): formatted once
+        #: [s] the least time between two rewrites while points complete (a rewrite syncs the file to
+        #: disk, ~10 ms: after every point of a fast sweep it was ~15 % of a 144-point study's wall time);
+        #: the last point, and :meth:`write` (which the sweep calls when it stops, however it stops),
+        #: always write, so a killed process loses at most this much work to re-run on resume
+        self.min_interval = 0.5
+        self._written = -math.inf
 
     def header(self) -> list:
         return [POINT_COLUMN, *self.sweep.keys, *(self.metrics or ()), *TAIL_COLUMNS]
@@ -128,7 +136,9 @@ class Results:
                     break
                 vals[m] = v
         self.rows[i] = (None if error else vals, error or "", float(wall))
-        self.write()
+        now = time.monotonic()
+        if now - self._written >= self.min_interval or len(self.rows) >= len(self.points):
+            self.write()
 
     def _row_text(self, i: int, metrics: tuple) -> list:
         """Point ``i``'s metric, error and wall-time cells (formatted once per row and metric list: the
@@ -158,6 +168,7 @@ class Results:
         comments = [_fingerprint_line(self.fingerprint)] if self.fingerprint is not None else []
         # every cell a string: written as it is; on disk at once (a killed sweep resumes from it)
         write_table(self.path, cols, comments=comments, immediate=True)
+        self._written = time.monotonic()
 
     def dicts(self) -> list[dict]:
         """The rows in point order: ``point``, the axis values, the metrics (None when failed),

@@ -192,6 +192,7 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress=None,
         def note(text):
             report(ran[0], total, text)
 
+        stack.callback(res.write)                   # however the sweep stops: every completed point on disk
         if todo:
             if executor == "dask":
                 run_dask(sweep, base, points, todo, client, done)
