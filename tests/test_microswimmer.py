@@ -525,14 +525,14 @@ def test_cycle_grid_keeps_whole_steps_and_samples_for_both_runs(f, dt):
 
 
 def test_default_step_matches_the_converged_explicit_path():
-    """The default (the implicit midpoint step, 250 steps a drive cycle, no extrapolation) against
+    """The default (the implicit midpoint step, 200 steps a drive cycle, no extrapolation) against
     the explicit path at its converged step (Richardson over 2.5 / 5 us; that pair and 1.25 / 2.5 us
     agree to 0.03 %): within 1 % on every index the study ranks, where the first-order Euler
     scheme at the same step is several % off."""
     study = {"simulation.cycles": 10, "simulation.settle_cycles": 4}
     sw = swimmer(**study)
     assert sw.implicit_drag and sw.implicit_scheme == "midpoint" and not sw.extrapolate
-    assert sw.timestep == pytest.approx(1 / (250 * sw.frequency), rel=1e-12)
+    assert sw.timestep == pytest.approx(1 / (200 * sw.frequency), rel=1e-12)
     new = ms.evaluate(sw)
     euler = ms.evaluate(swimmer(**study, **{"fluid.implicit_scheme": "euler"}))
     ref = ms.evaluate(swimmer(**study, **{"simulation.timestep": 2.5e-6, "fluid.implicit": False,

@@ -166,7 +166,7 @@ class SwimmerSpec:
     cycles: int = 10                         # simulated drive cycles
     settle_cycles: int = 4                   # of which the first are the transient
     timestep: float | None = None            # [s] the step; None: 1 / (frequency steps_per_cycle)
-    steps_per_cycle: int = 250               # steps a drive cycle when timestep is not given
+    steps_per_cycle: int = 200               # steps a drive cycle when timestep is not given
     extrapolate: bool = False                # Richardson: indices 2 I(dt) - I(2 dt) (evaluate)
     samples_per_cycle: int = 50
     motor: dict = field(default_factory=lambda: dict(MOTOR_DEFAULTS))  # DCMotor fields (SI)
