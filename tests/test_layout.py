@@ -22,19 +22,22 @@ def test_no_function_level_package_imports_and_no_module_over_900_lines():
     assert _check_layout().offences() == []
 
 
-def test_the_layout_check_finds_imports_in_functions_and_blocks():
+def test_the_layout_check_finds_imports_in_functions_and_blocks(monkeypatch):
     """The checker itself: a package import in a function, a method or an if/try block is found, as
     is a script's module imported in a function and a literal importlib.import_module of the package
-    anywhere; one at module top, of another package, or of a name known only at run time, is not."""
-    code = ("import os\nfrom prb_swim.core import io\n"
-            "def f():\n    from prb_swim.engine import spec\n"
-            "class C:\n    def m(self):\n        import prb_swim.media\n"
-            "if os.name:\n    from prb_swim import cli\n"
+    anywhere; one at module top, of another package, or of a name known only at run time, is not.
+    (The constructed module imports a stand-in package, ``ownpkg``, made one of the checker's own.)"""
+    check = _check_layout()
+    monkeypatch.setattr(check, "OWN", check.OWN | {"ownpkg"})
+    code = ("import os\nfrom ownpkg.core import io\n"
+            "def f():\n    from ownpkg.engine import spec\n"
+            "class C:\n    def m(self):\n        import ownpkg.media\n"
+            "if os.name:\n    from ownpkg import cli\n"
             "try:\n    import numpy\nexcept ImportError:\n    pass\n"
             "def g():\n    import compare_sysid\n"
-            "import importlib\nsim = importlib.import_module('prb_swim.engine.simulate')\n"
+            "import importlib\nsim = importlib.import_module('ownpkg.engine.simulate')\n"
             "def h(name):\n    return importlib.import_module(name)\n")
-    found = [(n.lineno, where) for n, where in _check_layout()._nested_imports(ast.parse(code))]
+    found = [(n.lineno, where) for n, where in check._nested_imports(ast.parse(code))]
     assert found == [(4, "f()"), (7, "m()"), (9, "a if block"), (15, "g()"), (17, "a call")]
 
 

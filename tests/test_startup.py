@@ -6,7 +6,6 @@ module's top is paid once per worker before its first point. The rare paths impo
 """
 import contextlib
 import dataclasses
-import json
 import math
 import subprocess
 import sys
@@ -26,12 +25,22 @@ HEAVY = ("scipy.stats", "scipy.signal", "scipy.optimize", "scipy.interpolate", "
          "matplotlib", "dm_control", "distributed", "cv2", "numba.np.arraymath")
 
 
+def _imported(*cli_args) -> set:
+    """The modules a fresh interpreter imports for ``prb-swim CLI_ARGS`` (``python -X importtime -m
+    prb_swim.cli.main ...``: every import, from its report on stderr)."""
+    out = subprocess.run([sys.executable, "-X", "importtime", "-m", "prb_swim.cli.main", *cli_args],
+                         capture_output=True, text=True, check=True)
+    names = {line.rsplit("|", 1)[1].strip() for line in out.stderr.splitlines() if line.startswith("import time:")}
+    assert "prb_swim.cli.common" in names and len(names) > 100      # (cli.main itself runs as __main__)
+    return names
+
+
 def test_package_import_loads_no_heavy_module():
-    code = ("import sys, json; import prb_swim.cli.main, prb_swim.scale.executors; "
-            "from prb_swim.systems.microswimmer import swimmer; "
-            f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    """What a spawned worker pays first: the CLI (whose imports cover the sweep executors and the
+    swimmer) loads none of the heavy third-party modules."""
+    names = _imported("--help")
+    assert {"prb_swim.scale.executors", "prb_swim.systems.microswimmer.swimmer"} <= names
+    assert sorted(m for m in HEAVY if m in names) == []
 
 
 @pytest.mark.parametrize("p", [0.95, 0.975, 0.5, 0.01])
@@ -88,12 +97,11 @@ def test_swimmer_model_with_new_springs_is_the_built_model(geometry, mount):
 
 def test_motor_design_and_controller_do_not_import_scipy_signal():
     """A worker's first point designs the compensator and discretises it: without scipy.signal (~1 s)
-    or scipy.optimize (~0.3 s)."""
-    code = ("import sys; from prb_swim.engine import dcmotor; "
-            "m, t, c = dcmotor.default_design(); dcmotor.MotorController(m, c, 2e-5); "
-            "print(*(m in sys.modules for m in ('scipy.signal', 'scipy.stats', 'scipy.optimize')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "False", "False"]
+    or scipy.optimize (~0.3 s). A whole design point through the CLI (design, controller, both runs)."""
+    names = _imported("microswimmer", "run", "--set", "simulation.cycles=2", "--set", "simulation.settle_cycles=1",
+                      "--quiet")
+    assert "prb_swim.engine.lti" in names
+    assert [m for m in ("scipy.signal", "scipy.stats", "scipy.optimize") if m in names] == []
 
 
 def test_lti_is_scipy_signal_bit_for_bit():
