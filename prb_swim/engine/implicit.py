@@ -213,13 +213,18 @@ update_kernel = _update
 SCHEMES = ("euler", "midpoint")
 
 
+def _coefficients_py(midpoint: bool, dt: float):
+    """(cd, ck, cv) of :func:`_solve_py` at step ``dt`` [s]: backward Euler about the start state
+    ``(dt, dt^2, dt)``; the midpoint scheme, about the predicted midpoint (see :class:`ImplicitDrag`),
+    ``(dt / 2, dt^2 / 4, 0)``."""
+    if midpoint:
+        return 0.5 * dt, 0.25 * dt * dt, 0.0
+    return dt, dt * dt, dt
+
+
 def coefficients(scheme: str, dt: float) -> tuple[float, float, float]:
-    """(cd, ck, cv) of :func:`_solve_py` for ``scheme`` at step ``dt`` [s]: ``euler`` (backward Euler
-    about the start state) ``(dt, dt^2, dt)``; ``midpoint`` (about the predicted midpoint, see
-    :class:`ImplicitDrag`) ``(dt / 2, dt^2 / 4, 0)``."""
-    if scheme == "euler":
-        return dt, dt * dt, dt
-    return 0.5 * dt, 0.25 * dt * dt, 0.0
+    """(cd, ck, cv) of ``scheme`` (one of :data:`SCHEMES`) at step ``dt`` [s] (see :func:`_coefficients_py`)."""
+    return _coefficients_py(scheme == "midpoint", dt)
 
 
 class ImplicitDrag:
@@ -335,7 +340,7 @@ class ImplicitDrag:
         if not mid:
             mujoco.mj_Euler(m, d)
             return
-        _advance_midpoint(self.q0, self.v0, d.qacc, dt, self.v1, d.qvel)   # v1 = v_(n+1), qvel = mean
+        _advance_midpoint(self.v0, d.qacc, dt, self.v1, d.qvel)   # v1 = v_(n+1), qvel = the mean
         d.qpos[:] = self.q0
         mujoco.mj_integratePos(m, d.qpos, d.qvel, dt)
         if sampled:     # the start state's kinematics and fluid wrench for the sample (no callback)
@@ -352,9 +357,9 @@ class ImplicitDrag:
         d.time = t0 + dt
 
 
-def _advance_midpoint_py(q0, v0, qacc, dt, v1, vmean):
+def _advance_midpoint_py(v0, qacc, dt, v1, vmean):
     """v1 = v0 + dt qacc (the new velocity) and vmean = (v0 + v1) / 2 (the step's, the positions are
-    advanced with); q0 is unused (the signature of the compiled loops)."""
+    advanced with), all (nv,)."""
     for i in range(v0.shape[0]):
         v1[i] = v0[i] + dt * qacc[i]
         vmean[i] = 0.5 * (v0[i] + v1[i])
@@ -362,11 +367,12 @@ def _advance_midpoint_py(q0, v0, qacc, dt, v1, vmean):
 
 if numba is not None:
     _advance_midpoint = numba.njit(cache=True)(_advance_midpoint_py)
+    _coefficients = numba.njit(cache=True, inline="always")(_coefficients_py)
 else:  # pragma: no cover
-    _advance_midpoint = _advance_midpoint_py
+    _advance_midpoint, _coefficients = _advance_midpoint_py, _coefficients_py
 
-#: The midpoint advance of the velocities, for native loops.
-advance_kernel = _advance_midpoint
+#: The midpoint advance of the velocities and the schemes' solve coefficients, for native loops.
+advance_kernel, coefficients_kernel = _advance_midpoint, _coefficients
 
 
 def scheme(spec) -> str:

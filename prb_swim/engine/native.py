@@ -378,9 +378,7 @@ if numba is not None:
             for i in range(nv):
                 v0[i] = qvel[i]
             _call3d(fn[9], m_addr, p[14], p[10], 0.5 * dt)   # mj_integratePos(m, qpos, qvel, dt/2)
-            cd, ck, cv = 0.5 * dt, 0.25 * dt * dt, 0.0
-        else:
-            cd, ck, cv = dt, dt * dt, dt
+        cd, ck, cv = implicit.coefficients_kernel(mid, dt)
         _call2(fn[0], m_addr, d_addr)                   # mj_checkPos
         _call2(fn[1], m_addr, d_addr)                   # mj_checkVel
         _call2(fn[2], m_addr, d_addr)                   # mj_forward
@@ -397,7 +395,7 @@ if numba is not None:
         if not mid:
             _call2(fn[5], m_addr, d_addr)               # mj_Euler
             return
-        implicit.advance_kernel(q0, v0, qacc, dt, v1, qvel)   # v1 = v_(n+1), qvel = the step's mean
+        implicit.advance_kernel(v0, qacc, dt, v1, qvel)   # v1 = v_(n+1), qvel = the step's mean
         for i in range(nq):
             qpos[i] = q0[i]
         _call3d(fn[9], m_addr, p[14], p[10], dt)        # mj_integratePos(m, qpos, mean qvel, dt)

@@ -24,7 +24,7 @@ from prb_swim.engine.build import build
 from prb_swim.engine.spec import load_spec, overrides_for
 from prb_swim.scale import evaluators
 from prb_swim.scale.designs import point_values
-from prb_swim.scale.executors import run_process, run_threads, threads_apply
+from prb_swim.scale.executors import run_process
 from prb_swim.systems.rod import rod_metrics
 
 __all__ = ["plan", "evaluate", "run_batch"]
@@ -118,17 +118,10 @@ def run_batch(sweep, base: str, points: list, todo: list, workers: int, done, no
     process executor. ``note(text)`` reports what runs where (a line for the user)."""
     if not evaluators.batchable(sweep.system):
         why = evaluators.unbatched_reason(sweep.system)
-        if threads_apply(sweep.system, workers, len(todo)):
-            note(f"sweep {sweep.name}: batch: {len(todo)} points together on {min(workers, len(todo))} "
-                 f"threads of one process (system {sweep.system!r} steps each design in compiled code "
-                 "without the GIL; no lockstep: " + (why or "nothing per step to share") + ")")
-            alone = run_threads(sweep, base, points, todo, workers, done)
-            if alone:
-                note(f"sweep {sweep.name}: note: {alone} point(s) needed the Python callback and ran alone")
-            return None
         note(f"sweep {sweep.name}: note: system {sweep.system!r} has no batched evaluator"
-             + (f" ({why})" if why else "") + "; running its points on the process pool")
-        return run_process(sweep, base, points, todo, workers, done)
+             + (f" ({why})" if why else "") + "; running its points on the process pool, or together on "
+             "threads of one process where it steps natively")
+        return run_process(sweep, base, points, todo, workers, done, note)
     values = [point_values(sweep, points[i]) for i in todo]
     groups, errors, built = plan(base, values)
     for j in sorted(errors):

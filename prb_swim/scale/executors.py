@@ -37,9 +37,20 @@ def _point_task(args):
     return run_point(*args)
 
 
-def run_process(sweep, base: str, points: list, todo: list, workers: int, done) -> None:
+def run_process(sweep, base: str, points: list, todo: list, workers: int, done, note=None) -> None:
     """Every point of ``todo`` (indices into ``points``) in this process (``workers`` 1) or on a
-    pool of ``workers`` spawned processes."""
+    pool of ``workers`` spawned processes; for a system that steps natively without the GIL
+    (:func:`threads_apply`), on ``workers`` threads of this process instead (:func:`run_threads`),
+    which ``note(text)``, if given, reports."""
+    if threads_apply(sweep.system, workers, len(todo)):
+        say = note or (lambda text: None)
+        say(f"sweep {sweep.name}: {len(todo)} points together on {min(workers, len(todo))} threads of this "
+            f"process (system {sweep.system!r} steps each design in compiled code without the GIL: no "
+            "worker start-up; the same results as on processes)")
+        alone = run_threads(sweep, base, points, todo, workers, done)
+        if alone:
+            say(f"sweep {sweep.name}: note: {alone} point(s) needed the Python callback and ran alone")
+        return
     tasks = [(sweep.system, base, point_values(sweep, points[i])) for i in todo]
     with Pool(max(1, min(workers, len(todo)))) as pool:
         for j, result in pool.as_completed(_point_task, tasks):

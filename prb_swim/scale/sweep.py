@@ -49,7 +49,7 @@ from prb_swim.scale.batch_executor import run_batch
 from prb_swim.scale.designs import (POINT_COLUMN, TAIL_COLUMNS, Sweep, cell, design_points,  # noqa: F401
                                     load_sweep, parse_sweep)
 from prb_swim.scale.evaluators import is_import_string, resolve_system, system_names
-from prb_swim.scale.executors import EXECUTORS, dask_client, run_dask, run_process, run_threads, threads_apply
+from prb_swim.scale.executors import EXECUTORS, dask_client, run_dask, run_process
 from prb_swim.scale.results import Results, fingerprint, read_results
 
 __all__ = ["run_sweep", "sweep", "SweepTable"]
@@ -199,15 +199,8 @@ def run_sweep(sweep, out_csv, *, workers: int | None = None, progress=None,
             elif executor == "batch":
                 run_batch(sweep, base, points, todo, workers, done, note, chunk=chunk, backend=backend,
                           batch_size=batch_size, threads=threads)
-            elif threads_apply(sweep.system, workers, len(todo)):
-                note(f"sweep {sweep.name}: {len(todo)} points on {min(workers, len(todo))} threads of this "
-                     f"process (system {sweep.system!r} steps in compiled code without the GIL: no worker "
-                     "start-up; the same results as on processes)")
-                alone = run_threads(sweep, base, points, todo, workers, done)
-                if alone:
-                    note(f"sweep {sweep.name}: note: {alone} point(s) needed the Python callback and ran alone")
             else:
-                run_process(sweep, base, points, todo, workers, done)
+                run_process(sweep, base, points, todo, workers, done, note)
     return res.dicts()
 
 
