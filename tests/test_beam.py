@@ -332,3 +332,55 @@ def test_spatial_strip_bends_about_z_with_iz():
         assert err[n] == pytest.approx(-1.0 / (2 * n * n), abs=1e-4)
     assert abs(err[20]) < 0.002  # measured -0.125 %
     assert abs(err[20] + 1 - Iy / Iz) > 0.5  # and far from what I_y would give (0.25 x)
+
+
+# ------------------------------------------------------------------------------------------------
+# constant-strain sections (the piecewise-constant-strain discretisation of 000/001)
+def _ritz_tip_deflection(force, ei, length, sections):
+    """Tip deflection [m] of a uniform cantilever under a tip force whose curvature is constant on
+    each of ``sections`` equal pieces (the Ritz solution): kappa_s = F (L - x_s) / EI at the piece's
+    midpoint x_s, w = sum_s kappa_s int_s (L - x) dx = F / EI sum_s (L - x_s)^2 L_s (1 piece: F L^3 / 4EI,
+    many: F L^3 / 3EI)."""
+    ls = length / sections
+    mids = (np.arange(sections) + 0.5) * ls
+    return force / ei * float(np.sum((length - mids) ** 2 * ls))
+
+
+@pytest.mark.parametrize("sections", [1, 3, 0])
+def test_constant_strain_sections_give_the_ritz_deflection(sections):
+    """A 12-link uniform cantilever under a small tip force, settled by heavy joint damping: with its
+    joints in S constant-strain sections (joint equalities) the tip deflects by the Ritz solution for
+    S pieces of constant curvature (S = 0: every joint free, the chain's own 12 pieces), and every
+    joint of a section turns by the same angle."""
+    L, n, dia, E = 0.3, 12, 0.01, 2e8
+    ei = E * math.pi * dia ** 4 / 64
+    force = 1e-3 * 3 * ei / L ** 2                     # tip deflection ~ 0.1 % of L: small-deflection theory
+    rod = {"joint_damping": 0.05, "bending_axis": "y"}
+    if sections:
+        rod["sections"] = sections
+    spec = _rod_spec(L, n, {"shape": "circle", "diameter": dia}, {"youngs_modulus": E, "density": 1000.0},
+                     gravity=(0.0, 0.0, 0.0), **rod)
+    spec["simulation"] = {"timestep": 2e-5, "duration": 1.5, "sample_rate": 100.0}
+    rm = build(spec)
+    assert rm.model.neq == (n - sections if sections else 0)
+    tip = _site(rm, "site_tip")
+    body = int(rm.model.site_bodyid[tip])
+
+    def push(m, d):
+        d.qfrc_applied[:] = 0.0
+        mujoco.mj_applyFT(m, d, np.array([0.0, 0.0, force]), np.zeros(3), d.site_xpos[tip], body, d.qfrc_applied)
+
+    tr = simulate(rm, 1.5, sample_rate=100.0, external=push)
+    d = mujoco.MjData(rm.model)
+    d.qpos[:] = tr.qpos[-1]
+    mujoco.mj_forward(rm.model, d)
+    w = float(d.site_xpos[tip][2])
+    expected = _ritz_tip_deflection(force, ei, L, sections or n)
+    assert abs(w) == pytest.approx(expected, rel=5e-3)
+    assert abs(tr.qvel[-1]).max() < 1e-3 * abs(tr.qpos[-1]).max() / 0.01     # settled
+    if sections:
+        q = tr.qpos[-1].reshape(sections, n // sections)
+        np.testing.assert_allclose(q, q[:, :1] * np.ones_like(q), rtol=5e-3)   # the soft constraint's give
+    # the closed forms bracket the continuum: one piece 3/4 of it, three 35/36
+    assert _ritz_tip_deflection(1.0, 1.0, 1.0, 1) == pytest.approx(0.25)
+    assert _ritz_tip_deflection(1.0, 1.0, 1.0, 3) == pytest.approx(35 / 108)

@@ -190,6 +190,9 @@ def test_cli_rejects_bad_input_before_simulating(tmp_path, capsys):
     fails(["reproduce", "table-iv", SPEC, "--out", str(tmp_path / "no" / "t.csv")], "output directory")
     fails(["reproduce", "table-iv", MODULE], "arm mount")
     fails(["reproduce", "table-iv", "--spec", MODULE], "arm mount")       # the old spelling, deprecated
+    fails(["reproduce", "table-iv", SPEC, "--sections", "3"], "rod.segments.1.sections")   # 16 links: not in 3
+    fails(["reproduce", "table-iv", SPEC, "--sections", "-1"], "--sections")
+    fails(["reproduce", "table-iv", SPEC, "--links", "15", "--sections", "3", "--cross-validate"], "--sections")
     fails(["fit", "speeds", SPEC, str(tmp_path / "none.csv"), "--fit", "rig", "--out", str(tmp_path / "r.json")],
           "no such")
     fails(["fit", "speeds", SPEC, TABLE_IV, "--column", "speed_exp_m_s", "--fit", "rig", "--parameters",

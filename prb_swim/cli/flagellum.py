@@ -265,6 +265,9 @@ def add_reproduce_arguments(parser) -> None:
                         help="filament links of the soft modules (default: the spec's)")
     parser.add_argument("--rigid-links", type=int, default=merry_go_round.RIGID_LINKS,
                         help=f"filament links of the rigid ABS module (default {merry_go_round.RIGID_LINKS})")
+    parser.add_argument("--sections", type=int, default=None,
+                        help="constant-strain sections of the soft filaments (the authors' discretisation: "
+                             "--links 15 --sections 3; default: the spec's, every joint free)")
     parser.add_argument("--duration", type=float, default=None,
                         help="simulated time per case [s] (default: the spec's)")
     common.add_out(parser, "write the table (CSV)")
@@ -309,7 +312,9 @@ def table_iv_lines(res) -> list:
     out = [f"001 Table IV, merry-go-round speeds [m/s] (R_a {st['radius_m']:g} m, arm inertia "
            f"{st['arm_inertia_kg_m2']:g} kg m^2, canister cd {st['canister_cd'][0]:g} "
            f"({st.get('canister_drag', merry_go_round.CANISTER_DRAG)}), arm damping "
-           f"{st['arm_damping_N_m_s_rad']:g} N m s/rad; Table II C_D, C_L)",
+           f"{st['arm_damping_N_m_s_rad']:g} N m s/rad; Table II C_D, C_L"
+           + (f"; soft filaments in {st['filament_sections']} constant-strain sections"
+              if st.get("filament_sections") else "") + ")",
            f"  {'material':<15} {'omega':>5} {'links':>5} {'ours':>8} {'exp.':>7} {'model':>7} "
            f"{'ours-exp':>9} {'[%]':>7}  steady"]
     for x in res.rows:
@@ -336,6 +341,14 @@ def run_table_iv(args) -> int:
     common.check_outputs(args.out, args.plot)
     spec = common.spec_of(args)
     merry_go_round.load_rig_spec(spec, list(args.set))       # a bad spec fails before any simulation
+    if args.sections is not None:
+        if args.sections < 0:
+            raise InputError(f"--sections: must be a whole number of at least 0, got {args.sections}")
+        if args.cross_validate:
+            raise InputError("--sections: --cross-validate runs the rig spec's filament only")
+        load_spec(merry_go_round.load_rig_spec(spec),        # the soft filament's sections must fit its links
+                  merry_go_round.case_overrides(spec, "Dragon Skin 30", 1.0, links=args.links,
+                                                overrides=list(args.set), sections=args.sections))
     if args.cross_validate:
         if args.canister_drag != merry_go_round.CANISTER_DRAG:
             raise InputError(f"--canister-drag: --cross-validate runs the rig's default "
@@ -354,7 +367,7 @@ def run_table_iv(args) -> int:
         res = merry_go_round.reproduce_table_iv(spec, workers=args.workers, links=args.links,
                                                 duration=args.duration, overrides=list(args.set),
                                                 rigid_links=args.rigid_links, progress=progress,
-                                                canister_drag=args.canister_drag)
+                                                canister_drag=args.canister_drag, sections=args.sections)
     common.say(args, *table_iv_lines(res))
     if args.out:
         common.write_output(args.out, merry_go_round.table_iv_columns(res))

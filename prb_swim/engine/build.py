@@ -432,6 +432,7 @@ def build(spec_or_path, overrides=(), home=None) -> RodModel:
                 _visual(b, mujoco.mjtGeom.mjGEOM_BOX, [half, sec.width / 2, sec.thickness / 2], pos=pos,
                         ellipsoid=ellipsoid)
 
+    section_equalities(ms, spec, geo, joint_names)
     lc = spec.length_constraint
     if lc is not None:
         tendon = ms.add_tendon(name="length_constraint", rgba=[0.9, 0.6, 0.1, 1.0], width=0.001)
@@ -488,6 +489,51 @@ def build(spec_or_path, overrides=(), home=None) -> RodModel:
         buoy.append((b.name, rho_w * inertias[b_idx].volume, np.zeros(3)))
     return RodModel(spec=spec, geometry=geo, model=model, mjspec=ms, body_names=[b.name for b in bodies],
                     joint_names=joint_names, inertias=inertias, head_added_mass=head_k, buoyancy=buoy)
+
+
+#: The section equalities' impedance (MuJoCo solimp: d0, dwidth, width, midpoint, power). MuJoCo's
+#: default (0.9, 0.95) leaves a steady violation of ~3 % of a section's joint angles under a static
+#: load; 0.99-0.999 cuts it ten-fold, to 0.3 % (tests/test_beam.py) at no cost in stability (the time
+#: constant, 2 x the timestep, sets that).
+SECTION_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+
+
+def section_equalities(ms: mujoco.MjSpec, spec: Spec, geo: RodGeometry, joint_names, prefix: str = "") -> int:
+    """Add the joint equalities of every segment with ``sections`` (constant-strain sections).
+
+    A segment of J joints in S sections has S groups of J / S consecutive joints; within a group each
+    joint's angle about each of its axes (hinge_y, hinge_z, twist, or the planar hinge) equals the
+    group's first joint's (``mjEQ_JOINT``, q_i = q_first), so the section bends and twists at one
+    constant strain: the piecewise-constant-strain model of 000/001 in a PRB chain. Each joint keeps
+    its own spring, so a section's generalised stiffness is the sum of its joints' (the integral of
+    EI over the section, as in PCS). The constraints are stiff (time constant 2 x the timestep,
+    impedance :data:`SECTION_SOLIMP`).
+    ``prefix``: the names' prefix in ``ms`` (an attached chain). Returns the number of equalities.
+    """
+    per_link: dict[int, list[str]] = {}
+    for nm in joint_names:
+        per_link.setdefault(int(nm.rsplit("_", 1)[1]), []).append(nm)
+    links = sorted(per_link)
+    added = 0
+    for k, seg in enumerate(spec.segments):
+        if not seg.sections:
+            continue
+        idx = [links[i] for i in np.flatnonzero(geo.segment_of_joint == k)]
+        per = len(idx) // seg.sections
+        for g in range(seg.sections):
+            group = idx[g * per:(g + 1) * per]
+            for a, first in enumerate(per_link[group[0]]):
+                for i in group[1:]:
+                    eq = ms.add_equality(name=f"{prefix}section_{per_link[i][a]}", type=mujoco.mjtEq.mjEQ_JOINT,
+                                         objtype=mujoco.mjtObj.mjOBJ_JOINT, name1=prefix + per_link[i][a],
+                                         name2=prefix + first)
+                    data = np.zeros(len(eq.data))
+                    data[1] = 1.0                    # polycoef: q1 = 0 + 1 q2
+                    eq.data = data
+                    eq.solref = [2.0 * spec.simulation.timestep, 1.0]
+                    eq.solimp = list(SECTION_SOLIMP)
+                    added += 1
+    return added
 
 
 def compile_spec(ms: mujoco.MjSpec) -> mujoco.MjModel:

@@ -205,6 +205,8 @@ class Segment:
         stiffness: per-joint bending stiffness override [N m / rad], or None for beam theory.
         torsion_stiffness: per-joint twist stiffness override [N m / rad], or None.
         stiffness_distribution: a named distribution table (see README), or None.
+        sections: 0 (every joint free) or S: S equal runs of joints sharing their angles, each bending
+            and twisting at one constant strain (000/001's PCS model; see build.section_equalities).
     """
 
     name: str
@@ -221,6 +223,7 @@ class Segment:
     stiffness: tuple | None = None
     torsion_stiffness: tuple | None = None
     stiffness_distribution: dict | None = None
+    sections: int = 0
 
 
 @dataclass(frozen=True)
@@ -601,11 +604,14 @@ def _parse_segment(t: Table, name: str, base_dir: str = "", placement: str = "el
         if stiff is not None:
             raise SpecError(t.key("stiffness_distribution"), "give stiffness or stiffness_distribution, not both")
         dist = _parse_distribution(t.table("stiffness_distribution"))
+    sections = t.integer("sections", 0, minimum=0)
+    if sections and joints % sections:
+        raise SpecError(t.key("sections"), f"must divide the segment's {joints} joints into equal sections, got {sections}")
     t.finish()
     return Segment(name=name, length=length, links=links, section=section, material=material,
                    bending=bending, bending_axis=axis, torsion=torsion, joint_damping=damping,
                    torsion_damping=tdamp, rest_curvature=rest, stiffness=stiff,
-                   torsion_stiffness=tstiff, stiffness_distribution=dist)
+                   torsion_stiffness=tstiff, stiffness_distribution=dist, sections=sections)
 
 
 DISTRIBUTIONS = ("scale", "uniform", "linear", "logarithmic", "exponential")

@@ -214,31 +214,35 @@ def soft_sign(rm) -> float:
 
 
 def case_overrides(spec, material, fraction, direction=1, links=None, coefficients_from="table-ii",
-                   overrides=(), rigid_links=RIGID_LINKS) -> list:
+                   overrides=(), rigid_links=RIGID_LINKS, sections=None) -> list:
     """Spec overrides for one case: :func:`prb_swim.systems.flagellum.module.module_overrides`. ``links`` sets the
     filament links of the soft (silicone) modules (default: the spec's), ``rigid_links`` those of
-    the rigid ABS one (default :data:`RIGID_LINKS`; None: the spec's)."""
+    the rigid ABS one (default :data:`RIGID_LINKS`; None: the spec's); ``sections``: the soft
+    filaments' constant-strain sections (None: the spec's; the rigid module's chain stays free)."""
     s = load_rig_spec(spec)
     mat = flagellum.canonical_material(material) if material else flagellum.filament_material(s)
     if mat == "ABS":
         links = rigid_links
+        sections = 0 if sections is not None else None
     return flagellum.module_overrides(s, material=mat, fraction=fraction, direction=direction, links=links,
-                                      coefficients_from=coefficients_from, extra=list(overrides))
+                                      coefficients_from=coefficients_from, extra=list(overrides),
+                                      sections=sections)
 
 
 def arm_speed(spec=None, material=None, fraction=None, direction=1, links=None, coefficients_from="table-ii",
               duration=None, overrides=(), *, initial_speed: float = 0.0, settle: float | None = None,
               tolerance: float = STEADY_TOLERANCE, sample_rate: float = 200.0,
               arm_torque: float = 0.0, rigid_links: int | None = RIGID_LINKS,
-              canister_drag: str = CANISTER_DRAG) -> ArmResult:
+              canister_drag: str = CANISTER_DRAG, sections: int | None = None) -> ArmResult:
     """Run the merry-go-round with one module and return its steady speed.
 
     Args:
         spec: the rig spec (path, dict or Spec; default :func:`default_spec`).
         material, fraction, direction, coefficients_from: the case, as
             :func:`prb_swim.systems.flagellum.module.module_overrides` (material/fraction default to the spec's).
-        links, rigid_links: filament links of a soft module (default: the spec's) and of the rigid
-            ABS one (default :data:`RIGID_LINKS`), see :func:`case_overrides`.
+        links, rigid_links, sections: filament links of a soft module (default: the spec's) and of the
+            rigid ABS one (default :data:`RIGID_LINKS`), and the soft filament's constant-strain
+            sections (default: the spec's), see :func:`case_overrides`.
         duration: simulated time [s] (default: the spec's ``simulation.duration``).
         overrides: further spec overrides (e.g. ``"head.cd.0=1.5"``, ``"mount.damping=1e-3"``).
         initial_speed: tangential speed [m/s] (signed as the result) the arm starts at: a guess of
@@ -261,7 +265,7 @@ def arm_speed(spec=None, material=None, fraction=None, direction=1, links=None, 
     if canister_drag not in CANISTER_DRAG_MODES:
         raise InputError(f"canister_drag: one of {', '.join(CANISTER_DRAG_MODES)}, got {canister_drag!r}")
     s = load_rig_spec(spec)
-    ov = case_overrides(s, material, fraction, direction, links, coefficients_from, overrides, rigid_links)
+    ov = case_overrides(s, material, fraction, direction, links, coefficients_from, overrides, rigid_links, sections)
     k_drag = 0.0
     if canister_drag == "turn-mean":
         k_drag = canister_drag_constant(load_spec(s, ov))
@@ -414,24 +418,26 @@ class TableIV:
 
 
 def table_iv_cases(spec=None, links=None, duration=None, overrides=(), direction=1, rigid_links=RIGID_LINKS,
-                   canister_drag=CANISTER_DRAG) -> list:
+                   canister_drag=CANISTER_DRAG, sections=None) -> list:
     """The 16 cases of Table IV (its order) as :func:`arm_speed` keyword dicts."""
     s = load_rig_spec(spec, overrides)
     return [dict(spec=s, material=mat, fraction=fr, direction=direction, links=links, duration=duration,
-                 rigid_links=rigid_links, canister_drag=canister_drag) for mat, fr, _, _ in flagellum.table_iv()]
+                 rigid_links=rigid_links, canister_drag=canister_drag, sections=sections)
+            for mat, fr, _, _ in flagellum.table_iv()]
 
 
 def reproduce_table_iv(spec=None, workers: int = 2, links=None, duration=None, overrides=(),
                        direction: int = 1, rigid_links=RIGID_LINKS, progress=None,
-                       canister_drag=CANISTER_DRAG) -> TableIV:
+                       canister_drag=CANISTER_DRAG, sections=None) -> TableIV:
     """Run the 16 Table IV cases (Table II coefficients, the rig of ``spec``) and compare.
-    ``links``/``rigid_links``: filament links of the soft/rigid modules (:func:`case_overrides`);
+    ``links``/``rigid_links``: filament links of the soft/rigid modules, ``sections`` the soft
+    filaments' constant-strain sections (:func:`case_overrides`);
     ``canister_drag``: as :func:`arm_speed`; ``progress(done, total, note)``: told of every finished
     case (optional)."""
     t0 = time.perf_counter()
     paper = flagellum.table_iv()
-    results = run_cases(table_iv_cases(spec, links, duration, overrides, direction, rigid_links, canister_drag),
-                        workers, progress)
+    results = run_cases(table_iv_cases(spec, links, duration, overrides, direction, rigid_links, canister_drag,
+                                       sections), workers, progress)
     rows = []
     for (mat, fr, exp, model), r in zip(paper, results):
         err = r.speed - exp
@@ -439,11 +445,14 @@ def reproduce_table_iv(spec=None, workers: int = 2, links=None, duration=None, o
                                error=err, error_pct=100.0 * err / abs(exp), steady=r.steady, warning=r.warning,
                                result=r))
     s = load_rig_spec(spec, overrides)
+    setting = rig_setting(s, canister_drag)
+    if sections is not None:
+        setting["filament_sections"] = sections
     return TableIV(rows=rows, mean_abs_error=float(np.mean([abs(x.error) for x in rows])),
                    mean_abs_error_pct=float(np.mean([abs(x.error_pct) for x in rows])),
                    paper_model_mean_abs_error=float(np.mean([abs(x.paper_model - x.paper_exp) for x in rows])),
                    signs_match=all(np.sign(x.speed) == np.sign(x.paper_exp) for x in rows), workers=workers,
-                   wall_time=time.perf_counter() - t0, setting=rig_setting(s, canister_drag))
+                   wall_time=time.perf_counter() - t0, setting=setting)
 
 
 def rig_setting(spec, canister_drag=CANISTER_DRAG) -> dict:
@@ -454,6 +463,7 @@ def rig_setting(spec, canister_drag=CANISTER_DRAG) -> dict:
             "arm_damping_N_m_s_rad": s.mount.damping, "arm_frictionloss_N_m": s.mount.frictionloss,
             "canister_cd": list(s.head.cd), "canister_mass_kg": s.head.mass, "canister_cr": s.head.cr,
             "filament_links": s.segments[flagellum.filament_index(s)].links,
+            "filament_sections": s.segments[flagellum.filament_index(s)].sections,
             "timestep_s": s.simulation.timestep, "duration_s": s.simulation.duration}
 
 

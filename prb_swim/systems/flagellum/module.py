@@ -121,8 +121,12 @@ def filament_material(spec) -> str:
 
 def module_overrides(spec, *, material: str | None = None, fraction: float | None = None,
                      direction: int = 1, links: int | None = None, coefficients_from="table-ii",
-                     extra=()) -> list[str]:
+                     extra=(), sections: int | None = None) -> list[str]:
     """Spec overrides running ``spec``'s module with ``material`` at ``fraction`` in ``direction``.
+
+    ``links``: the filament's link count; ``sections``: its constant-strain sections (the authors'
+    discretisation is 3, 001 Sec. III-B: e.g. 15 links in 3 sections; 0 = every joint free;
+    :class:`prb_swim.engine.spec.Segment`); None keeps the spec's.
 
     ``coefficients_from``: "table-ii" (Table II for the material and speed), "spec" (the spec's own
     cd and cl), or a pair (cd, cl) given for the positive direction. In every case the lift's sign
@@ -155,6 +159,10 @@ def module_overrides(spec, *, material: str | None = None, fraction: float | Non
         if int(links) < 1:
             raise InputError(f"links: must be at least 1, got {links}")
         out.append(f"rod.segments.{k}.links={int(links)}")
+    if sections is not None:
+        if isinstance(sections, bool) or not isinstance(sections, int) or sections < 0:
+            raise InputError(f"sections: must be a whole number of at least 0, got {sections}")
+        out.append(f"rod.segments.{k}.sections={sections}")
     return out + list(extra)
 
 
