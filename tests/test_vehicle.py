@@ -54,8 +54,10 @@ def vm():
 
 @pytest.fixture(scope="module")
 def runs(vm):
-    """Straight and steering runs of the default vehicle (3 s: ~2.5 motor turns)."""
-    return {"straight": V.run(vm, "straight", 3.0, settle=1.0), "steer": V.run(vm, "steer", 3.0, settle=1.0)}
+    """Straight and steering runs of the default vehicle (3 s: ~2.5 motor turns). The straight run's
+    window leaves out its first 1.5 s: while the motors spin up, the hooks (which bend, 001 Sec. II-A)
+    yaw the shell by ~3.7 deg a body length over 1-3 s, 0.6 deg over 1.5-3 s (measured)."""
+    return {"straight": V.run(vm, "straight", 3.0, settle=1.5), "steer": V.run(vm, "steer", 3.0, settle=1.0)}
 
 
 # --------------------------------------------------------------------------------------------------

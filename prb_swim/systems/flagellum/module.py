@@ -124,6 +124,8 @@ def module_overrides(spec, *, material: str | None = None, fraction: float | Non
                      extra=(), sections: int | None = None) -> list[str]:
     """Spec overrides running ``spec``'s module with ``material`` at ``fraction`` in ``direction``.
 
+    ``material`` sets the filament's and the hook's (a segment named "hook": cast in one mould with
+    the filament, its ABS backbone only locking its torsion, 001 Sec. II-A).
     ``links``: the filament's link count; ``sections``: its constant-strain sections (the authors'
     discretisation is 3, 001 Sec. III-B: e.g. 15 links in 3 sections; 0 = every joint free;
     :class:`prb_swim.engine.spec.Segment`); None keeps the spec's.
@@ -139,6 +141,9 @@ def module_overrides(spec, *, material: str | None = None, fraction: float | Non
     mat = canonical_material(material) if material else None
     if mat:
         out.append(f'rod.segments.{k}.material="{mat}"')
+        for h, sg in enumerate(spec.segments):
+            if sg.name == "hook":           # cast in the same mould: the hook is the module's material (001 Sec. II-A)
+                out.append(f'rod.segments.{h}.material="{mat}"')
     if direction not in (1, -1):
         raise InputError(f"direction: must be +1 or -1, got {direction}")
     if spec.motor is None or spec.motor.control != "velocity":
