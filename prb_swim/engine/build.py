@@ -498,7 +498,7 @@ def build(spec_or_path, overrides=(), home=None) -> RodModel:
 SECTION_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 
 
-def section_equalities(ms: mujoco.MjSpec, spec: Spec, geo: RodGeometry, joint_names, prefix: str = "") -> int:
+def section_equalities(ms: mujoco.MjSpec, spec: Spec, geo: RodGeometry, joint_names) -> int:
     """Add the joint equalities of every segment with ``sections`` (constant-strain sections).
 
     A segment of J joints in S sections has S groups of J / S consecutive joints; within a group each
@@ -507,26 +507,24 @@ def section_equalities(ms: mujoco.MjSpec, spec: Spec, geo: RodGeometry, joint_na
     constant strain: the piecewise-constant-strain model of 000/001 in a PRB chain. Each joint keeps
     its own spring, so a section's generalised stiffness is the sum of its joints' (the integral of
     EI over the section, as in PCS). The constraints are stiff (time constant 2 x the timestep,
-    impedance :data:`SECTION_SOLIMP`).
-    ``prefix``: the names' prefix in ``ms`` (an attached chain). Returns the number of equalities.
+    impedance :data:`SECTION_SOLIMP`). A chain attached elsewhere (the vehicle's modules) carries its
+    equalities with it. Returns the number of equalities added.
     """
-    per_link: dict[int, list[str]] = {}
+    per_link: dict[int, list[str]] = {}           # link index -> its joints' names, in axis order
     for nm in joint_names:
         per_link.setdefault(int(nm.rsplit("_", 1)[1]), []).append(nm)
-    links = sorted(per_link)
     added = 0
     for k, seg in enumerate(spec.segments):
         if not seg.sections:
             continue
-        idx = [links[i] for i in np.flatnonzero(geo.segment_of_joint == k)]
+        idx = list(np.flatnonzero(geo.segment_of_joint == k))
         per = len(idx) // seg.sections
         for g in range(seg.sections):
             group = idx[g * per:(g + 1) * per]
             for a, first in enumerate(per_link[group[0]]):
                 for i in group[1:]:
-                    eq = ms.add_equality(name=f"{prefix}section_{per_link[i][a]}", type=mujoco.mjtEq.mjEQ_JOINT,
-                                         objtype=mujoco.mjtObj.mjOBJ_JOINT, name1=prefix + per_link[i][a],
-                                         name2=prefix + first)
+                    eq = ms.add_equality(name=f"section_{per_link[i][a]}", type=mujoco.mjtEq.mjEQ_JOINT,
+                                         objtype=mujoco.mjtObj.mjOBJ_JOINT, name1=per_link[i][a], name2=first)
                     data = np.zeros(len(eq.data))
                     data[1] = 1.0                    # polycoef: q1 = 0 + 1 q2
                     eq.data = data
@@ -563,7 +561,7 @@ def compile_spec(ms: mujoco.MjSpec) -> mujoco.MjModel:
 #: MJCF element-name prefixes -> the spec table that made them (for MuJoCo's compile errors).
 _ELEMENT_KEYS = (("link_", "rod"), ("rod_", "rod"), ("hinge_", "rod"), ("twist_", "rod"), ("site_tip", "rod"),
                  ("head", "head"), ("motor", "motor"), ("tip", "tip"), ("carriage", "mount"), ("mount", "mount"),
-                 ("length_constraint", "length_constraint"))
+                 ("length_constraint", "length_constraint"), ("section_", "rod"))
 
 
 def compile_error(exc: ValueError) -> SpecError:
