@@ -2,8 +2,8 @@
 
 Typical use::
 
-    from prb_swim import build, simulate
-    traj = simulate("models/flapping_strip.toml", duration=2.0)
+    >>> from prb_swim import build, simulate
+    >>> traj = simulate("models/flapping_strip.toml", duration=2.0)
 
 Units are SI throughout.
 """

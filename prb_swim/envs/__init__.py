@@ -2,10 +2,10 @@
 
 dm_control's suite conventions::
 
-    from prb_swim import envs
-    env = envs.load("spine", "swim", task_kwargs={"random": 0})
-    ts = env.reset()
-    ts = env.step([0.5])
+    >>> from prb_swim import envs
+    >>> env = envs.load("spine", "swim", task_kwargs={"random": 0})
+    >>> ts = env.reset()
+    >>> ts = env.step([0.5])
 
 :data:`ALL_TASKS` lists the ``(domain, task)`` pairs; :func:`load` returns a
 :class:`dm_control.rl.control.Environment`. ``task_kwargs={"random": seed}`` seeds everything (the

@@ -5,13 +5,13 @@ friction, drag coefficients...) is the same problem: parameters with units and b
 vector, and the values that minimise its sum of squares, with their uncertainty. A new fit names
 its parameters and writes a residual; this module does the rest::
 
-    from prb_swim.fitting.fitter import Parameter, fit
+    >>> from prb_swim.fitting.fitter import Parameter, fit
 
-    params = [Parameter("a", "m", 0.0, 1.0, x0=0.5),
-              Parameter("b", "1/s", 1e-3, 1e3, x0=1.0, log=True)]
-    res = fit(lambda v: v["a"] * np.exp(-v["b"] * t) - y, params, starts=4, seed=0)
-    res.values["b"], res.ci95["b"], res.rmse
-    record = res.to_record("decay", provenance(...))
+    >>> params = [Parameter("a", "m", 0.0, 1.0, x0=0.5),
+    ...           Parameter("b", "1/s", 1e-3, 1e3, x0=1.0, log=True)]
+    >>> res = fit(lambda v: v["a"] * np.exp(-v["b"] * t) - y, params, starts=4, seed=0)
+    >>> res.values["b"], res.ci95["b"], res.rmse
+    >>> record = res.to_record("decay", provenance(...))
 
 Method
 ------
