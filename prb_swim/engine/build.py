@@ -498,7 +498,7 @@ def build(spec_or_path, overrides=(), home=None) -> RodModel:
 SECTION_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 
 
-def section_equalities(ms: mujoco.MjSpec, spec: Spec, geo: RodGeometry, joint_names) -> int:
+def section_equalities(ms: mujoco.MjSpec, spec: Spec, geo: RodGeometry, joint_names) -> None:
     """Add the joint equalities of every segment with ``sections`` (constant-strain sections).
 
     A segment of J joints in S sections has S groups of J / S consecutive joints; within a group each
@@ -508,12 +508,11 @@ def section_equalities(ms: mujoco.MjSpec, spec: Spec, geo: RodGeometry, joint_na
     its own spring, so a section's generalised stiffness is the sum of its joints' (the integral of
     EI over the section, as in PCS). The constraints are stiff (time constant 2 x the timestep,
     impedance :data:`SECTION_SOLIMP`). A chain attached elsewhere (the vehicle's modules) carries its
-    equalities with it. Returns the number of equalities added.
+    equalities with it.
     """
     per_link: dict[int, list[str]] = {}           # link index -> its joints' names, in axis order
     for nm in joint_names:
         per_link.setdefault(int(nm.rsplit("_", 1)[1]), []).append(nm)
-    added = 0
     for k, seg in enumerate(spec.segments):
         if not seg.sections:
             continue
@@ -530,8 +529,6 @@ def section_equalities(ms: mujoco.MjSpec, spec: Spec, geo: RodGeometry, joint_na
                     eq.data = data
                     eq.solref = [2.0 * spec.simulation.timestep, 1.0]
                     eq.solimp = list(SECTION_SOLIMP)
-                    added += 1
-    return added
 
 
 def compile_spec(ms: mujoco.MjSpec) -> mujoco.MjModel:

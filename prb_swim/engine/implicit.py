@@ -377,7 +377,7 @@ advance_kernel, coefficients_kernel = _advance_midpoint, _coefficients
 
 def scheme(spec) -> str:
     """The implicit scheme of ``spec`` (``environment.fluid.implicit_scheme``, default euler)."""
-    return getattr(spec.fluid, "implicit_scheme", "euler")
+    return spec.fluid.implicit_scheme
 
 
 def stepper(rm, forces: hydro.FluidForces | None) -> ImplicitDrag | None:

@@ -313,7 +313,6 @@ def simulate(model, duration: float | None = None, *, timestep: float | None = N
         elif ctrl_at is not None:
             ctrl[:] = ctrl_at(d.time + (0.5 * dt if mid and step < n_steps else 0.0))
 
-
     k = 0
     if mid:
         stepper.q0[:] = d.qpos                  # a native motor reads its angle there (ImplicitDrag)
